@@ -1,0 +1,291 @@
+//! Ply meshing: a constrained Delaunay triangulation (spade) of the ply outline with Ruppert/Chew
+//! refinement to a target edge length, conforming to region polygons (clamps, zones) so that every
+//! region boundary inside the ply is made of mesh edges.
+
+use std::collections::HashMap;
+
+use spade::{
+    AngleLimit, ConstrainedDelaunayTriangulation, Point2 as SPoint, RefinementParameters,
+    Triangulation,
+};
+
+use super::polygon::segment_intersection;
+use super::{PlyMesh, Point2, Polygon};
+
+/// Meshing settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshOptions {
+    /// Target edge length, m. Triangles end up with edges of roughly this length.
+    pub edge_length_m: f64,
+    /// Smallest interior angle the refinement aims for, degrees (default 25; above ~33 may not end).
+    pub min_angle_deg: f64,
+    /// Refuse meshes that would exceed this many vertices (default 200,000).
+    pub max_vertices: usize,
+}
+
+impl Default for MeshOptions {
+    fn default() -> Self {
+        Self { edge_length_m: 0.01, min_angle_deg: 25.0, max_vertices: 200_000 }
+    }
+}
+
+/// Why a ply could not be meshed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MeshError {
+    #[error("edge length must be a positive finite number of metres, got {0}")]
+    EdgeLength(f64),
+    #[error(
+        "edge length {edge_length_m} m would give about {estimate} vertices, over the limit of {limit}"
+    )]
+    TooManyVertices { edge_length_m: f64, estimate: usize, limit: usize },
+    #[error("region {0} does not overlap the ply outline")]
+    RegionOutside(usize),
+    #[error("triangulation failed: {0}")]
+    Triangulation(String),
+}
+
+/// Meshes `outline` at `options.edge_length_m`, with the boundaries of every polygon in `regions`
+/// (clipped to the outline) as mesh edges.
+pub fn mesh_ply(
+    outline: &Polygon,
+    regions: &[Polygon],
+    options: &MeshOptions,
+) -> Result<PlyMesh, MeshError> {
+    let h = options.edge_length_m;
+    if !(h.is_finite() && h > 0.0) {
+        return Err(MeshError::EdgeLength(h));
+    }
+    let tri_area = 3f64.sqrt() / 4.0 * h * h;
+    let estimate = (outline.area() / tri_area * 0.5 + outline.perimeter() / h) as usize;
+    if estimate > options.max_vertices {
+        return Err(MeshError::TooManyVertices {
+            edge_length_m: h,
+            estimate,
+            limit: options.max_vertices,
+        });
+    }
+    let tol = 1e-9 * outline.size();
+
+    // Outline edges, split where region edges cross them, so both share the crossing point exactly.
+    let mut outline_splits: Vec<Vec<f64>> = vec![vec![0.0, 1.0]; outline.len()];
+    let mut pieces: Vec<(Point2, Point2)> = Vec::new();
+    for (r, region) in regions.iter().enumerate() {
+        let mut any_inside = false;
+        for i in 0..region.len() {
+            let (a, b) = region.edge(i);
+            let mut ts = vec![0.0, 1.0];
+            for (j, splits) in outline_splits.iter_mut().enumerate() {
+                let (c, d) = outline.edge(j);
+                if let Some((t, s)) = segment_intersection(a, b, c, d) {
+                    ts.push(t);
+                    splits.push(s);
+                }
+            }
+            ts.sort_by(f64::total_cmp);
+            for w in ts.windows(2) {
+                let (p, q) = (a + (b - a) * w[0], a + (b - a) * w[1]);
+                if (q - p).norm() <= tol {
+                    continue;
+                }
+                let mid = (p + q) * 0.5;
+                if outline.winding_inside(mid) && outline.boundary_distance(mid) > tol {
+                    pieces.push((p, q));
+                    any_inside = true;
+                }
+            }
+        }
+        let region_holds_ply_point = outline.points().iter().any(|&p| region.contains(p, tol));
+        if !any_inside && !region_holds_ply_point {
+            return Err(MeshError::RegionOutside(r));
+        }
+    }
+    for (j, mut splits) in outline_splits.into_iter().enumerate() {
+        let (c, d) = outline.edge(j);
+        splits.sort_by(f64::total_cmp);
+        for w in splits.windows(2) {
+            let (p, q) = (c + (d - c) * w[0], c + (d - c) * w[1]);
+            if (q - p).norm() > tol {
+                pieces.push((p, q));
+            }
+        }
+    }
+
+    let mut cdt: ConstrainedDelaunayTriangulation<SPoint<f64>> =
+        ConstrainedDelaunayTriangulation::new();
+    let err = |e: spade::InsertionError| MeshError::Triangulation(format!("{e:?}"));
+    // Points closer than `tol` are one point (intersections computed twice differ by round-off, and
+    // near-coincident points would make the refinement run away).
+    let mut snapped: HashMap<(i64, i64), Vec<(Point2, spade::handles::FixedVertexHandle)>> =
+        HashMap::new();
+    // spade's refinement runs away on some inputs that straddle a coordinate axis; meshing in a
+    // frame shifted to positive coordinates avoids it. Input points keep their exact coordinates.
+    let (lo, _) = outline.bounds();
+    let shift = Point2::new(outline.size() - lo.x, outline.size() - lo.y);
+    let mut originals: HashMap<usize, Point2> = HashMap::new();
+    let mut insert = |cdt: &mut ConstrainedDelaunayTriangulation<SPoint<f64>>, p: Point2| {
+        let key = ((p.x / tol).round() as i64, (p.y / tol).round() as i64);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(list) = snapped.get(&(key.0 + dx, key.1 + dy)) {
+                    if let Some((_, hnd)) = list.iter().find(|(q, _)| (q - p).norm() <= tol) {
+                        return Ok(*hnd);
+                    }
+                }
+            }
+        }
+        let hnd = cdt.insert(SPoint::new(p.x + shift.x, p.y + shift.y)).map_err(err)?;
+        snapped.entry(key).or_default().push((p, hnd));
+        originals.insert(hnd.index(), p);
+        Ok::<_, MeshError>(hnd)
+    };
+    for (p, q) in pieces {
+        let n = ((q - p).norm() / h).ceil().max(1.0) as usize;
+        let mut prev = insert(&mut cdt, p)?;
+        for k in 1..=n {
+            let x = if k == n { q } else { p + (q - p) * (k as f64 / n as f64) };
+            let next = insert(&mut cdt, x)?;
+            if next != prev {
+                cdt.add_constraint_and_split(prev, next, |v| v);
+            }
+            prev = next;
+        }
+    }
+
+    let params = RefinementParameters::<f64>::new()
+        .with_angle_limit(AngleLimit::from_deg(options.min_angle_deg))
+        .with_max_allowed_area(tri_area * 1.25)
+        .with_min_required_area(tri_area * 0.02)
+        .with_max_additional_vertices(options.max_vertices.saturating_mul(2));
+    let result = cdt.refine(params);
+    if !result.refinement_complete {
+        return Err(MeshError::TooManyVertices {
+            edge_length_m: h,
+            estimate: cdt.num_vertices(),
+            limit: options.max_vertices,
+        });
+    }
+
+    let mut index: HashMap<usize, usize> = HashMap::new();
+    let mut rest = Vec::new();
+    let mut triangles = Vec::new();
+    for face in cdt.inner_faces() {
+        let vs = face.vertices();
+        let ps: Vec<Point2> = vs
+            .iter()
+            .map(|v| {
+                originals.get(&v.fix().index()).copied().unwrap_or_else(|| {
+                    Point2::new(v.position().x - shift.x, v.position().y - shift.y)
+                })
+            })
+            .collect();
+        let centroid = (ps[0] + ps[1] + ps[2]) / 3.0;
+        if !outline.winding_inside(centroid) {
+            continue;
+        }
+        let mut tri = [0usize; 3];
+        for (k, v) in vs.iter().enumerate() {
+            let id = v.fix().index();
+            tri[k] = *index.entry(id).or_insert_with(|| {
+                rest.push(ps[k]);
+                rest.len() - 1
+            });
+        }
+        let area = (ps[1] - ps[0]).perp(&(ps[2] - ps[0]));
+        if area < 0.0 {
+            tri.swap(1, 2);
+        }
+        triangles.push(tri);
+    }
+    if rest.len() > options.max_vertices {
+        return Err(MeshError::TooManyVertices {
+            edge_length_m: h,
+            estimate: rest.len(),
+            limit: options.max_vertices,
+        });
+    }
+    Ok(PlyMesh { rest, triangles })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rect(u0: f64, v0: f64, u1: f64, v1: f64) -> Polygon {
+        Polygon::new(vec![
+            Point2::new(u0, v0),
+            Point2::new(u1, v0),
+            Point2::new(u1, v1),
+            Point2::new(u0, v1),
+        ])
+        .unwrap()
+    }
+
+    #[test]
+    fn rectangle_mesh_has_requested_edge_length_and_quality() {
+        let outline = rect(0.0, 0.0, 1.0, 0.6);
+        let mesh = mesh_ply(&outline, &[], &MeshOptions { edge_length_m: 0.05, ..Default::default() })
+            .unwrap();
+        assert!((mesh.area() - 0.6).abs() < 1e-9, "area {}", mesh.area());
+        let h = mesh.mean_edge_length();
+        assert!(h > 0.035 && h < 0.06, "mean edge {h}");
+        assert!(mesh.min_angle().to_degrees() > 20.0, "min angle {}", mesh.min_angle().to_degrees());
+        for t in 0..mesh.triangles.len() {
+            assert!(mesh.triangle_area(t) > 0.0);
+        }
+    }
+
+    #[test]
+    fn region_boundaries_become_mesh_edges() {
+        let outline = rect(-0.02, 0.0, 0.5, 0.05);
+        // Clamp region sticks out of the ply; its edge u = 0 must be made of mesh edges.
+        let clamp = rect(-0.03, -0.01, 0.0, 0.06);
+        let zone = rect(0.2, 0.0, 0.3, 0.05);
+        let mesh = mesh_ply(
+            &outline,
+            &[clamp.clone(), zone],
+            &MeshOptions { edge_length_m: 0.01, ..Default::default() },
+        )
+        .unwrap();
+        let on_line = |u: f64| mesh.rest.iter().filter(|p| (p.x - u).abs() < 1e-12).count();
+        assert!(on_line(0.0) >= 6, "vertices on u = 0: {}", on_line(0.0));
+        assert!(on_line(0.2) >= 6 && on_line(0.3) >= 6);
+        // No triangle straddles u = 0 or u = 0.2.
+        for &[a, b, c] in &mesh.triangles {
+            for cut in [0.0, 0.2, 0.3] {
+                let us = [mesh.rest[a].x, mesh.rest[b].x, mesh.rest[c].x];
+                let below = us.iter().any(|&u| u < cut - 1e-12);
+                let above = us.iter().any(|&u| u > cut + 1e-12);
+                assert!(!(below && above), "triangle crosses u = {cut}");
+            }
+        }
+        assert!((mesh.area() - 0.52 * 0.05).abs() < 1e-9);
+    }
+
+    #[test]
+    fn non_convex_outline_is_meshed_inside_only() {
+        let outline = Polygon::new(vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 1.0),
+            Point2::new(0.5, 1.0),
+            Point2::new(0.5, 0.5),
+            Point2::new(0.0, 0.5),
+        ])
+        .unwrap();
+        let mesh =
+            mesh_ply(&outline, &[], &MeshOptions { edge_length_m: 0.1, ..Default::default() }).unwrap();
+        assert!((mesh.area() - 0.75).abs() < 1e-9, "area {}", mesh.area());
+    }
+
+    #[test]
+    fn oversized_meshes_and_bad_lengths_are_refused() {
+        let outline = rect(0.0, 0.0, 10.0, 10.0);
+        let e = mesh_ply(&outline, &[], &MeshOptions { edge_length_m: 1e-4, ..Default::default() });
+        assert!(matches!(e, Err(MeshError::TooManyVertices { .. })));
+        let e = mesh_ply(&outline, &[], &MeshOptions { edge_length_m: -1.0, ..Default::default() });
+        assert!(matches!(e, Err(MeshError::EdgeLength(_))));
+        let far = rect(20.0, 20.0, 21.0, 21.0);
+        let e = mesh_ply(&outline, &[far], &MeshOptions { edge_length_m: 1.0, ..Default::default() });
+        assert_eq!(e, Err(MeshError::RegionOutside(0)));
+    }
+}

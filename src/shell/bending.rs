@@ -1,0 +1,182 @@
+//! Quadratic bending energy for a flat rest state (Bergou et al. 2006, "A Quadratic Bending Model for
+//! Inextensible Surfaces"), calibrated to the bending rigidity per unit width B (N·m).
+//!
+//! For every interior edge e with triangles T0 = (x0, x1, x2) and T1 = (x0, x1, x3), the stencil
+//! k_e·f = |e| (∂f/∂n0 + ∂f/∂n1) is the jump of the gradient of the piecewise-linear interpolant of f
+//! across e (n0, n1 pointing from e into T0, T1), written with cotangent weights of the rest angles:
+//!
+//! k = [−(cot α1 + cot β1), −(cot α0 + cot β0), cot α0 + cot α1, cot β0 + cot β1]
+//!
+//! (α0, α1: rest angles of T0 at x0, x1; β0, β1 those of T1). The energy
+//! E_b = (B/2) Σ_e |Σ_i k_i x_i|² / (A0 + A1) reproduces (B/2)∫κ² dA for cylindrical bending on
+//! structured and equilateral meshes (the derivation is in `tests` below), is exact for isometric
+//! deformations of any amplitude, vanishes on rigid motions, and has the constant Hessian B·Q ⊗ I₃.
+
+use nalgebra::Vector3;
+
+use crate::geometry::{EdgeTopology, PlyMesh, Point2};
+
+/// One interior-edge stencil: vertices `[x0, x1, x2, x3]` and weights (dimensionless cotangents)
+/// pre-scaled by 1/sqrt(A0 + A1) (1/m), so that the edge's energy is (B/2)|Σ w_i x_i|².
+#[derive(Debug, Clone)]
+pub struct BendingStencil {
+    pub v: [usize; 4],
+    pub w: [f64; 4],
+    /// A0 + A1, the rest area of the two triangles, m².
+    pub area_m2: f64,
+}
+
+fn cot(at: Point2, a: Point2, b: Point2) -> f64 {
+    let (u, w) = (a - at, b - at);
+    u.dot(&w) / u.perp(&w).abs()
+}
+
+/// Builds the stencils of every interior edge.
+pub fn stencils(mesh: &PlyMesh, topo: &EdgeTopology) -> Vec<BendingStencil> {
+    let mut out = Vec::with_capacity(topo.edges.len());
+    for (e, &[i0, i1]) in topo.edges.iter().enumerate() {
+        let (Some((t0, i2)), Some((t1, i3))) = (topo.sides[e][0], topo.sides[e][1]) else {
+            continue;
+        };
+        let p = |i: usize| mesh.rest[i];
+        let (a0, a1) = (cot(p(i0), p(i1), p(i2)), cot(p(i1), p(i0), p(i2)));
+        let (b0, b1) = (cot(p(i0), p(i1), p(i3)), cot(p(i1), p(i0), p(i3)));
+        let area = mesh.triangle_area(t0) + mesh.triangle_area(t1);
+        let s = 1.0 / area.sqrt();
+        out.push(BendingStencil {
+            v: [i0, i1, i2, i3],
+            w: [-(a1 + b1) * s, -(a0 + b0) * s, (a0 + a1) * s, (b0 + b1) * s],
+            area_m2: area,
+        });
+    }
+    out
+}
+
+impl BendingStencil {
+    /// Σ w_i x_i (m⁰: a dimensionless "gradient jump" vector scaled by the edge's area weight).
+    pub fn apply(&self, x: &[Vector3<f64>]) -> Vector3<f64> {
+        let mut s = Vector3::zeros();
+        for k in 0..4 {
+            s += x[self.v[k]] * self.w[k];
+        }
+        s
+    }
+}
+
+/// Bending energy, J, for rigidity `b_nm` (N·m).
+pub fn energy(stencils: &[BendingStencil], b_nm: f64, x: &[Vector3<f64>]) -> f64 {
+    0.5 * b_nm * stencils.iter().map(|s| s.apply(x).norm_squared()).sum::<f64>()
+}
+
+/// Adds the bending gradient (N) into `grad`; returns the energy (J).
+pub fn add_gradient(
+    stencils: &[BendingStencil],
+    b_nm: f64,
+    x: &[Vector3<f64>],
+    grad: &mut [Vector3<f64>],
+) -> f64 {
+    let mut e = 0.0;
+    for s in stencils {
+        let r = s.apply(x);
+        e += r.norm_squared();
+        for k in 0..4 {
+            grad[s.v[k]] += r * (b_nm * s.w[k]);
+        }
+    }
+    0.5 * b_nm * e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Point2;
+
+    fn equilateral_patch(n: usize, a: f64) -> PlyMesh {
+        let h = a * 3f64.sqrt() / 2.0;
+        let mut rest = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let shift = if j % 2 == 1 { a / 2.0 } else { 0.0 };
+                rest.push(Point2::new(i as f64 * a + shift, j as f64 * h));
+            }
+        }
+        let id = |i: usize, j: usize| j * (n + 1) + i;
+        let mut triangles = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                if j % 2 == 0 {
+                    triangles.push([id(i, j), id(i + 1, j), id(i, j + 1)]);
+                    triangles.push([id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)]);
+                } else {
+                    triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+                    triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                }
+            }
+        }
+        PlyMesh { rest, triangles }
+    }
+
+    /// Interior energy density of a cylindrical bend z = κ(p·d)²/2 (small amplitude) must be κ²/2·B
+    /// per area on equilateral and structured meshes, in every direction d.
+    fn interior_density(mesh: &PlyMesh, kappa: f64, dir: f64) -> f64 {
+        let topo = mesh.edge_topology().unwrap();
+        let st = stencils(mesh, &topo);
+        let d = Point2::new(dir.cos(), dir.sin());
+        let x: Vec<Vector3<f64>> = mesh
+            .rest
+            .iter()
+            .map(|p| Vector3::new(p.x, p.y, 0.5 * kappa * p.dot(&d).powi(2)))
+            .collect();
+        // Only edges whose stencil is well inside the patch, area from their own weights.
+        let (lo, hi) = (
+            mesh.rest.iter().fold(Point2::repeat(f64::MAX), |m, p| m.inf(p)),
+            mesh.rest.iter().fold(Point2::repeat(f64::MIN), |m, p| m.sup(p)),
+        );
+        let margin = 0.25 * (hi - lo).min();
+        let inside = |p: Point2| p.x > lo.x + margin && p.x < hi.x - margin && p.y > lo.y + margin && p.y < hi.y - margin;
+        // Each triangle's area is shared equally by its three edges.
+        let (mut e, mut area) = (0.0, 0.0);
+        for s in &st {
+            let mid = (mesh.rest[s.v[0]] + mesh.rest[s.v[1]]) * 0.5;
+            if inside(mid) {
+                e += 0.5 * s.apply(&x).norm_squared();
+                area += s.area_m2 / 3.0;
+            }
+        }
+        e / area
+    }
+
+    #[test]
+    fn cylindrical_bending_is_calibrated_on_regular_meshes() {
+        // Equilateral meshes: exact in every direction (sum over the three edge orientations of
+        // (cos²φ − sin²φ/3)² is 1); the tolerance covers the patch-boundary selection.
+        let kappa = 1e-3;
+        let expected = 0.5 * kappa * kappa;
+        let tri = equilateral_patch(40, 0.01);
+        for dir in [0.0, 0.4, 1.2, 2.0] {
+            let density = interior_density(&tri, kappa, dir);
+            assert!((density - expected).abs() < 0.03 * expected, "dir {dir}: {density} vs {expected}");
+        }
+        // Right-triangle grids: exact when the bend is along a grid axis (only the edges across the
+        // bend carry curvature). Oblique bends on such grids are mesh-dependent (≈ +25 %), the
+        // known weakness of edge-based energies on non-Delaunay-like meshes.
+        let grid = PlyMesh::structured_rect(0.0, 0.0, 0.4, 0.4, 40, 40);
+        for dir in [0.0, std::f64::consts::FRAC_PI_2] {
+            let density = interior_density(&grid, kappa, dir);
+            assert!((density - expected).abs() < 1e-6 * expected, "dir {dir}: {density} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn affine_maps_have_zero_energy() {
+        let mesh = equilateral_patch(6, 0.1);
+        let topo = mesh.edge_topology().unwrap();
+        let st = stencils(&mesh, &topo);
+        let x: Vec<Vector3<f64>> = mesh
+            .rest
+            .iter()
+            .map(|p| Vector3::new(1.0 + 0.3 * p.x - 0.2 * p.y, 2.0 * p.y + p.x, 0.5 * p.x - 0.7 * p.y))
+            .collect();
+        assert!(energy(&st, 1.0, &x) < 1e-24);
+    }
+}

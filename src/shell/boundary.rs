@@ -1,0 +1,41 @@
+//! Dirichlet sets: groups of sheet vertices held at prescribed positions (a gripper's jaw, a draped
+//! zone pressed onto the mold, a test clamp). The solver reports the reaction of each set.
+
+use nalgebra::{Rotation3, Vector3};
+
+use crate::geometry::{PlyMesh, Point3};
+
+/// Vertices held at `targets` (m, cell frame). The reaction moment is taken about
+/// `reference_point` (m).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FixedSet {
+    pub vertices: Vec<usize>,
+    pub targets: Vec<Point3>,
+    pub reference_point: Point3,
+}
+
+impl FixedSet {
+    /// Vertices moved rigidly from the flat rest state: target = R·(u, v, 0) + t. The reference
+    /// point is the centroid of the targets.
+    pub fn rigid(mesh: &PlyMesh, vertices: Vec<usize>, rotation: &Rotation3<f64>, t: &Vector3<f64>) -> Self {
+        let targets: Vec<Point3> = vertices
+            .iter()
+            .map(|&i| rotation * Vector3::new(mesh.rest[i].x, mesh.rest[i].y, 0.0) + t)
+            .collect();
+        let reference_point = centroid(&targets);
+        Self { vertices, targets, reference_point }
+    }
+
+    /// Vertices held at explicit targets; reference point at their centroid.
+    pub fn at(vertices: Vec<usize>, targets: Vec<Point3>) -> Self {
+        let reference_point = centroid(&targets);
+        Self { vertices, targets, reference_point }
+    }
+}
+
+fn centroid(points: &[Point3]) -> Point3 {
+    if points.is_empty() {
+        return Point3::zeros();
+    }
+    points.iter().sum::<Point3>() / points.len() as f64
+}

@@ -1,0 +1,19 @@
+//! The thin-shell finite-element model of the prepreg sheet (SPEC §3): StVK membrane, quadratic
+//! (cotangent) bending, lumped gravity, Dirichlet sets, and a Newton static solver on faer.
+
+pub mod bending;
+pub mod boundary;
+pub mod gravity;
+pub mod material;
+pub mod membrane;
+pub mod model;
+pub mod newton;
+pub mod pattern;
+pub mod report;
+pub mod sparse_cholesky;
+
+pub use boundary::FixedSet;
+pub use material::{Material, MaterialError, Membrane};
+pub use model::ShellModel;
+pub use newton::{NewtonParams, solve};
+pub use report::{Energies, Reaction, SolveReport, SolveStatus};

@@ -1,0 +1,340 @@
+//! `ShellModel`: everything about one mesh and one material that does not change between solves —
+//! element rest data, lumped masses, the constant bending operator, the Hessian pattern and its
+//! symbolic Cholesky factorisation — plus the assembly of energy, gradient and Hessian.
+
+use std::collections::HashMap;
+
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+
+use super::bending::{self, BendingStencil};
+use super::gravity;
+use super::material::Material;
+use super::membrane::MembraneElement;
+use super::pattern::BlockPattern;
+use super::report::Energies;
+use super::sparse_cholesky::SymbolicFactor;
+use crate::geometry::{PlyMesh, Point3};
+
+/// Why a mesh cannot be turned into a shell model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    #[error("the mesh has no triangles")]
+    Empty,
+    #[error("triangle {0} refers to vertex {1}, but the mesh has {2} vertices")]
+    BadIndex(usize, usize, usize),
+    #[error("triangle {0} is degenerate or clockwise (zero or negative rest area)")]
+    Degenerate(usize),
+    #[error("{0}")]
+    Topology(String),
+    #[error("{0}")]
+    Factorisation(String),
+}
+
+/// The precomputed FE model of one ply mesh in one material.
+#[derive(Debug, Clone)]
+pub struct ShellModel {
+    mesh: PlyMesh,
+    material: Material,
+    membrane: Vec<MembraneElement>,
+    /// Membrane stiffness h·C in the material frame, N/m.
+    stiffness: Matrix3<f64>,
+    bending: Vec<BendingStencil>,
+    masses_kg: Vec<f64>,
+    pattern: BlockPattern,
+    symbolic: SymbolicFactor,
+    /// Block indices of the element's vertex pairs (0,0) (0,1) (0,2) (1,1) (1,2) (2,2).
+    membrane_blocks: Vec<[u32; 6]>,
+    /// Entries of B·Q (scalar, upper): (a, b, block index, value N/m), a ≤ b.
+    bending_entries: Vec<(u32, u32, u32, f64)>,
+    mean_edge_m: f64,
+}
+
+const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
+impl ShellModel {
+    pub fn new(mesh: PlyMesh, material: Material) -> Result<Self, ModelError> {
+        let n = mesh.vertex_count();
+        if mesh.triangles.is_empty() {
+            return Err(ModelError::Empty);
+        }
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            if let Some(&v) = tri.iter().find(|&&v| v >= n) {
+                return Err(ModelError::BadIndex(t, v, n));
+            }
+        }
+        // Rest coordinates in the material (fibre) frame for the membrane.
+        let angle = material.frame_angle_rad();
+        let (c, s) = (angle.cos(), angle.sin());
+        let to_material = Matrix2::new(c, s, -s, c);
+        let mut membrane = Vec::with_capacity(mesh.triangles.len());
+        for (t, &tri) in mesh.triangles.iter().enumerate() {
+            let rest: [Vector2<f64>; 3] = std::array::from_fn(|k| to_material * mesh.rest[tri[k]]);
+            membrane.push(MembraneElement::new(tri, rest).ok_or(ModelError::Degenerate(t))?);
+        }
+        let topo = mesh.edge_topology().map_err(ModelError::Topology)?;
+        let bending = bending::stencils(&mesh, &topo);
+        let masses_kg = gravity::lumped_masses(&mesh, material.areal_density_kg_m2());
+
+        let pairs = mesh
+            .triangles
+            .iter()
+            .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[0], t[2])])
+            .chain(bending.iter().flat_map(|s| {
+                let v = s.v;
+                [(v[0], v[1]), (v[0], v[2]), (v[0], v[3]), (v[1], v[2]), (v[1], v[3]), (v[2], v[3])]
+            }));
+        let pattern = BlockPattern::new(n, pairs);
+        let symbolic =
+            SymbolicFactor::analyse(3 * n, pattern.col_ptr.clone(), pattern.row_idx.clone())
+                .map_err(ModelError::Factorisation)?;
+
+        let membrane_blocks = membrane
+            .iter()
+            .map(|e| {
+                PAIRS.map(|(i, j)| {
+                    let (a, b) = (e.v[i].min(e.v[j]), e.v[i].max(e.v[j]));
+                    pattern.block_index(a, b) as u32
+                })
+            })
+            .collect();
+        let b_nm = material.bending_rigidity_nm();
+        let mut q: HashMap<(usize, usize), f64> = HashMap::new();
+        for s in &bending {
+            for i in 0..4 {
+                for j in i..4 {
+                    let (a, b) = (s.v[i].min(s.v[j]), s.v[i].max(s.v[j]));
+                    *q.entry((a, b)).or_insert(0.0) += b_nm * s.w[i] * s.w[j];
+                }
+            }
+        }
+        let mut bending_entries: Vec<(u32, u32, u32, f64)> = q
+            .into_iter()
+            .map(|((a, b), v)| (a as u32, b as u32, pattern.block_index(a, b) as u32, v))
+            .collect();
+        bending_entries.sort_unstable_by_key(|e| (e.1, e.0));
+        let mean_edge_m = mesh.mean_edge_length();
+        let stiffness = material.membrane_stiffness();
+        Ok(Self {
+            mesh,
+            material,
+            membrane,
+            stiffness,
+            bending,
+            masses_kg,
+            pattern,
+            symbolic,
+            membrane_blocks,
+            bending_entries,
+            mean_edge_m,
+        })
+    }
+
+    pub fn mesh(&self) -> &PlyMesh {
+        &self.mesh
+    }
+    pub fn material(&self) -> &Material {
+        &self.material
+    }
+    pub fn vertex_count(&self) -> usize {
+        self.mesh.vertex_count()
+    }
+    /// Lumped vertex masses, kg.
+    pub fn masses_kg(&self) -> &[f64] {
+        &self.masses_kg
+    }
+    pub fn symbolic(&self) -> &SymbolicFactor {
+        &self.symbolic
+    }
+    pub(crate) fn pattern(&self) -> &BlockPattern {
+        &self.pattern
+    }
+    pub(crate) fn bending_stencils(&self) -> &[BendingStencil] {
+        &self.bending
+    }
+    pub(crate) fn membrane_elements(&self) -> &[MembraneElement] {
+        &self.membrane
+    }
+    pub(crate) fn membrane_stiffness(&self) -> &Matrix3<f64> {
+        &self.stiffness
+    }
+    /// Mean rest edge length, m.
+    pub fn mean_edge_m(&self) -> f64 {
+        self.mean_edge_m
+    }
+
+    /// The flat rest state placed at z = 0: (u, v, 0) per vertex, m.
+    pub fn flat(&self) -> Vec<Point3> {
+        self.mesh.rest.iter().map(|p| Point3::new(p.x, p.y, 0.0)).collect()
+    }
+
+    /// Energies at `x` (J), with gravity `g` (m/s²).
+    pub fn energies(&self, x: &[Point3], g: &Vector3<f64>) -> Energies {
+        let c = &self.stiffness;
+        Energies {
+            membrane_j: self.membrane.iter().map(|e| e.energy(x, c)).sum(),
+            bending_j: bending::energy(&self.bending, self.material.bending_rigidity_nm(), x),
+            gravity_j: gravity::energy(&self.masses_kg, g, x),
+        }
+    }
+
+    /// Energies and the gradient ∂E/∂x (N) at `x`.
+    pub fn gradient(&self, x: &[Point3], g: &Vector3<f64>, grad: &mut [Vector3<f64>]) -> Energies {
+        for (gi, m) in grad.iter_mut().zip(&self.masses_kg) {
+            *gi = -g * *m;
+        }
+        let c = &self.stiffness;
+        let mut membrane_j = 0.0;
+        for e in &self.membrane {
+            let (en, ge) = e.gradient(x, c);
+            membrane_j += en;
+            for k in 0..3 {
+                grad[e.v[k]] += ge[k];
+            }
+        }
+        let bending_j =
+            bending::add_gradient(&self.bending, self.material.bending_rigidity_nm(), x, grad);
+        Energies { membrane_j, bending_j, gravity_j: gravity::energy(&self.masses_kg, g, x) }
+    }
+
+    /// Energies, gradient (N) and the Hessian values (N/m, upper CSC in `pattern()` order) at `x`.
+    /// Rows and columns of `fixed` vertices are replaced by identity rows. `coupling`, when given,
+    /// receives H_fc·δ for the prescribed increments `delta` of fixed vertices (zero elsewhere), the
+    /// term that moves free vertices along with a moved clamp in the Newton step.
+    #[allow(clippy::too_many_arguments)]
+    pub fn hessian(
+        &self,
+        x: &[Point3],
+        g: &Vector3<f64>,
+        fixed: &[bool],
+        project: bool,
+        grad: &mut [Vector3<f64>],
+        values: &mut [f64],
+        mut coupling: Option<(&[Vector3<f64>], &mut [Vector3<f64>])>,
+    ) -> Energies {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        for (gi, m) in grad.iter_mut().zip(&self.masses_kg) {
+            *gi = -g * *m;
+        }
+        if let Some((_, out)) = coupling.as_mut() {
+            out.iter_mut().for_each(|v| *v = Vector3::zeros());
+        }
+        let pat = &self.pattern;
+        // Bending: constant B·Q ⊗ I₃.
+        for &(a, b, k, v) in &self.bending_entries {
+            let (a, b, k) = (a as usize, b as usize, k as usize);
+            match (fixed[a], fixed[b]) {
+                (false, false) => {
+                    for p in 0..3 {
+                        values[pat.slot(b, k, p, p)] += v;
+                    }
+                }
+                (true, false) | (false, true) => {
+                    if let Some((delta, out)) = coupling.as_mut() {
+                        if fixed[a] {
+                            out[b] += delta[a] * v;
+                        } else {
+                            out[a] += delta[b] * v;
+                        }
+                    }
+                }
+                (true, true) => {}
+            }
+        }
+        let bending_j =
+            bending::add_gradient(&self.bending, self.material.bending_rigidity_nm(), x, grad);
+        // Membrane.
+        let c = &self.stiffness;
+        let mut membrane_j = 0.0;
+        for (e, blocks) in self.membrane.iter().zip(&self.membrane_blocks) {
+            let t = e.hessian(x, c, project);
+            membrane_j += t.energy;
+            for k in 0..3 {
+                grad[e.v[k]] += t.gradient[k];
+            }
+            for (pair, &(i, j)) in PAIRS.iter().enumerate() {
+                let (vi, vj) = (e.v[i], e.v[j]);
+                match (fixed[vi], fixed[vj]) {
+                    (false, false) => {
+                        let k = blocks[pair] as usize;
+                        if vi == vj {
+                            for q in 0..3 {
+                                for p in 0..=q {
+                                    values[pat.slot(vi, k, p, q)] += t.hessian[(3 * i + p, 3 * i + q)];
+                                }
+                            }
+                        } else {
+                            // Block (i, j) of the element Hessian goes to rows of min, cols of max.
+                            let (li, lj, b) = if vi < vj { (i, j, vj) } else { (j, i, vi) };
+                            for q in 0..3 {
+                                for p in 0..3 {
+                                    values[pat.slot(b, k, p, q)] += t.hessian[(3 * li + p, 3 * lj + q)];
+                                }
+                            }
+                        }
+                    }
+                    (true, false) | (false, true) => {
+                        if let Some((delta, out)) = coupling.as_mut() {
+                            // Free vertex row, fixed vertex column.
+                            let (lf, lc) = if fixed[vi] { (j, i) } else { (i, j) };
+                            let blk = t.hessian.fixed_view::<3, 3>(3 * lf, 3 * lc);
+                            out[e.v[lf]] += blk * delta[e.v[lc]];
+                        }
+                    }
+                    (true, true) => {}
+                }
+            }
+        }
+        for (v, &f) in fixed.iter().enumerate() {
+            if f {
+                let k = pat.block_index(v, v);
+                for q in 0..3 {
+                    for p in 0..=q {
+                        values[pat.slot(v, k, p, q)] = if p == q { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+        }
+        Energies { membrane_j, bending_j, gravity_j: gravity::energy(&self.masses_kg, g, x) }
+    }
+
+    /// The constant bending system for the initial guess: B·Q_ff (+ identity rows for fixed
+    /// vertices) into `values`, and Q_fc·x_c (N) into `coupling` for the fixed positions in `x`.
+    pub fn bending_system(
+        &self,
+        x: &[Point3],
+        fixed: &[bool],
+        values: &mut [f64],
+        coupling: &mut [Vector3<f64>],
+    ) {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        coupling.iter_mut().for_each(|v| *v = Vector3::zeros());
+        let pat = &self.pattern;
+        for &(a, b, k, v) in &self.bending_entries {
+            let (a, b, k) = (a as usize, b as usize, k as usize);
+            match (fixed[a], fixed[b]) {
+                (false, false) => {
+                    for p in 0..3 {
+                        values[pat.slot(b, k, p, p)] += v;
+                    }
+                }
+                (true, false) => coupling[b] += x[a] * v,
+                (false, true) => coupling[a] += x[b] * v,
+                (true, true) => {}
+            }
+        }
+        for (v, &f) in fixed.iter().enumerate() {
+            if f {
+                let k = pat.block_index(v, v);
+                for p in 0..3 {
+                    values[pat.slot(v, k, p, p)] = 1.0;
+                }
+            }
+        }
+    }
+
+    /// Index of the diagonal entry of DOF 3v + p in the values array.
+    pub(crate) fn diagonal_slot(&self, v: usize, p: usize) -> usize {
+        let k = self.pattern.block_index(v, v);
+        self.pattern.slot(v, k, p, p)
+    }
+}

@@ -1,0 +1,372 @@
+//! Static equilibrium by Newton's method on the total potential (SPEC §3): PSD-projected membrane
+//! Hessian, constant bending Hessian, backtracking line search on the energy, adaptive diagonal
+//! regularisation when the factorisation fails, and gravity load stepping as the fallback.
+//!
+//! Fixed vertices stay in the linear system as identity rows, so every solve on a mesh shares one
+//! pattern and one symbolic factorisation. A warm start may have its fixed vertices away from their
+//! targets: the first Newton step then carries the prescribed increment δ and its coupling H_fc·δ,
+//! which moves the free sheet along with a moved gripper (a tangent predictor).
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+
+use super::boundary::FixedSet;
+use super::model::ShellModel;
+use super::report::{Energies, Reaction, SolveReport, SolveStatus};
+use super::sparse_cholesky::NumericFactor;
+use crate::geometry::Point3;
+
+/// Solver settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewtonParams {
+    /// Newton iterations allowed over all load steps (default 400).
+    pub max_iterations: usize,
+    /// Iterations allowed at full load before falling back to load stepping (default 60).
+    pub direct_iterations: usize,
+    /// Residual tolerance relative to the reference nodal force, the largest lumped vertex weight
+    /// (default 1e-6).
+    pub tolerance_rel: f64,
+    /// Clamp compressive stress in the geometric stiffness so the Hessian stays PSD (default true).
+    pub project_hessian: bool,
+    /// Fall back to gravity load stepping when the full-load solve fails (default true).
+    pub load_stepping: bool,
+}
+
+impl Default for NewtonParams {
+    fn default() -> Self {
+        Self {
+            max_iterations: 400,
+            direct_iterations: 60,
+            tolerance_rel: 1e-6,
+            project_hessian: true,
+            load_stepping: true,
+        }
+    }
+}
+
+/// Reusable buffers for solves on one model (one per thread).
+pub struct Workspace {
+    factor: NumericFactor,
+    values: Vec<f64>,
+    grad: Vec<Vector3<f64>>,
+    coupling: Vec<Vector3<f64>>,
+    delta: Vec<Vector3<f64>>,
+    rhs: Vec<f64>,
+    trial: Vec<Point3>,
+    /// Numeric factorisations performed so far (for benchmarks).
+    pub factorisations: usize,
+}
+
+impl Workspace {
+    pub fn new(model: &ShellModel) -> Self {
+        let n = model.vertex_count();
+        Self {
+            factor: NumericFactor::new(model.symbolic()),
+            values: vec![0.0; model.pattern().nnz()],
+            grad: vec![Vector3::zeros(); n],
+            coupling: vec![Vector3::zeros(); n],
+            delta: vec![Vector3::zeros(); n],
+            rhs: vec![0.0; 3 * n],
+            trial: vec![Point3::zeros(); n],
+            factorisations: 0,
+        }
+    }
+}
+
+struct Bc {
+    fixed: Vec<bool>,
+    target: Vec<Point3>,
+}
+
+impl Bc {
+    fn new(n: usize, sets: &[FixedSet]) -> Self {
+        let mut fixed = vec![false; n];
+        let mut target = vec![Point3::zeros(); n];
+        for s in sets {
+            for (&v, t) in s.vertices.iter().zip(&s.targets) {
+                fixed[v] = true;
+                target[v] = *t;
+            }
+        }
+        Self { fixed, target }
+    }
+}
+
+/// Solves for static equilibrium with a fresh workspace. See [`solve_with`].
+pub fn solve(
+    model: &ShellModel,
+    sets: &[FixedSet],
+    gravity: &Vector3<f64>,
+    initial: Option<&[Point3]>,
+    params: &NewtonParams,
+) -> SolveReport {
+    let mut ws = Workspace::new(model);
+    solve_with(model, &mut ws, sets, gravity, initial, params)
+}
+
+/// Solves for static equilibrium under `gravity` (m/s²) with the vertices of every set in `sets`
+/// held at their targets. `initial` is a warm start (positions of all vertices, m, e.g. the solution
+/// of a neighbouring state); without it the start is the smoothest (bending-energy minimising)
+/// surface through the fixed vertices. Every vertex index in `sets` must be < the vertex count.
+pub fn solve_with(
+    model: &ShellModel,
+    ws: &mut Workspace,
+    sets: &[FixedSet],
+    gravity: &Vector3<f64>,
+    initial: Option<&[Point3]>,
+    params: &NewtonParams,
+) -> SolveReport {
+    let start = Instant::now();
+    let n = model.vertex_count();
+    let bc = Bc::new(n, sets);
+    let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
+    let f_ref = max_weight.max(1e-9 * model.material().membrane_scale_n_m() * model.mean_edge_m());
+    let tol = params.tolerance_rel * f_ref;
+
+    let mut x = match initial {
+        Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => x0.to_vec(),
+        _ => initial_guess(model, ws, &bc),
+    };
+    let budget = params.max_iterations;
+    let (mut status, mut iterations) =
+        newton(model, ws, &bc, gravity, &mut x, params.direct_iterations.min(budget), tol, params);
+    let mut load_steps = 1;
+    if status != SolveStatus::Converged && params.load_stepping && iterations < budget {
+        let mut x_ok = initial_guess(model, ws, &bc);
+        let (mut s, mut ds) = (0.0f64, 0.25f64);
+        while s < 1.0 && iterations < budget {
+            let s_try = (s + ds).min(1.0);
+            let mut x_try = x_ok.clone();
+            let (st, it) = newton(
+                model,
+                ws,
+                &bc,
+                &(gravity * s_try),
+                &mut x_try,
+                40.min(budget - iterations),
+                tol,
+                params,
+            );
+            iterations += it;
+            load_steps += 1;
+            status = st;
+            if st == SolveStatus::Converged {
+                x_ok = x_try;
+                s = s_try;
+                ds = (ds * 2.0).min(1.0);
+            } else {
+                ds *= 0.5;
+                if ds < 1.0 / 1024.0 {
+                    break;
+                }
+            }
+        }
+        x = x_ok;
+        if s < 1.0 && status == SolveStatus::Converged {
+            status = SolveStatus::MaxIterations;
+        }
+    }
+
+    let energies = model.gradient(&x, gravity, &mut ws.grad);
+    let residual_n = free_residual(&ws.grad, &bc.fixed);
+    let reactions = sets
+        .iter()
+        .map(|s| {
+            let mut force = Vector3::zeros();
+            let mut moment = Vector3::zeros();
+            for &v in &s.vertices {
+                force += ws.grad[v];
+                moment += (x[v] - s.reference_point).cross(&ws.grad[v]);
+            }
+            Reaction { force_n: force, moment_nm: moment, point_m: s.reference_point }
+        })
+        .collect();
+    SolveReport {
+        status,
+        iterations,
+        load_steps,
+        residual_n,
+        tolerance_n: tol,
+        energies,
+        reactions,
+        positions: x,
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
+    grad.iter().zip(fixed).filter(|(_, f)| !**f).map(|(g, _)| g.norm()).fold(0.0, f64::max)
+}
+
+/// The flat sheet with fixed vertices at their targets and free vertices where the bending energy
+/// B·Q alone would put them (a smooth interpolation; exact for rigid clamps).
+fn initial_guess(model: &ShellModel, ws: &mut Workspace, bc: &Bc) -> Vec<Point3> {
+    let n = model.vertex_count();
+    let mut x = model.flat();
+    for v in 0..n {
+        if bc.fixed[v] {
+            x[v] = bc.target[v];
+        }
+    }
+    if !bc.fixed.iter().any(|&f| f) {
+        return x;
+    }
+    model.bending_system(&x, &bc.fixed, &mut ws.values, &mut ws.coupling);
+    let max_diag = ws.values.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+    let eps = 1e-9 * max_diag;
+    for v in 0..n {
+        for p in 0..3 {
+            if !bc.fixed[v] {
+                ws.values[model.diagonal_slot(v, p)] += eps;
+                ws.rhs[3 * v + p] = -ws.coupling[v][p] + eps * x[v][p];
+            } else {
+                ws.rhs[3 * v + p] = x[v][p];
+            }
+        }
+    }
+    ws.factorisations += 1;
+    if ws.factor.factorize(&ws.values).is_err() {
+        return x;
+    }
+    ws.factor.solve_in_place(&mut ws.rhs);
+    for v in 0..n {
+        if !bc.fixed[v] {
+            let p = Point3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
+            if p.iter().all(|c| c.is_finite()) {
+                x[v] = p;
+            }
+        }
+    }
+    x
+}
+
+fn magnitude(e: &Energies) -> f64 {
+    e.membrane_j.abs() + e.bending_j.abs() + e.gravity_j.abs()
+}
+
+/// Newton iterations at fixed load. Returns the status and the iterations used.
+#[allow(clippy::too_many_arguments)]
+fn newton(
+    model: &ShellModel,
+    ws: &mut Workspace,
+    bc: &Bc,
+    g: &Vector3<f64>,
+    x: &mut [Point3],
+    max_iterations: usize,
+    tol: f64,
+    params: &NewtonParams,
+) -> (SolveStatus, usize) {
+    let n = model.vertex_count();
+    for it in 0..max_iterations {
+        let mut moving = false;
+        for v in 0..n {
+            ws.delta[v] = if bc.fixed[v] { bc.target[v] - x[v] } else { Vector3::zeros() };
+            moving |= ws.delta[v] != Vector3::zeros();
+        }
+        if !moving {
+            model.gradient(x, g, &mut ws.grad);
+            if free_residual(&ws.grad, &bc.fixed) <= tol {
+                return (SolveStatus::Converged, it);
+            }
+        }
+        let e0 = model.hessian(
+            x,
+            g,
+            &bc.fixed,
+            params.project_hessian,
+            &mut ws.grad,
+            &mut ws.values,
+            Some((&ws.delta, &mut ws.coupling)),
+        );
+        let residual = free_residual(&ws.grad, &bc.fixed);
+        for v in 0..n {
+            for p in 0..3 {
+                ws.rhs[3 * v + p] = if bc.fixed[v] {
+                    ws.delta[v][p]
+                } else {
+                    -(ws.grad[v][p] + ws.coupling[v][p])
+                };
+            }
+        }
+        if !factorise_regularised(model, ws, &bc.fixed) {
+            return (SolveStatus::FactorisationFailed, it + 1);
+        }
+        ws.factor.solve_in_place(&mut ws.rhs);
+        let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
+        if moving {
+            for v in 0..n {
+                x[v] = if bc.fixed[v] { bc.target[v] } else { x[v] + d(v) };
+            }
+            if !x.iter().all(|p| p.iter().all(|c| c.is_finite())) {
+                return (SolveStatus::Diverged, it + 1);
+            }
+            continue;
+        }
+        let slope: f64 = (0..n).filter(|&v| !bc.fixed[v]).map(|v| ws.grad[v].dot(&d(v))).sum();
+        let phi0 = e0.total_j();
+        let slack = 1e-13 * magnitude(&e0);
+        let mut alpha = 1.0;
+        let mut accepted = false;
+        for _ in 0..40 {
+            for v in 0..n {
+                ws.trial[v] = x[v] + d(v) * alpha;
+            }
+            let e = model.energies(&ws.trial, g).total_j();
+            if e.is_finite() && e <= phi0 + 1e-4 * alpha * slope.min(0.0) + slack {
+                accepted = true;
+                break;
+            }
+            if alpha == 1.0 && e.is_finite() && (e - phi0).abs() <= 1e3 * slack {
+                // Energy change at round-off level: accept if the residual force drops.
+                model.gradient(&ws.trial, g, &mut ws.coupling);
+                if free_residual(&ws.coupling, &bc.fixed) < residual {
+                    accepted = true;
+                    break;
+                }
+            }
+            alpha *= 0.5;
+        }
+        if !accepted {
+            return (SolveStatus::LineSearchFailed, it + 1);
+        }
+        x.copy_from_slice(&ws.trial);
+    }
+    model.gradient(x, g, &mut ws.grad);
+    let moving = (0..n).any(|v| bc.fixed[v] && x[v] != bc.target[v]);
+    if !moving && free_residual(&ws.grad, &bc.fixed) <= tol {
+        (SolveStatus::Converged, max_iterations)
+    } else {
+        (SolveStatus::MaxIterations, max_iterations)
+    }
+}
+
+/// Factorises `ws.values`; on failure adds a growing multiple of the largest diagonal entry to the
+/// free diagonal (Levenberg–Marquardt style damping) and retries.
+fn factorise_regularised(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> bool {
+    ws.factorisations += 1;
+    if ws.factor.factorize(&ws.values).is_ok() {
+        return true;
+    }
+    let n = model.vertex_count();
+    let slots: Vec<usize> = (0..n)
+        .filter(|&v| !fixed[v])
+        .flat_map(|v| (0..3).map(move |p| (v, p)))
+        .map(|(v, p)| model.diagonal_slot(v, p))
+        .collect();
+    let max_diag = slots.iter().fold(0.0f64, |m, &s| m.max(ws.values[s].abs())).max(1e-300);
+    let mut added = 0.0;
+    let mut mu = 1e-10 * max_diag;
+    for _ in 0..8 {
+        for &s in &slots {
+            ws.values[s] += mu - added;
+        }
+        added = mu;
+        ws.factorisations += 1;
+        if ws.factor.factorize(&ws.values).is_ok() {
+            return true;
+        }
+        mu *= 100.0;
+    }
+    false
+}
