@@ -1,5 +1,60 @@
-//! The `layup` command line: subcommand definitions and dispatch.
+//! The `layup` command line: subcommand definitions and dispatch. Exit codes: 0 success,
+//! 2 bad input (the message names the field or file), 1 anything else.
 
+mod bench;
+mod simulate;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "layup", version, about = "Simulation-based grasp planner for robotic composite sheet layup")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// One thin-shell static solve of a scenario (SPEC §8); JSON report on stdout.
+    Simulate(simulate::Args),
+    /// Speed measurements of the FEM (figures for BENCHMARKS.md).
+    Bench(bench::Args),
+}
+
+/// A failure with its exit code.
+pub struct Failure {
+    pub code: i32,
+    pub message: String,
+}
+
+impl Failure {
+    pub fn input(message: impl Into<String>) -> Self {
+        Self { code: 2, message: message.into() }
+    }
+    pub fn other(message: impl Into<String>) -> Self {
+        Self { code: 1, message: message.into() }
+    }
+}
+
+/// Parses the command line and runs it; returns the process exit code.
 pub fn run() -> i32 {
-    0
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return code;
+        }
+    };
+    let result = match cli.command {
+        Command::Simulate(a) => simulate::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(f) => {
+            eprintln!("error: {}", f.message);
+            f.code
+        }
+    }
 }

@@ -24,6 +24,8 @@ pub struct BendingStencil {
     pub w: [f64; 4],
     /// A0 + A1, the rest area of the two triangles, m².
     pub area_m2: f64,
+    /// The two triangles (T0, T1).
+    pub tris: [usize; 2],
 }
 
 fn cot(at: Point2, a: Point2, b: Point2) -> f64 {
@@ -47,6 +49,7 @@ pub fn stencils(mesh: &PlyMesh, topo: &EdgeTopology) -> Vec<BendingStencil> {
             v: [i0, i1, i2, i3],
             w: [-(a1 + b1) * s, -(a0 + b0) * s, (a0 + a1) * s, (b0 + b1) * s],
             area_m2: area,
+            tris: [t0, t1],
         });
     }
     out
@@ -63,25 +66,56 @@ impl BendingStencil {
     }
 }
 
-/// Bending energy, J, for rigidity `b_nm` (N·m).
-pub fn energy(stencils: &[BendingStencil], b_nm: f64, x: &[Vector3<f64>]) -> f64 {
-    0.5 * b_nm * stencils.iter().map(|s| s.apply(x).norm_squared()).sum::<f64>()
+/// Extra weight of stencils next to rigid (fully fixed) triangles. A triangle whose three vertices
+/// are all held carries no curvature, so a stencil with one rigid side gets the weight
+/// 1/A_free instead of 1/(A0 + A1): (A0 + A1)/A_free − 1 extra. Without it a clamp acts half a
+/// cell behind its edge (an O(h) error in a cantilever); with it the error is O(h²).
+pub fn rigid_side_extras(
+    stencils: &[BendingStencil],
+    mesh: &PlyMesh,
+    fixed: &[bool],
+) -> Vec<(usize, f64)> {
+    let rigid = |t: usize| mesh.triangles[t].iter().all(|&v| fixed[v]);
+    let mut out = Vec::new();
+    for (i, s) in stencils.iter().enumerate() {
+        let (r0, r1) = (rigid(s.tris[0]), rigid(s.tris[1]));
+        if r0 == r1 {
+            continue; // both free (normal) or both rigid (all four vertices fixed: no effect)
+        }
+        let free = if r0 { mesh.triangle_area(s.tris[1]) } else { mesh.triangle_area(s.tris[0]) };
+        out.push((i, s.area_m2 / free - 1.0));
+    }
+    out
+}
+
+/// Bending energy, J, for rigidity `b_nm` (N·m), with the rigid-side `extras`.
+pub fn energy(stencils: &[BendingStencil], extras: &[(usize, f64)], b_nm: f64, x: &[Vector3<f64>]) -> f64 {
+    let base: f64 = stencils.iter().map(|s| s.apply(x).norm_squared()).sum();
+    let extra: f64 = extras.iter().map(|&(i, f)| f * stencils[i].apply(x).norm_squared()).sum();
+    0.5 * b_nm * (base + extra)
 }
 
 /// Adds the bending gradient (N) into `grad`; returns the energy (J).
 pub fn add_gradient(
     stencils: &[BendingStencil],
+    extras: &[(usize, f64)],
     b_nm: f64,
     x: &[Vector3<f64>],
     grad: &mut [Vector3<f64>],
 ) -> f64 {
     let mut e = 0.0;
-    for s in stencils {
+    let mut add = |s: &BendingStencil, f: f64| {
         let r = s.apply(x);
-        e += r.norm_squared();
+        e += f * r.norm_squared();
         for k in 0..4 {
-            grad[s.v[k]] += r * (b_nm * s.w[k]);
+            grad[s.v[k]] += r * (f * b_nm * s.w[k]);
         }
+    };
+    for s in stencils {
+        add(s, 1.0);
+    }
+    for &(i, f) in extras {
+        add(&stencils[i], f);
     }
     0.5 * b_nm * e
 }
@@ -177,6 +211,6 @@ mod tests {
             .iter()
             .map(|p| Vector3::new(1.0 + 0.3 * p.x - 0.2 * p.y, 2.0 * p.y + p.x, 0.5 * p.x - 0.7 * p.y))
             .collect();
-        assert!(energy(&st, 1.0, &x) < 1e-24);
+        assert!(energy(&st, &[], 1.0, &x) < 1e-24);
     }
 }

@@ -15,5 +15,6 @@ pub mod sparse_cholesky;
 pub use boundary::FixedSet;
 pub use material::{Material, MaterialError, Membrane};
 pub use model::ShellModel;
-pub use newton::{NewtonParams, solve};
+pub use model::{ModelError, Supports};
+pub use newton::{NewtonParams, Workspace, solve, solve_with};
 pub use report::{Energies, Reaction, SolveReport, SolveStatus};

@@ -46,10 +46,22 @@ pub struct ShellModel {
     membrane_blocks: Vec<[u32; 6]>,
     /// Entries of B·Q (scalar, upper): (a, b, block index, value N/m), a ≤ b.
     bending_entries: Vec<(u32, u32, u32, f64)>,
+    /// Per stencil, the block indices of its 10 vertex pairs in `STENCIL_PAIRS` order.
+    stencil_blocks: Vec<[u32; 10]>,
     mean_edge_m: f64,
 }
 
 const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+const STENCIL_PAIRS: [(usize, usize); 10] =
+    [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)];
+
+/// The boundary conditions of one solve as the model needs them: which vertices are held, and the
+/// bending weights that depend on it (see [`bending::rigid_side_extras`]).
+#[derive(Debug, Clone)]
+pub struct Supports {
+    pub fixed: Vec<bool>,
+    pub(crate) bending_extras: Vec<(usize, f64)>,
+}
 
 impl ShellModel {
     pub fn new(mesh: PlyMesh, material: Material) -> Result<Self, ModelError> {
@@ -112,6 +124,15 @@ impl ShellModel {
             .map(|((a, b), v)| (a as u32, b as u32, pattern.block_index(a, b) as u32, v))
             .collect();
         bending_entries.sort_unstable_by_key(|e| (e.1, e.0));
+        let stencil_blocks = bending
+            .iter()
+            .map(|s| {
+                STENCIL_PAIRS.map(|(i, j)| {
+                    let (a, b) = (s.v[i].min(s.v[j]), s.v[i].max(s.v[j]));
+                    pattern.block_index(a, b) as u32
+                })
+            })
+            .collect();
         let mean_edge_m = mesh.mean_edge_length();
         let stiffness = material.membrane_stiffness();
         Ok(Self {
@@ -125,6 +146,7 @@ impl ShellModel {
             symbolic,
             membrane_blocks,
             bending_entries,
+            stencil_blocks,
             mean_edge_m,
         })
     }
@@ -148,14 +170,10 @@ impl ShellModel {
     pub(crate) fn pattern(&self) -> &BlockPattern {
         &self.pattern
     }
-    pub(crate) fn bending_stencils(&self) -> &[BendingStencil] {
-        &self.bending
-    }
-    pub(crate) fn membrane_elements(&self) -> &[MembraneElement] {
-        &self.membrane
-    }
-    pub(crate) fn membrane_stiffness(&self) -> &Matrix3<f64> {
-        &self.stiffness
+    /// The supports for a set of held vertices (`fixed[v]`).
+    pub fn supports(&self, fixed: Vec<bool>) -> Supports {
+        let bending_extras = bending::rigid_side_extras(&self.bending, &self.mesh, &fixed);
+        Supports { fixed, bending_extras }
     }
     /// Mean rest edge length, m.
     pub fn mean_edge_m(&self) -> f64 {
@@ -168,17 +186,28 @@ impl ShellModel {
     }
 
     /// Energies at `x` (J), with gravity `g` (m/s²).
-    pub fn energies(&self, x: &[Point3], g: &Vector3<f64>) -> Energies {
+    pub fn energies(&self, x: &[Point3], g: &Vector3<f64>, sup: &Supports) -> Energies {
         let c = &self.stiffness;
         Energies {
             membrane_j: self.membrane.iter().map(|e| e.energy(x, c)).sum(),
-            bending_j: bending::energy(&self.bending, self.material.bending_rigidity_nm(), x),
+            bending_j: bending::energy(
+                &self.bending,
+                &sup.bending_extras,
+                self.material.bending_rigidity_nm(),
+                x,
+            ),
             gravity_j: gravity::energy(&self.masses_kg, g, x),
         }
     }
 
     /// Energies and the gradient ∂E/∂x (N) at `x`.
-    pub fn gradient(&self, x: &[Point3], g: &Vector3<f64>, grad: &mut [Vector3<f64>]) -> Energies {
+    pub fn gradient(
+        &self,
+        x: &[Point3],
+        g: &Vector3<f64>,
+        sup: &Supports,
+        grad: &mut [Vector3<f64>],
+    ) -> Energies {
         for (gi, m) in grad.iter_mut().zip(&self.masses_kg) {
             *gi = -g * *m;
         }
@@ -191,8 +220,13 @@ impl ShellModel {
                 grad[e.v[k]] += ge[k];
             }
         }
-        let bending_j =
-            bending::add_gradient(&self.bending, self.material.bending_rigidity_nm(), x, grad);
+        let bending_j = bending::add_gradient(
+            &self.bending,
+            &sup.bending_extras,
+            self.material.bending_rigidity_nm(),
+            x,
+            grad,
+        );
         Energies { membrane_j, bending_j, gravity_j: gravity::energy(&self.masses_kg, g, x) }
     }
 
@@ -205,12 +239,13 @@ impl ShellModel {
         &self,
         x: &[Point3],
         g: &Vector3<f64>,
-        fixed: &[bool],
+        sup: &Supports,
         project: bool,
         grad: &mut [Vector3<f64>],
         values: &mut [f64],
         mut coupling: Option<(&[Vector3<f64>], &mut [Vector3<f64>])>,
     ) -> Energies {
+        let fixed = &sup.fixed;
         values.iter_mut().for_each(|v| *v = 0.0);
         for (gi, m) in grad.iter_mut().zip(&self.masses_kg) {
             *gi = -g * *m;
@@ -219,8 +254,17 @@ impl ShellModel {
             out.iter_mut().for_each(|v| *v = Vector3::zeros());
         }
         let pat = &self.pattern;
-        // Bending: constant B·Q ⊗ I₃.
-        for &(a, b, k, v) in &self.bending_entries {
+        // Bending: constant B·Q ⊗ I₃, plus the rigid-side extras.
+        let b_nm = self.material.bending_rigidity_nm();
+        let extra_entries = sup.bending_extras.iter().flat_map(|&(i, f)| {
+            let s = &self.bending[i];
+            let blocks = &self.stencil_blocks[i];
+            STENCIL_PAIRS.iter().zip(blocks).map(move |(&(p, q), &k)| {
+                let (a, b) = (s.v[p].min(s.v[q]), s.v[p].max(s.v[q]));
+                (a as u32, b as u32, k, f * b_nm * s.w[p] * s.w[q])
+            })
+        });
+        for (a, b, k, v) in self.bending_entries.iter().copied().chain(extra_entries) {
             let (a, b, k) = (a as usize, b as usize, k as usize);
             match (fixed[a], fixed[b]) {
                 (false, false) => {
@@ -240,8 +284,7 @@ impl ShellModel {
                 (true, true) => {}
             }
         }
-        let bending_j =
-            bending::add_gradient(&self.bending, self.material.bending_rigidity_nm(), x, grad);
+        let bending_j = bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, grad);
         // Membrane.
         let c = &self.stiffness;
         let mut membrane_j = 0.0;

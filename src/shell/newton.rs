@@ -12,7 +12,7 @@ use std::time::Instant;
 use nalgebra::Vector3;
 
 use super::boundary::FixedSet;
-use super::model::ShellModel;
+use super::model::{ShellModel, Supports};
 use super::report::{Energies, Reaction, SolveReport, SolveStatus};
 use super::sparse_cholesky::NumericFactor;
 use crate::geometry::Point3;
@@ -24,10 +24,11 @@ pub struct NewtonParams {
     pub max_iterations: usize,
     /// Iterations allowed at full load before falling back to load stepping (default 60).
     pub direct_iterations: usize,
-    /// Residual tolerance relative to the reference nodal force, the largest lumped vertex weight
-    /// (default 1e-6).
+    /// Residual tolerance relative to the largest lumped vertex weight (default 1e-6); never below
+    /// the round-off floor of the membrane forces (64 ε · E·h · mean edge length).
     pub tolerance_rel: f64,
-    /// Clamp compressive stress in the geometric stiffness so the Hessian stays PSD (default true).
+    /// Where the exact Hessian is not positive definite, retry with the compressive stress clamped
+    /// in the geometric stiffness (PSD) plus damping (default true; false: regularise only).
     pub project_hessian: bool,
     /// Fall back to gravity load stepping when the full-load solve fails (default true).
     pub load_stepping: bool,
@@ -77,10 +78,12 @@ impl Workspace {
 struct Bc {
     fixed: Vec<bool>,
     target: Vec<Point3>,
+    sup: Supports,
 }
 
 impl Bc {
-    fn new(n: usize, sets: &[FixedSet]) -> Self {
+    fn new(model: &ShellModel, sets: &[FixedSet]) -> Self {
+        let n = model.vertex_count();
         let mut fixed = vec![false; n];
         let mut target = vec![Point3::zeros(); n];
         for s in sets {
@@ -89,7 +92,8 @@ impl Bc {
                 target[v] = *t;
             }
         }
-        Self { fixed, target }
+        let sup = model.supports(fixed.clone());
+        Self { fixed, target, sup }
     }
 }
 
@@ -119,10 +123,11 @@ pub fn solve_with(
 ) -> SolveReport {
     let start = Instant::now();
     let n = model.vertex_count();
-    let bc = Bc::new(n, sets);
+    let bc = Bc::new(model, sets);
     let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
-    let f_ref = max_weight.max(1e-9 * model.material().membrane_scale_n_m() * model.mean_edge_m());
-    let tol = params.tolerance_rel * f_ref;
+    // Below ~64 ulp of a membrane force the residual is round-off, not physics.
+    let floor = 64.0 * f64::EPSILON * model.material().membrane_scale_n_m() * model.mean_edge_m();
+    let tol = (params.tolerance_rel * max_weight).max(floor);
 
     let mut x = match initial {
         Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => x0.to_vec(),
@@ -168,7 +173,7 @@ pub fn solve_with(
         }
     }
 
-    let energies = model.gradient(&x, gravity, &mut ws.grad);
+    let energies = model.gradient(&x, gravity, &bc.sup, &mut ws.grad);
     let residual_n = free_residual(&ws.grad, &bc.fixed);
     let reactions = sets
         .iter()
@@ -265,21 +270,45 @@ fn newton(
             moving |= ws.delta[v] != Vector3::zeros();
         }
         if !moving {
-            model.gradient(x, g, &mut ws.grad);
+            model.gradient(x, g, &bc.sup, &mut ws.grad);
             if free_residual(&ws.grad, &bc.fixed) <= tol {
                 return (SolveStatus::Converged, it);
             }
         }
-        let e0 = model.hessian(
-            x,
-            g,
-            &bc.fixed,
-            params.project_hessian,
-            &mut ws.grad,
-            &mut ws.values,
-            Some((&ws.delta, &mut ws.coupling)),
-        );
+        // Exact Hessian first (quadratic convergence near a stable equilibrium); where it is not
+        // positive definite, the PSD-projected one with damping.
+        let mut e0 = Energies::default();
+        let mut factored = false;
+        for project in [false, true] {
+            if project && !params.project_hessian {
+                break;
+            }
+            e0 = model.hessian(
+                x,
+                g,
+                &bc.sup,
+                project,
+                &mut ws.grad,
+                &mut ws.values,
+                Some((&ws.delta, &mut ws.coupling)),
+            );
+            factored = if project {
+                factorise_regularised(model, ws, &bc.fixed)
+            } else {
+                ws.factorisations += 1;
+                ws.factor.factorize(&ws.values).is_ok()
+            };
+            if factored {
+                break;
+            }
+        }
+        if !factored {
+            return (SolveStatus::FactorisationFailed, it + 1);
+        }
         let residual = free_residual(&ws.grad, &bc.fixed);
+        if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+            eprintln!("it {it} residual {residual:.3e} tol {tol:.3e} E {:?} moving {moving}", e0);
+        }
         for v in 0..n {
             for p in 0..3 {
                 ws.rhs[3 * v + p] = if bc.fixed[v] {
@@ -288,9 +317,6 @@ fn newton(
                     -(ws.grad[v][p] + ws.coupling[v][p])
                 };
             }
-        }
-        if !factorise_regularised(model, ws, &bc.fixed) {
-            return (SolveStatus::FactorisationFailed, it + 1);
         }
         ws.factor.solve_in_place(&mut ws.rhs);
         let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
@@ -312,14 +338,14 @@ fn newton(
             for v in 0..n {
                 ws.trial[v] = x[v] + d(v) * alpha;
             }
-            let e = model.energies(&ws.trial, g).total_j();
+            let e = model.energies(&ws.trial, g, &bc.sup).total_j();
             if e.is_finite() && e <= phi0 + 1e-4 * alpha * slope.min(0.0) + slack {
                 accepted = true;
                 break;
             }
             if alpha == 1.0 && e.is_finite() && (e - phi0).abs() <= 1e3 * slack {
                 // Energy change at round-off level: accept if the residual force drops.
-                model.gradient(&ws.trial, g, &mut ws.coupling);
+                model.gradient(&ws.trial, g, &bc.sup, &mut ws.coupling);
                 if free_residual(&ws.coupling, &bc.fixed) < residual {
                     accepted = true;
                     break;
@@ -332,7 +358,7 @@ fn newton(
         }
         x.copy_from_slice(&ws.trial);
     }
-    model.gradient(x, g, &mut ws.grad);
+    model.gradient(x, g, &bc.sup, &mut ws.grad);
     let moving = (0..n).any(|v| bc.fixed[v] && x[v] != bc.target[v]);
     if !moving && free_residual(&ws.grad, &bc.fixed) <= tol {
         (SolveStatus::Converged, max_iterations)

@@ -1,0 +1,75 @@
+//! `layup simulate SCENARIO.json [--obj FILE]`: one static solve, JSON report on stdout.
+
+use std::path::PathBuf;
+
+use serde_json::json;
+
+use super::Failure;
+use crate::geometry::obj::to_obj;
+use crate::input::Scenario;
+use crate::shell::{ShellModel, solve};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario JSON file (SPEC §8).
+    scenario: PathBuf,
+    /// Also write the deformed mesh as Wavefront OBJ (only when the solve converged).
+    #[arg(long)]
+    obj: Option<PathBuf>,
+}
+
+fn v3(p: &nalgebra::Vector3<f64>) -> [f64; 3] {
+    [p.x, p.y, p.z]
+}
+
+pub fn run(args: Args) -> Result<(), Failure> {
+    let text = std::fs::read_to_string(&args.scenario)
+        .map_err(|e| Failure::input(format!("{}: {e}", args.scenario.display())))?;
+    let sc = Scenario::from_json(&text).map_err(|e| Failure::input(e.to_string()))?;
+    let model = ShellModel::new(sc.mesh.clone(), sc.material.clone())
+        .map_err(|e| Failure::input(format!("ply: {e}")))?;
+    let report = solve(&model, &sc.clamps, &sc.gravity, None, &sc.solver);
+    let converged = report.converged();
+    let vertices: Vec<[f64; 3]> = report.positions.iter().map(v3).collect();
+    let out = json!({
+        "converged": converged,
+        "status": report.status.as_str(),
+        "iterations": report.iterations,
+        "load_steps": report.load_steps,
+        "residual": report.residual_n,
+        "tolerance": report.tolerance_n,
+        "energy": {
+            "membrane": report.energies.membrane_j,
+            "bending": report.energies.bending_j,
+            "gravity": report.energies.gravity_j,
+            "elastic": report.energies.elastic_j(),
+        },
+        "clamps": report.reactions.iter().zip(&sc.clamps).map(|(r, c)| json!({
+            "force": v3(&r.force_n),
+            "moment": v3(&r.moment_nm),
+            "point": v3(&r.point_m),
+            "vertex_count": c.vertices.len(),
+        })).collect::<Vec<_>>(),
+        "rest": model.mesh().rest.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>(),
+        "vertices": if converged { json!(vertices) } else { serde_json::Value::Null },
+        "last_iterate": if converged { serde_json::Value::Null } else { json!(vertices) },
+        "triangles": model.mesh().triangles,
+        "seconds": report.seconds,
+        "units": {"length": "m", "force": "N", "moment": "N·m", "energy": "J", "time": "s"},
+    });
+    println!("{}", serde_json::to_string(&out).map_err(|e| Failure::other(e.to_string()))?);
+    if !converged {
+        return Err(Failure::other(format!(
+            "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape",
+            report.status.as_str(),
+            report.iterations,
+            report.residual_n,
+            report.tolerance_n
+        )));
+    }
+    if let Some(path) = args.obj {
+        std::fs::write(&path, to_obj(&report.positions, &model.mesh().triangles))
+            .map_err(|e| Failure::other(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,204 @@
+//! The `layup simulate` scenario (SPEC §8): a flat ply, a material, rigid clamps and gravity.
+
+use nalgebra::{Rotation3, Vector3};
+use serde::Deserialize;
+
+use super::error::{InputError, parse_json};
+use crate::geometry::{MeshOptions, PlyMesh, Point2, Polygon, mesh_ply};
+use crate::shell::{FixedSet, Material, Membrane, NewtonParams};
+
+/// The JSON document as written by users.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioDoc {
+    pub ply: PlyDoc,
+    pub material: MaterialDoc,
+    #[serde(default)]
+    pub clamps: Vec<ClampDoc>,
+    /// m/s², default (0, 0, −9.81).
+    #[serde(default = "default_gravity")]
+    pub gravity: [f64; 3],
+    #[serde(default)]
+    pub solver: SolverDoc,
+}
+
+fn default_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlyDoc {
+    /// Outline polygon in (u, v), m.
+    pub outline: Vec<[f64; 2]>,
+    /// Target mesh edge length, m.
+    pub edge_length: f64,
+    /// Smallest triangle angle the mesher aims for, degrees (default 25).
+    #[serde(default)]
+    pub min_angle_deg: Option<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialDoc {
+    /// kg/m²; alternatively `density` (kg/m³) × `thickness`.
+    pub areal_density: Option<f64>,
+    pub density: Option<f64>,
+    /// m.
+    pub thickness: f64,
+    pub membrane: MembraneDoc,
+    /// Bending rigidity per unit width B, N·m.
+    pub bending_rigidity: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum MembraneDoc {
+    Isotropic { young: f64, poisson: f64 },
+    /// Fibre `angle` in radians from the u axis.
+    Orthotropic { e1: f64, e2: f64, nu12: f64, g12: f64, #[serde(default)] angle: f64 },
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClampDoc {
+    /// Polygon in (u, v), m; every vertex inside or on it is held.
+    pub region: Vec<[f64; 2]>,
+    /// m.
+    #[serde(default)]
+    pub translation: [f64; 3],
+    /// Rotation vector (axis × angle), rad.
+    #[serde(default)]
+    pub rotation: [f64; 3],
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverDoc {
+    pub max_iterations: Option<usize>,
+    pub tolerance_rel: Option<f64>,
+}
+
+/// A validated scenario: meshed ply, material, clamps as fixed sets.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub mesh: PlyMesh,
+    pub material: Material,
+    pub clamps: Vec<FixedSet>,
+    /// m/s².
+    pub gravity: Vector3<f64>,
+    pub solver: NewtonParams,
+}
+
+fn finite(field: &str, v: f64) -> Result<f64, InputError> {
+    if v.is_finite() { Ok(v) } else { Err(InputError::new(field, format!("must be finite, got {v}"))) }
+}
+
+fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon, InputError> {
+    if pts.is_empty() {
+        return Err(InputError::new(field, "is empty; a polygon needs at least 3 points"));
+    }
+    Polygon::new(pts.iter().map(|p| Point2::new(p[0], p[1])).collect())
+        .map_err(|e| InputError::new(field, e.to_string()))
+}
+
+impl Scenario {
+    /// Parses and validates scenario JSON.
+    pub fn from_json(text: &str) -> Result<Self, InputError> {
+        let doc: ScenarioDoc = parse_json(text)?;
+        Self::from_doc(&doc)
+    }
+
+    pub fn from_doc(doc: &ScenarioDoc) -> Result<Self, InputError> {
+        let outline = polygon("ply.outline", &doc.ply.outline)?;
+        let h = doc.ply.edge_length;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(InputError::new("ply.edge_length", format!("must be a positive length in metres, got {h}")));
+        }
+        let min_angle = doc.ply.min_angle_deg.unwrap_or(25.0);
+        if !(min_angle.is_finite() && (0.0..=33.0).contains(&min_angle)) {
+            return Err(InputError::new("ply.min_angle_deg", format!("must be in [0, 33] degrees, got {min_angle}")));
+        }
+        let mut regions = Vec::new();
+        for (i, c) in doc.clamps.iter().enumerate() {
+            regions.push(polygon(&format!("clamps[{i}].region"), &c.region)?);
+            for (k, v) in c.translation.iter().enumerate() {
+                finite(&format!("clamps[{i}].translation[{k}]"), *v)?;
+            }
+            for (k, v) in c.rotation.iter().enumerate() {
+                finite(&format!("clamps[{i}].rotation[{k}]"), *v)?;
+            }
+        }
+        let options = MeshOptions { edge_length_m: h, min_angle_deg: min_angle, ..Default::default() };
+        let mesh = mesh_ply(&outline, &regions, &options).map_err(|e| {
+            let field = match e {
+                crate::geometry::MeshError::RegionOutside(i) => format!("clamps[{i}].region"),
+                _ => "ply.edge_length".to_string(),
+            };
+            InputError::new(field, e.to_string())
+        })?;
+
+        let m = &doc.material;
+        let thickness = m.thickness;
+        let areal = match (m.areal_density, m.density) {
+            (Some(a), None) => a,
+            (None, Some(rho)) => {
+                finite("material.density", rho)?;
+                rho * thickness
+            }
+            (Some(_), Some(_)) => {
+                return Err(InputError::new("material.areal_density", "give areal_density or density, not both"));
+            }
+            (None, None) => {
+                return Err(InputError::new("material.areal_density", "missing (kg/m²; or give density in kg/m³)"));
+            }
+        };
+        let membrane = match m.membrane {
+            MembraneDoc::Isotropic { young, poisson } => Membrane::Isotropic { young_pa: young, poisson },
+            MembraneDoc::Orthotropic { e1, e2, nu12, g12, angle } => {
+                Membrane::Orthotropic { e1_pa: e1, e2_pa: e2, nu12, g12_pa: g12, angle_rad: angle }
+            }
+        };
+        let material = Material::new(areal, thickness, membrane, m.bending_rigidity)
+            .map_err(|e| InputError::new(format!("material.{}", e.field), e.reason))?;
+
+        let tol = 1e-9 * outline.size();
+        let mut clamps = Vec::new();
+        let mut owner: Vec<Option<usize>> = vec![None; mesh.vertex_count()];
+        for (i, (c, region)) in doc.clamps.iter().zip(&regions).enumerate() {
+            let vertices = mesh.vertices_in(region, tol);
+            if vertices.is_empty() {
+                return Err(InputError::new(format!("clamps[{i}].region"), "contains no vertex of the ply mesh"));
+            }
+            for &v in &vertices {
+                if let Some(j) = owner[v] {
+                    return Err(InputError::new(
+                        format!("clamps[{i}].region"),
+                        format!("overlaps clamps[{j}].region (shared vertex at u = {:.4}, v = {:.4})", mesh.rest[v].x, mesh.rest[v].y),
+                    ));
+                }
+                owner[v] = Some(i);
+            }
+            let r = Rotation3::from_scaled_axis(Vector3::from(c.rotation));
+            clamps.push(FixedSet::rigid(&mesh, vertices, &r, &Vector3::from(c.translation)));
+        }
+        for (k, v) in doc.gravity.iter().enumerate() {
+            finite(&format!("gravity[{k}]"), *v)?;
+        }
+        let mut solver = NewtonParams::default();
+        if let Some(n) = doc.solver.max_iterations {
+            if n == 0 || n > 100_000 {
+                return Err(InputError::new("solver.max_iterations", format!("must be in 1..=100000, got {n}")));
+            }
+            solver.max_iterations = n;
+            solver.direct_iterations = solver.direct_iterations.min(n);
+        }
+        if let Some(t) = doc.solver.tolerance_rel {
+            if !(t.is_finite() && t > 0.0 && t < 1.0) {
+                return Err(InputError::new("solver.tolerance_rel", format!("must be in (0, 1), got {t}")));
+            }
+            solver.tolerance_rel = t;
+        }
+        Ok(Self { mesh, material, clamps, gravity: Vector3::from(doc.gravity), solver })
+    }
+}
