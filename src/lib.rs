@@ -9,6 +9,9 @@
 //! Data flows one way: input → domain types → numerical core → report → output. The core
 //! (`geometry`, `shell`) does no I/O.
 
+// Index loops over vertices and DOFs read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cli;
 pub mod geometry;
 pub mod input;

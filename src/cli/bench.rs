@@ -24,8 +24,13 @@ pub struct Args {
 }
 
 fn rect(u0: f64, v0: f64, u1: f64, v1: f64) -> Polygon {
-    Polygon::new(vec![Point2::new(u0, v0), Point2::new(u1, v0), Point2::new(u1, v1), Point2::new(u0, v1)])
-        .expect("valid rectangle")
+    Polygon::new(vec![
+        Point2::new(u0, v0),
+        Point2::new(u1, v0),
+        Point2::new(u1, v1),
+        Point2::new(u0, v1),
+    ])
+    .expect("valid rectangle")
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -50,9 +55,25 @@ fn case(edge_length_m: f64) -> Case {
     let drape = rect(-0.01, -0.01, 0.1, 0.61);
     let g1 = rect(0.97, 0.08, 1.01, 0.14);
     let g2 = rect(0.97, 0.46, 1.01, 0.52);
-    let mesh = mesh_ply(&outline, &[drape.clone(), g1.clone(), g2.clone()], &MeshOptions { edge_length_m, ..Default::default() })
-        .expect("bench mesh");
-    let material = Material::new(0.3, 2.5e-4, Membrane::Isotropic { young_pa: 4e9, poisson: 0.3 }, 1e-3).expect("material");
+    let mesh = mesh_ply(
+        &outline,
+        &[drape.clone(), g1.clone(), g2.clone()],
+        &MeshOptions {
+            edge_length_m,
+            ..Default::default()
+        },
+    )
+    .expect("bench mesh");
+    let material = Material::new(
+        0.3,
+        2.5e-4,
+        Membrane::Isotropic {
+            young_pa: 4e9,
+            poisson: 0.3,
+        },
+        1e-3,
+    )
+    .expect("material");
     let tol = 1e-9;
     let r = 0.5;
     let dv = mesh.vertices_in(&drape, tol);
@@ -65,15 +86,31 @@ fn case(edge_length_m: f64) -> Case {
         .collect();
     let draped = FixedSet::at(dv, targets);
     let lift = Vector3::new(-0.15, 0.0, 0.25);
-    let s1 = FixedSet::rigid(&mesh, mesh.vertices_in(&g1, tol), &Rotation3::identity(), &lift);
-    let s2 = FixedSet::rigid(&mesh, mesh.vertices_in(&g2, tol), &Rotation3::identity(), &lift);
+    let s1 = FixedSet::rigid(
+        &mesh,
+        mesh.vertices_in(&g1, tol),
+        &Rotation3::identity(),
+        &lift,
+    );
+    let s2 = FixedSet::rigid(
+        &mesh,
+        mesh.vertices_in(&g2, tol),
+        &Rotation3::identity(),
+        &lift,
+    );
     let model = ShellModel::new(mesh, material).expect("model");
-    Case { model, sets: vec![draped, s1, s2] }
+    Case {
+        model,
+        sets: vec![draped, s1, s2],
+    }
 }
 
 pub fn run(args: Args) -> Result<(), Failure> {
     if args.what != "fem" {
-        return Err(Failure::input(format!("bench: unknown benchmark '{}' (known: fem)", args.what)));
+        return Err(Failure::input(format!(
+            "bench: unknown benchmark '{}' (known: fem)",
+            args.what
+        )));
     }
     let g = Vector3::new(0.0, 0.0, -9.81);
     let params = NewtonParams::default();
@@ -81,7 +118,11 @@ pub fn run(args: Args) -> Result<(), Failure> {
     println!("# layup bench fem ({} runs per figure, median)", runs);
     let c = case(0.0165);
     let n = c.model.vertex_count();
-    println!("mesh: {n} vertices, {} triangles, L nnz {}", c.model.mesh().triangles.len(), c.model.symbolic().factor_nnz());
+    println!(
+        "mesh: {n} vertices, {} triangles, L nnz {}",
+        c.model.mesh().triangles.len(),
+        c.model.symbolic().factor_nnz()
+    );
     let mut cold = Vec::new();
     let mut cold_report = None;
     for _ in 0..runs {
@@ -141,7 +182,13 @@ pub fn run(args: Args) -> Result<(), Failure> {
                 last = Some(r);
             }
             let r = last.expect("run");
-            println!("| {h} | {} | {:.0} | {} | {} |", c.model.vertex_count(), 1e3 * median(times), r.iterations, r.status.as_str());
+            println!(
+                "| {h} | {} | {:.0} | {} | {} |",
+                c.model.vertex_count(),
+                1e3 * median(times),
+                r.iterations,
+                r.status.as_str()
+            );
         }
     }
     Ok(())

@@ -7,7 +7,11 @@ mod simulate;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "layup", version, about = "Simulation-based grasp planner for robotic composite sheet layup")]
+#[command(
+    name = "layup",
+    version,
+    about = "Simulation-based grasp planner for robotic composite sheet layup"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -29,10 +33,16 @@ pub struct Failure {
 
 impl Failure {
     pub fn input(message: impl Into<String>) -> Self {
-        Self { code: 2, message: message.into() }
+        Self {
+            code: 2,
+            message: message.into(),
+        }
     }
     pub fn other(message: impl Into<String>) -> Self {
-        Self { code: 1, message: message.into() }
+        Self {
+            code: 1,
+            message: message.into(),
+        }
     }
 }
 

@@ -42,7 +42,9 @@ impl PlyMesh {
 
     /// Total rest area, m².
     pub fn area(&self) -> f64 {
-        (0..self.triangles.len()).map(|t| self.triangle_area(t)).sum()
+        (0..self.triangles.len())
+            .map(|t| self.triangle_area(t))
+            .sum()
     }
 
     /// Lumped (barycentric) vertex areas, m²: a third of each incident triangle.
@@ -59,7 +61,8 @@ impl PlyMesh {
 
     /// Edge topology. Fails on a non-manifold edge (more than two triangles).
     pub fn edge_topology(&self) -> Result<EdgeTopology, String> {
-        let mut index: HashMap<[usize; 2], usize> = HashMap::with_capacity(self.triangles.len() * 2);
+        let mut index: HashMap<[usize; 2], usize> =
+            HashMap::with_capacity(self.triangles.len() * 2);
         let mut edges = Vec::new();
         let mut sides: Vec<[Option<(usize, usize)>; 2]> = Vec::new();
         for (t, &[a, b, c]) in self.triangles.iter().enumerate() {
@@ -109,7 +112,9 @@ impl PlyMesh {
 
     /// Vertices inside or on `region` (within `tol` metres of its boundary).
     pub fn vertices_in(&self, region: &Polygon, tol: f64) -> Vec<usize> {
-        (0..self.rest.len()).filter(|&i| region.contains(self.rest[i], tol)).collect()
+        (0..self.rest.len())
+            .filter(|&i| region.contains(self.rest[i], tol))
+            .collect()
     }
 
     /// A structured mesh of the rectangle `[u0, u1] × [v0, v1]` with `nu × nv` cells, each split
@@ -156,7 +161,9 @@ mod tests {
         let topo = m.edge_topology().unwrap();
         // Euler: E = V + F - 1 for a disc.
         assert_eq!(topo.edges.len(), 15 + 16 - 1);
-        let boundary = (0..topo.edges.len()).filter(|&e| topo.is_boundary(e)).count();
+        let boundary = (0..topo.edges.len())
+            .filter(|&e| topo.is_boundary(e))
+            .count();
         assert_eq!(boundary, 2 * (4 + 2));
         let total: f64 = m.vertex_areas().iter().sum();
         assert!((total - 2.0).abs() < 1e-12);

@@ -25,7 +25,11 @@ pub struct MeshOptions {
 
 impl Default for MeshOptions {
     fn default() -> Self {
-        Self { edge_length_m: 0.01, min_angle_deg: 25.0, max_vertices: 200_000 }
+        Self {
+            edge_length_m: 0.01,
+            min_angle_deg: 25.0,
+            max_vertices: 200_000,
+        }
     }
 }
 
@@ -37,7 +41,11 @@ pub enum MeshError {
     #[error(
         "edge length {edge_length_m} m would give about {estimate} vertices, over the limit of {limit}"
     )]
-    TooManyVertices { edge_length_m: f64, estimate: usize, limit: usize },
+    TooManyVertices {
+        edge_length_m: f64,
+        estimate: usize,
+        limit: usize,
+    },
     #[error("region {0} does not overlap the ply outline")]
     RegionOutside(usize),
     #[error("triangulation failed: {0}")]
@@ -133,7 +141,9 @@ pub fn mesh_ply(
                 }
             }
         }
-        let hnd = cdt.insert(SPoint::new(p.x + shift.x, p.y + shift.y)).map_err(err)?;
+        let hnd = cdt
+            .insert(SPoint::new(p.x + shift.x, p.y + shift.y))
+            .map_err(err)?;
         snapped.entry(key).or_default().push((p, hnd));
         originals.insert(hnd.index(), p);
         Ok::<_, MeshError>(hnd)
@@ -142,7 +152,11 @@ pub fn mesh_ply(
         let n = ((q - p).norm() / h).ceil().max(1.0) as usize;
         let mut prev = insert(&mut cdt, p)?;
         for k in 1..=n {
-            let x = if k == n { q } else { p + (q - p) * (k as f64 / n as f64) };
+            let x = if k == n {
+                q
+            } else {
+                p + (q - p) * (k as f64 / n as f64)
+            };
             let next = insert(&mut cdt, x)?;
             if next != prev {
                 cdt.add_constraint_and_split(prev, next, |v| v);
@@ -223,12 +237,23 @@ mod tests {
     #[test]
     fn rectangle_mesh_has_requested_edge_length_and_quality() {
         let outline = rect(0.0, 0.0, 1.0, 0.6);
-        let mesh = mesh_ply(&outline, &[], &MeshOptions { edge_length_m: 0.05, ..Default::default() })
-            .unwrap();
+        let mesh = mesh_ply(
+            &outline,
+            &[],
+            &MeshOptions {
+                edge_length_m: 0.05,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert!((mesh.area() - 0.6).abs() < 1e-9, "area {}", mesh.area());
         let h = mesh.mean_edge_length();
         assert!(h > 0.035 && h < 0.06, "mean edge {h}");
-        assert!(mesh.min_angle().to_degrees() > 20.0, "min angle {}", mesh.min_angle().to_degrees());
+        assert!(
+            mesh.min_angle().to_degrees() > 20.0,
+            "min angle {}",
+            mesh.min_angle().to_degrees()
+        );
         for t in 0..mesh.triangles.len() {
             assert!(mesh.triangle_area(t) > 0.0);
         }
@@ -243,7 +268,10 @@ mod tests {
         let mesh = mesh_ply(
             &outline,
             &[clamp.clone(), zone],
-            &MeshOptions { edge_length_m: 0.01, ..Default::default() },
+            &MeshOptions {
+                edge_length_m: 0.01,
+                ..Default::default()
+            },
         )
         .unwrap();
         let on_line = |u: f64| mesh.rest.iter().filter(|p| (p.x - u).abs() < 1e-12).count();
@@ -272,20 +300,48 @@ mod tests {
             Point2::new(0.0, 0.5),
         ])
         .unwrap();
-        let mesh =
-            mesh_ply(&outline, &[], &MeshOptions { edge_length_m: 0.1, ..Default::default() }).unwrap();
+        let mesh = mesh_ply(
+            &outline,
+            &[],
+            &MeshOptions {
+                edge_length_m: 0.1,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert!((mesh.area() - 0.75).abs() < 1e-9, "area {}", mesh.area());
     }
 
     #[test]
     fn oversized_meshes_and_bad_lengths_are_refused() {
         let outline = rect(0.0, 0.0, 10.0, 10.0);
-        let e = mesh_ply(&outline, &[], &MeshOptions { edge_length_m: 1e-4, ..Default::default() });
+        let e = mesh_ply(
+            &outline,
+            &[],
+            &MeshOptions {
+                edge_length_m: 1e-4,
+                ..Default::default()
+            },
+        );
         assert!(matches!(e, Err(MeshError::TooManyVertices { .. })));
-        let e = mesh_ply(&outline, &[], &MeshOptions { edge_length_m: -1.0, ..Default::default() });
+        let e = mesh_ply(
+            &outline,
+            &[],
+            &MeshOptions {
+                edge_length_m: -1.0,
+                ..Default::default()
+            },
+        );
         assert!(matches!(e, Err(MeshError::EdgeLength(_))));
         let far = rect(20.0, 20.0, 21.0, 21.0);
-        let e = mesh_ply(&outline, &[far], &MeshOptions { edge_length_m: 1.0, ..Default::default() });
+        let e = mesh_ply(
+            &outline,
+            &[far],
+            &MeshOptions {
+                edge_length_m: 1.0,
+                ..Default::default()
+            },
+        );
         assert_eq!(e, Err(MeshError::RegionOutside(0)));
     }
 }

@@ -40,9 +40,15 @@ impl Polygon {
             return Err(PolygonError::TooFewPoints(points.len()));
         }
         if points.len() > MAX_POLYGON_POINTS {
-            return Err(PolygonError::TooManyPoints(points.len(), MAX_POLYGON_POINTS));
+            return Err(PolygonError::TooManyPoints(
+                points.len(),
+                MAX_POLYGON_POINTS,
+            ));
         }
-        if let Some(i) = points.iter().position(|p| !(p.x.is_finite() && p.y.is_finite())) {
+        if let Some(i) = points
+            .iter()
+            .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+        {
             return Err(PolygonError::NonFinite(i));
         }
         let scale = bbox_diagonal(&points);
@@ -173,7 +179,11 @@ fn bbox_diagonal(points: &[Point2]) -> f64 {
 pub fn segment_distance(p: Point2, a: Point2, b: Point2) -> f64 {
     let d = b - a;
     let len2 = d.norm_squared();
-    let t = if len2 > 0.0 { ((p - a).dot(&d) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&d) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (a + d * t - p).norm()
 }
 
@@ -237,7 +247,11 @@ fn check_simple(points: &[Point2]) -> Result<(), PolygonError> {
             let (q1, q2) = (points[j], points[(j + 1) % n]);
             if adjacent {
                 // Adjacent edges share one endpoint; they must not fold back onto each other.
-                let (shared, a, b) = if (i + 1) % n == j { (p2, p1, q2) } else { (p1, p2, q1) };
+                let (shared, a, b) = if (i + 1) % n == j {
+                    (p2, p1, q2)
+                } else {
+                    (p1, p2, q1)
+                };
                 let (u, w) = (a - shared, b - shared);
                 if u.perp(&w).abs() <= 1e-14 * u.norm() * w.norm() && u.dot(&w) > 0.0 {
                     return Err(PolygonError::SelfIntersecting(i.min(j), i.max(j)));
@@ -278,7 +292,10 @@ mod tests {
 
     #[test]
     fn degenerate_inputs_are_rejected() {
-        assert_eq!(Polygon::new(vec![]).unwrap_err(), PolygonError::TooFewPoints(0));
+        assert_eq!(
+            Polygon::new(vec![]).unwrap_err(),
+            PolygonError::TooFewPoints(0)
+        );
         assert!(matches!(
             Polygon::new(vec![p(0., 0.), p(1., 0.), p(2., 0.)]).unwrap_err(),
             PolygonError::ZeroArea | PolygonError::SelfIntersecting(..)

@@ -11,7 +11,10 @@ pub struct InputError {
 
 impl InputError {
     pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self { field: field.into(), reason: reason.into() }
+        Self {
+            field: field.into(),
+            reason: reason.into(),
+        }
     }
 }
 
@@ -22,7 +25,11 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, Input
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        let field = if path.is_empty() || path == "." { "(document)".to_string() } else { path };
+        let field = if path.is_empty() || path == "." || path == "?" {
+            "(document)".to_string()
+        } else {
+            path
+        };
         InputError::new(field, inner.to_string())
     })
 }

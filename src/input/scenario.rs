@@ -54,9 +54,19 @@ pub struct MaterialDoc {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(untagged)]
 pub enum MembraneDoc {
-    Isotropic { young: f64, poisson: f64 },
+    Isotropic {
+        young: f64,
+        poisson: f64,
+    },
     /// Fibre `angle` in radians from the u axis.
-    Orthotropic { e1: f64, e2: f64, nu12: f64, g12: f64, #[serde(default)] angle: f64 },
+    Orthotropic {
+        e1: f64,
+        e2: f64,
+        nu12: f64,
+        g12: f64,
+        #[serde(default)]
+        angle: f64,
+    },
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -91,12 +101,19 @@ pub struct Scenario {
 }
 
 fn finite(field: &str, v: f64) -> Result<f64, InputError> {
-    if v.is_finite() { Ok(v) } else { Err(InputError::new(field, format!("must be finite, got {v}"))) }
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(InputError::new(field, format!("must be finite, got {v}")))
+    }
 }
 
 fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon, InputError> {
     if pts.is_empty() {
-        return Err(InputError::new(field, "is empty; a polygon needs at least 3 points"));
+        return Err(InputError::new(
+            field,
+            "is empty; a polygon needs at least 3 points",
+        ));
     }
     Polygon::new(pts.iter().map(|p| Point2::new(p[0], p[1])).collect())
         .map_err(|e| InputError::new(field, e.to_string()))
@@ -113,11 +130,17 @@ impl Scenario {
         let outline = polygon("ply.outline", &doc.ply.outline)?;
         let h = doc.ply.edge_length;
         if !(h.is_finite() && h > 0.0) {
-            return Err(InputError::new("ply.edge_length", format!("must be a positive length in metres, got {h}")));
+            return Err(InputError::new(
+                "ply.edge_length",
+                format!("must be a positive length in metres, got {h}"),
+            ));
         }
         let min_angle = doc.ply.min_angle_deg.unwrap_or(25.0);
         if !(min_angle.is_finite() && (0.0..=33.0).contains(&min_angle)) {
-            return Err(InputError::new("ply.min_angle_deg", format!("must be in [0, 33] degrees, got {min_angle}")));
+            return Err(InputError::new(
+                "ply.min_angle_deg",
+                format!("must be in [0, 33] degrees, got {min_angle}"),
+            ));
         }
         let mut regions = Vec::new();
         for (i, c) in doc.clamps.iter().enumerate() {
@@ -129,7 +152,11 @@ impl Scenario {
                 finite(&format!("clamps[{i}].rotation[{k}]"), *v)?;
             }
         }
-        let options = MeshOptions { edge_length_m: h, min_angle_deg: min_angle, ..Default::default() };
+        let options = MeshOptions {
+            edge_length_m: h,
+            min_angle_deg: min_angle,
+            ..Default::default()
+        };
         let mesh = mesh_ply(&outline, &regions, &options).map_err(|e| {
             let field = match e {
                 crate::geometry::MeshError::RegionOutside(i) => format!("clamps[{i}].region"),
@@ -147,17 +174,36 @@ impl Scenario {
                 rho * thickness
             }
             (Some(_), Some(_)) => {
-                return Err(InputError::new("material.areal_density", "give areal_density or density, not both"));
+                return Err(InputError::new(
+                    "material.areal_density",
+                    "give areal_density or density, not both",
+                ));
             }
             (None, None) => {
-                return Err(InputError::new("material.areal_density", "missing (kg/m²; or give density in kg/m³)"));
+                return Err(InputError::new(
+                    "material.areal_density",
+                    "missing (kg/m²; or give density in kg/m³)",
+                ));
             }
         };
         let membrane = match m.membrane {
-            MembraneDoc::Isotropic { young, poisson } => Membrane::Isotropic { young_pa: young, poisson },
-            MembraneDoc::Orthotropic { e1, e2, nu12, g12, angle } => {
-                Membrane::Orthotropic { e1_pa: e1, e2_pa: e2, nu12, g12_pa: g12, angle_rad: angle }
-            }
+            MembraneDoc::Isotropic { young, poisson } => Membrane::Isotropic {
+                young_pa: young,
+                poisson,
+            },
+            MembraneDoc::Orthotropic {
+                e1,
+                e2,
+                nu12,
+                g12,
+                angle,
+            } => Membrane::Orthotropic {
+                e1_pa: e1,
+                e2_pa: e2,
+                nu12,
+                g12_pa: g12,
+                angle_rad: angle,
+            },
         };
         let material = Material::new(areal, thickness, membrane, m.bending_rigidity)
             .map_err(|e| InputError::new(format!("material.{}", e.field), e.reason))?;
@@ -168,19 +214,30 @@ impl Scenario {
         for (i, (c, region)) in doc.clamps.iter().zip(&regions).enumerate() {
             let vertices = mesh.vertices_in(region, tol);
             if vertices.is_empty() {
-                return Err(InputError::new(format!("clamps[{i}].region"), "contains no vertex of the ply mesh"));
+                return Err(InputError::new(
+                    format!("clamps[{i}].region"),
+                    "contains no vertex of the ply mesh",
+                ));
             }
             for &v in &vertices {
                 if let Some(j) = owner[v] {
                     return Err(InputError::new(
                         format!("clamps[{i}].region"),
-                        format!("overlaps clamps[{j}].region (shared vertex at u = {:.4}, v = {:.4})", mesh.rest[v].x, mesh.rest[v].y),
+                        format!(
+                            "overlaps clamps[{j}].region (shared vertex at u = {:.4}, v = {:.4})",
+                            mesh.rest[v].x, mesh.rest[v].y
+                        ),
                     ));
                 }
                 owner[v] = Some(i);
             }
             let r = Rotation3::from_scaled_axis(Vector3::from(c.rotation));
-            clamps.push(FixedSet::rigid(&mesh, vertices, &r, &Vector3::from(c.translation)));
+            clamps.push(FixedSet::rigid(
+                &mesh,
+                vertices,
+                &r,
+                &Vector3::from(c.translation),
+            ));
         }
         for (k, v) in doc.gravity.iter().enumerate() {
             finite(&format!("gravity[{k}]"), *v)?;
@@ -188,17 +245,29 @@ impl Scenario {
         let mut solver = NewtonParams::default();
         if let Some(n) = doc.solver.max_iterations {
             if n == 0 || n > 100_000 {
-                return Err(InputError::new("solver.max_iterations", format!("must be in 1..=100000, got {n}")));
+                return Err(InputError::new(
+                    "solver.max_iterations",
+                    format!("must be in 1..=100000, got {n}"),
+                ));
             }
             solver.max_iterations = n;
             solver.direct_iterations = solver.direct_iterations.min(n);
         }
         if let Some(t) = doc.solver.tolerance_rel {
             if !(t.is_finite() && t > 0.0 && t < 1.0) {
-                return Err(InputError::new("solver.tolerance_rel", format!("must be in (0, 1), got {t}")));
+                return Err(InputError::new(
+                    "solver.tolerance_rel",
+                    format!("must be in (0, 1), got {t}"),
+                ));
             }
             solver.tolerance_rel = t;
         }
-        Ok(Self { mesh, material, clamps, gravity: Vector3::from(doc.gravity), solver })
+        Ok(Self {
+            mesh,
+            material,
+            clamps,
+            gravity: Vector3::from(doc.gravity),
+            solver,
+        })
     }
 }

@@ -82,16 +82,28 @@ pub fn rigid_side_extras(
         if r0 == r1 {
             continue; // both free (normal) or both rigid (all four vertices fixed: no effect)
         }
-        let free = if r0 { mesh.triangle_area(s.tris[1]) } else { mesh.triangle_area(s.tris[0]) };
+        let free = if r0 {
+            mesh.triangle_area(s.tris[1])
+        } else {
+            mesh.triangle_area(s.tris[0])
+        };
         out.push((i, s.area_m2 / free - 1.0));
     }
     out
 }
 
 /// Bending energy, J, for rigidity `b_nm` (N·m), with the rigid-side `extras`.
-pub fn energy(stencils: &[BendingStencil], extras: &[(usize, f64)], b_nm: f64, x: &[Vector3<f64>]) -> f64 {
+pub fn energy(
+    stencils: &[BendingStencil],
+    extras: &[(usize, f64)],
+    b_nm: f64,
+    x: &[Vector3<f64>],
+) -> f64 {
     let base: f64 = stencils.iter().map(|s| s.apply(x).norm_squared()).sum();
-    let extra: f64 = extras.iter().map(|&(i, f)| f * stencils[i].apply(x).norm_squared()).sum();
+    let extra: f64 = extras
+        .iter()
+        .map(|&(i, f)| f * stencils[i].apply(x).norm_squared())
+        .sum();
     0.5 * b_nm * (base + extra)
 }
 
@@ -163,11 +175,17 @@ mod tests {
             .collect();
         // Only edges whose stencil is well inside the patch, area from their own weights.
         let (lo, hi) = (
-            mesh.rest.iter().fold(Point2::repeat(f64::MAX), |m, p| m.inf(p)),
-            mesh.rest.iter().fold(Point2::repeat(f64::MIN), |m, p| m.sup(p)),
+            mesh.rest
+                .iter()
+                .fold(Point2::repeat(f64::MAX), |m, p| m.inf(p)),
+            mesh.rest
+                .iter()
+                .fold(Point2::repeat(f64::MIN), |m, p| m.sup(p)),
         );
         let margin = 0.25 * (hi - lo).min();
-        let inside = |p: Point2| p.x > lo.x + margin && p.x < hi.x - margin && p.y > lo.y + margin && p.y < hi.y - margin;
+        let inside = |p: Point2| {
+            p.x > lo.x + margin && p.x < hi.x - margin && p.y > lo.y + margin && p.y < hi.y - margin
+        };
         // Each triangle's area is shared equally by its three edges.
         let (mut e, mut area) = (0.0, 0.0);
         for s in &st {
@@ -189,7 +207,10 @@ mod tests {
         let tri = equilateral_patch(40, 0.01);
         for dir in [0.0, 0.4, 1.2, 2.0] {
             let density = interior_density(&tri, kappa, dir);
-            assert!((density - expected).abs() < 0.03 * expected, "dir {dir}: {density} vs {expected}");
+            assert!(
+                (density - expected).abs() < 0.03 * expected,
+                "dir {dir}: {density} vs {expected}"
+            );
         }
         // Right-triangle grids: exact when the bend is along a grid axis (only the edges across the
         // bend carry curvature). Oblique bends on such grids are mesh-dependent (≈ +25 %), the
@@ -197,7 +218,10 @@ mod tests {
         let grid = PlyMesh::structured_rect(0.0, 0.0, 0.4, 0.4, 40, 40);
         for dir in [0.0, std::f64::consts::FRAC_PI_2] {
             let density = interior_density(&grid, kappa, dir);
-            assert!((density - expected).abs() < 1e-6 * expected, "dir {dir}: {density} vs {expected}");
+            assert!(
+                (density - expected).abs() < 1e-6 * expected,
+                "dir {dir}: {density} vs {expected}"
+            );
         }
     }
 
@@ -209,7 +233,13 @@ mod tests {
         let x: Vec<Vector3<f64>> = mesh
             .rest
             .iter()
-            .map(|p| Vector3::new(1.0 + 0.3 * p.x - 0.2 * p.y, 2.0 * p.y + p.x, 0.5 * p.x - 0.7 * p.y))
+            .map(|p| {
+                Vector3::new(
+                    1.0 + 0.3 * p.x - 0.2 * p.y,
+                    2.0 * p.y + p.x,
+                    0.5 * p.x - 0.7 * p.y,
+                )
+            })
             .collect();
         assert!(energy(&st, &[], 1.0, &x) < 1e-24);
     }

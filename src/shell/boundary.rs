@@ -17,19 +17,32 @@ pub struct FixedSet {
 impl FixedSet {
     /// Vertices moved rigidly from the flat rest state: target = R·(u, v, 0) + t. The reference
     /// point is the centroid of the targets.
-    pub fn rigid(mesh: &PlyMesh, vertices: Vec<usize>, rotation: &Rotation3<f64>, t: &Vector3<f64>) -> Self {
+    pub fn rigid(
+        mesh: &PlyMesh,
+        vertices: Vec<usize>,
+        rotation: &Rotation3<f64>,
+        t: &Vector3<f64>,
+    ) -> Self {
         let targets: Vec<Point3> = vertices
             .iter()
             .map(|&i| rotation * Vector3::new(mesh.rest[i].x, mesh.rest[i].y, 0.0) + t)
             .collect();
         let reference_point = centroid(&targets);
-        Self { vertices, targets, reference_point }
+        Self {
+            vertices,
+            targets,
+            reference_point,
+        }
     }
 
     /// Vertices held at explicit targets; reference point at their centroid.
     pub fn at(vertices: Vec<usize>, targets: Vec<Point3>) -> Self {
         let reference_point = centroid(&targets);
-        Self { vertices, targets, reference_point }
+        Self {
+            vertices,
+            targets,
+            reference_point,
+        }
     }
 }
 

@@ -7,7 +7,10 @@ use crate::geometry::PlyMesh;
 
 /// Lumped vertex masses, kg, for areal density `rho_a` (kg/m²).
 pub fn lumped_masses(mesh: &PlyMesh, rho_a_kg_m2: f64) -> Vec<f64> {
-    mesh.vertex_areas().into_iter().map(|a| a * rho_a_kg_m2).collect()
+    mesh.vertex_areas()
+        .into_iter()
+        .map(|a| a * rho_a_kg_m2)
+        .collect()
 }
 
 /// Gravitational potential energy, J, for gravity `g` (m/s²).

@@ -10,7 +10,13 @@ pub enum Membrane {
     /// Orthotropic in the fibre frame: moduli along (`e1_pa`) and across (`e2_pa`) the fibres, major
     /// Poisson ratio `nu12`, in-plane shear modulus `g12_pa`; fibre direction at `angle_rad` from the
     /// ply's u axis, counter-clockwise.
-    Orthotropic { e1_pa: f64, e2_pa: f64, nu12: f64, g12_pa: f64, angle_rad: f64 },
+    Orthotropic {
+        e1_pa: f64,
+        e2_pa: f64,
+        nu12: f64,
+        g12_pa: f64,
+        angle_rad: f64,
+    },
 }
 
 /// A validated material: every value finite, moduli and thickness positive, the membrane stiffness
@@ -35,7 +41,10 @@ fn positive(field: &'static str, v: f64) -> Result<f64, MaterialError> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
-        Err(MaterialError { field, reason: format!("must be a positive finite number, got {v}") })
+        Err(MaterialError {
+            field,
+            reason: format!("must be a positive finite number, got {v}"),
+        })
     }
 }
 
@@ -66,7 +75,13 @@ impl Material {
                     });
                 }
             }
-            Membrane::Orthotropic { e1_pa, e2_pa, nu12, g12_pa, angle_rad } => {
+            Membrane::Orthotropic {
+                e1_pa,
+                e2_pa,
+                nu12,
+                g12_pa,
+                angle_rad,
+            } => {
                 positive("membrane.e1", e1_pa)?;
                 positive("membrane.e2", e2_pa)?;
                 positive("membrane.g12", g12_pa)?;
@@ -80,12 +95,20 @@ impl Material {
                 if !(nu12.is_finite() && nu12 * nu12 < e1_pa / e2_pa) {
                     return Err(MaterialError {
                         field: "membrane.nu12",
-                        reason: format!("must satisfy nu12² < e1/e2 = {}, got {nu12}", e1_pa / e2_pa),
+                        reason: format!(
+                            "must satisfy nu12² < e1/e2 = {}, got {nu12}",
+                            e1_pa / e2_pa
+                        ),
                     });
                 }
             }
         }
-        Ok(Self { areal_density_kg_m2, thickness_m, membrane, bending_rigidity_nm })
+        Ok(Self {
+            areal_density_kg_m2,
+            thickness_m,
+            membrane,
+            bending_rigidity_nm,
+        })
     }
 
     /// Mass per unit area, kg/m².
@@ -117,11 +140,30 @@ impl Material {
     pub fn membrane_stiffness(&self) -> Matrix3<f64> {
         let h = self.thickness_m;
         match self.membrane {
-            Membrane::Isotropic { young_pa: e, poisson: nu } => {
+            Membrane::Isotropic {
+                young_pa: e,
+                poisson: nu,
+            } => {
                 let k = e * h / (1.0 - nu * nu);
-                Matrix3::new(k, k * nu, 0.0, k * nu, k, 0.0, 0.0, 0.0, k * (1.0 - nu) * 0.5)
+                Matrix3::new(
+                    k,
+                    k * nu,
+                    0.0,
+                    k * nu,
+                    k,
+                    0.0,
+                    0.0,
+                    0.0,
+                    k * (1.0 - nu) * 0.5,
+                )
             }
-            Membrane::Orthotropic { e1_pa, e2_pa, nu12, g12_pa, .. } => {
+            Membrane::Orthotropic {
+                e1_pa,
+                e2_pa,
+                nu12,
+                g12_pa,
+                ..
+            } => {
                 let nu21 = nu12 * e2_pa / e1_pa;
                 let d = 1.0 - nu12 * nu21;
                 Matrix3::new(
@@ -155,7 +197,13 @@ mod tests {
         let m = Material::new(
             0.3,
             2e-4,
-            Membrane::Orthotropic { e1_pa: 1.2e11, e2_pa: 8e9, nu12: 0.3, g12_pa: 4e9, angle_rad: 0.3 },
+            Membrane::Orthotropic {
+                e1_pa: 1.2e11,
+                e2_pa: 8e9,
+                nu12: 0.3,
+                g12_pa: 4e9,
+                angle_rad: 0.3,
+            },
             1e-3,
         )
         .unwrap();
@@ -169,11 +217,33 @@ mod tests {
 
     #[test]
     fn bad_values_name_the_field() {
-        let iso = Membrane::Isotropic { young_pa: 1e9, poisson: 0.3 };
-        assert_eq!(Material::new(0.3, -1e-3, iso.clone(), 1e-3).unwrap_err().field, "thickness");
-        assert_eq!(Material::new(f64::NAN, 1e-3, iso.clone(), 1e-3).unwrap_err().field, "areal_density");
-        assert_eq!(Material::new(0.3, 1e-3, iso, 0.0).unwrap_err().field, "bending_rigidity");
-        let bad = Membrane::Isotropic { young_pa: 1e9, poisson: 0.7 };
-        assert_eq!(Material::new(0.3, 1e-3, bad, 1e-3).unwrap_err().field, "membrane.poisson");
+        let iso = Membrane::Isotropic {
+            young_pa: 1e9,
+            poisson: 0.3,
+        };
+        assert_eq!(
+            Material::new(0.3, -1e-3, iso.clone(), 1e-3)
+                .unwrap_err()
+                .field,
+            "thickness"
+        );
+        assert_eq!(
+            Material::new(f64::NAN, 1e-3, iso.clone(), 1e-3)
+                .unwrap_err()
+                .field,
+            "areal_density"
+        );
+        assert_eq!(
+            Material::new(0.3, 1e-3, iso, 0.0).unwrap_err().field,
+            "bending_rigidity"
+        );
+        let bad = Membrane::Isotropic {
+            young_pa: 1e9,
+            poisson: 0.7,
+        };
+        assert_eq!(
+            Material::new(0.3, 1e-3, bad, 1e-3).unwrap_err().field,
+            "membrane.poisson"
+        );
     }
 }

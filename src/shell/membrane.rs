@@ -27,13 +27,17 @@ impl MembraneElement {
     pub fn new(v: [usize; 3], rest: [Vector2<f64>; 3]) -> Option<Self> {
         let dm = Matrix2::from_columns(&[rest[1] - rest[0], rest[2] - rest[0]]);
         let area = 0.5 * dm.determinant();
-        if !(area > 0.0) {
+        if area.is_nan() || area <= 0.0 {
             return None;
         }
         let b = dm.try_inverse()?;
         let g1 = Vector2::new(b[(0, 0)], b[(0, 1)]);
         let g2 = Vector2::new(b[(1, 0)], b[(1, 1)]);
-        Some(Self { v, g: [-(g1 + g2), g1, g2], area_m2: area })
+        Some(Self {
+            v,
+            g: [-(g1 + g2), g1, g2],
+            area_m2: area,
+        })
     }
 
     /// Deformation gradient F (3×2) at positions `x` (m).
@@ -48,7 +52,11 @@ impl MembraneElement {
     /// Green strain in Voigt form (E11, E22, 2E12).
     pub fn strain(&self, f: &Matrix3x2<f64>) -> Vector3<f64> {
         let (f0, f1) = (f.column(0), f.column(1));
-        Vector3::new(0.5 * (f0.dot(&f0) - 1.0), 0.5 * (f1.dot(&f1) - 1.0), f0.dot(&f1))
+        Vector3::new(
+            0.5 * (f0.dot(&f0) - 1.0),
+            0.5 * (f1.dot(&f1) - 1.0),
+            f0.dot(&f1),
+        )
     }
 
     /// Elastic energy, J. `c` is the membrane stiffness h·C (N/m).
@@ -65,7 +73,10 @@ impl MembraneElement {
         let sm = Matrix2::new(s[0], s[2], s[2], s[1]);
         let fs = f * sm;
         let a = self.area_m2;
-        (0.5 * a * eps.dot(&s), [a * fs * self.g[0], a * fs * self.g[1], a * fs * self.g[2]])
+        (
+            0.5 * a * eps.dot(&s),
+            [a * fs * self.g[0], a * fs * self.g[1], a * fs * self.g[2]],
+        )
     }
 
     /// Energy, gradient and Hessian. With `project`, the second Piola–Kirchhoff stress in the
@@ -101,13 +112,21 @@ impl MembraneElement {
                 block[(1, 1)] += geo;
                 block[(2, 2)] += geo;
                 block *= a;
-                hessian.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(&block);
+                hessian
+                    .fixed_view_mut::<3, 3>(3 * i, 3 * j)
+                    .copy_from(&block);
                 if i != j {
-                    hessian.fixed_view_mut::<3, 3>(3 * j, 3 * i).copy_from(&block.transpose());
+                    hessian
+                        .fixed_view_mut::<3, 3>(3 * j, 3 * i)
+                        .copy_from(&block.transpose());
                 }
             }
         }
-        ElementTerms { energy: 0.5 * a * eps.dot(&s), gradient, hessian }
+        ElementTerms {
+            energy: 0.5 * a * eps.dot(&s),
+            gradient,
+            hessian,
+        }
     }
 }
 
@@ -139,7 +158,11 @@ mod tests {
     fn element() -> (MembraneElement, Vec<Vector3<f64>>, Matrix3<f64>) {
         let e = MembraneElement::new(
             [0, 1, 2],
-            [Vector2::new(0.0, 0.0), Vector2::new(0.03, 0.002), Vector2::new(0.01, 0.025)],
+            [
+                Vector2::new(0.0, 0.0),
+                Vector2::new(0.03, 0.002),
+                Vector2::new(0.01, 0.025),
+            ],
         )
         .unwrap();
         let x = vec![
@@ -163,7 +186,11 @@ mod tests {
                 xp[v][k] += h;
                 xm[v][k] -= h;
                 let fd = (e.energy(&xp, &c) - e.energy(&xm, &c)) / (2.0 * h);
-                assert!((fd - g[v][k]).abs() <= 1e-6 * g[v][k].abs().max(1.0), "{fd} vs {}", g[v][k]);
+                assert!(
+                    (fd - g[v][k]).abs() <= 1e-6 * g[v][k].abs().max(1.0),
+                    "{fd} vs {}",
+                    g[v][k]
+                );
             }
         }
     }
@@ -186,7 +213,10 @@ mod tests {
                     for l in 0..3 {
                         let fd = (gp[w][l] - gm[w][l]) / (2.0 * h);
                         let an = t.hessian[(3 * w + l, 3 * v + k)];
-                        assert!((fd - an).abs() <= 1e-6 * scale, "H[{w}{l},{v}{k}] {fd} vs {an}");
+                        assert!(
+                            (fd - an).abs() <= 1e-6 * scale,
+                            "H[{w}{l},{v}{k}] {fd} vs {an}"
+                        );
                     }
                 }
             }
@@ -201,18 +231,31 @@ mod tests {
         }
         let t = e.hessian(&x, &c, true);
         let eig = t.hessian.symmetric_eigenvalues();
-        assert!(eig.min() > -1e-9 * eig.max(), "min eigenvalue {}", eig.min());
+        assert!(
+            eig.min() > -1e-9 * eig.max(),
+            "min eigenvalue {}",
+            eig.min()
+        );
         let exact = e.hessian(&x, &c, false).hessian.symmetric_eigenvalues();
-        assert!(exact.min() < -1e-9 * exact.max(), "compression should make the exact Hessian indefinite");
+        assert!(
+            exact.min() < -1e-9 * exact.max(),
+            "compression should make the exact Hessian indefinite"
+        );
     }
 
     #[test]
     fn rigid_motion_has_zero_energy_and_force() {
         let (e, _, c) = element();
         let rot = nalgebra::Rotation3::from_scaled_axis(Vector3::new(0.3, -1.1, 0.7));
-        let rest = [Vector2::new(0.0, 0.0), Vector2::new(0.03, 0.002), Vector2::new(0.01, 0.025)];
-        let x: Vec<Vector3<f64>> =
-            rest.iter().map(|p| rot * Vector3::new(p.x, p.y, 0.0) + Vector3::new(1.0, 2.0, 3.0)).collect();
+        let rest = [
+            Vector2::new(0.0, 0.0),
+            Vector2::new(0.03, 0.002),
+            Vector2::new(0.01, 0.025),
+        ];
+        let x: Vec<Vector3<f64>> = rest
+            .iter()
+            .map(|p| rot * Vector3::new(p.x, p.y, 0.0) + Vector3::new(1.0, 2.0, 3.0))
+            .collect();
         let (en, g) = e.gradient(&x, &c);
         assert!(en.abs() < 1e-18);
         for gi in g {

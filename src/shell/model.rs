@@ -52,8 +52,18 @@ pub struct ShellModel {
 }
 
 const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
-const STENCIL_PAIRS: [(usize, usize); 10] =
-    [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)];
+const STENCIL_PAIRS: [(usize, usize); 10] = [
+    (0, 0),
+    (0, 1),
+    (0, 2),
+    (0, 3),
+    (1, 1),
+    (1, 2),
+    (1, 3),
+    (2, 2),
+    (2, 3),
+    (3, 3),
+];
 
 /// The boundary conditions of one solve as the model needs them: which vertices are held, and the
 /// bending weights that depend on it (see [`bending::rigid_side_extras`]).
@@ -93,7 +103,14 @@ impl ShellModel {
             .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[0], t[2])])
             .chain(bending.iter().flat_map(|s| {
                 let v = s.v;
-                [(v[0], v[1]), (v[0], v[2]), (v[0], v[3]), (v[1], v[2]), (v[1], v[3]), (v[2], v[3])]
+                [
+                    (v[0], v[1]),
+                    (v[0], v[2]),
+                    (v[0], v[3]),
+                    (v[1], v[2]),
+                    (v[1], v[3]),
+                    (v[2], v[3]),
+                ]
             }));
         let pattern = BlockPattern::new(n, pairs);
         let symbolic =
@@ -170,10 +187,23 @@ impl ShellModel {
     pub(crate) fn pattern(&self) -> &BlockPattern {
         &self.pattern
     }
+    /// Stored (upper-triangle) entries of the Hessian pattern.
+    pub fn pattern_nnz(&self) -> usize {
+        self.pattern.nnz()
+    }
+
+    /// The Hessian pattern as CSC arrays (column pointers, row indices), upper triangle.
+    pub fn pattern_arrays(&self) -> (&[usize], &[usize]) {
+        (&self.pattern.col_ptr, &self.pattern.row_idx)
+    }
+
     /// The supports for a set of held vertices (`fixed[v]`).
     pub fn supports(&self, fixed: Vec<bool>) -> Supports {
         let bending_extras = bending::rigid_side_extras(&self.bending, &self.mesh, &fixed);
-        Supports { fixed, bending_extras }
+        Supports {
+            fixed,
+            bending_extras,
+        }
     }
     /// Mean rest edge length, m.
     pub fn mean_edge_m(&self) -> f64 {
@@ -182,7 +212,11 @@ impl ShellModel {
 
     /// The flat rest state placed at z = 0: (u, v, 0) per vertex, m.
     pub fn flat(&self) -> Vec<Point3> {
-        self.mesh.rest.iter().map(|p| Point3::new(p.x, p.y, 0.0)).collect()
+        self.mesh
+            .rest
+            .iter()
+            .map(|p| Point3::new(p.x, p.y, 0.0))
+            .collect()
     }
 
     /// Energies at `x` (J), with gravity `g` (m/s²).
@@ -227,14 +261,18 @@ impl ShellModel {
             x,
             grad,
         );
-        Energies { membrane_j, bending_j, gravity_j: gravity::energy(&self.masses_kg, g, x) }
+        Energies {
+            membrane_j,
+            bending_j,
+            gravity_j: gravity::energy(&self.masses_kg, g, x),
+        }
     }
 
     /// Energies, gradient (N) and the Hessian values (N/m, upper CSC in `pattern()` order) at `x`.
     /// Rows and columns of `fixed` vertices are replaced by identity rows. `coupling`, when given,
     /// receives H_fc·δ for the prescribed increments `delta` of fixed vertices (zero elsewhere), the
     /// term that moves free vertices along with a moved clamp in the Newton step.
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     pub fn hessian(
         &self,
         x: &[Point3],
@@ -302,7 +340,8 @@ impl ShellModel {
                         if vi == vj {
                             for q in 0..3 {
                                 for p in 0..=q {
-                                    values[pat.slot(vi, k, p, q)] += t.hessian[(3 * i + p, 3 * i + q)];
+                                    values[pat.slot(vi, k, p, q)] +=
+                                        t.hessian[(3 * i + p, 3 * i + q)];
                                 }
                             }
                         } else {
@@ -310,7 +349,8 @@ impl ShellModel {
                             let (li, lj, b) = if vi < vj { (i, j, vj) } else { (j, i, vi) };
                             for q in 0..3 {
                                 for p in 0..3 {
-                                    values[pat.slot(b, k, p, q)] += t.hessian[(3 * li + p, 3 * lj + q)];
+                                    values[pat.slot(b, k, p, q)] +=
+                                        t.hessian[(3 * li + p, 3 * lj + q)];
                                 }
                             }
                         }
@@ -337,7 +377,11 @@ impl ShellModel {
                 }
             }
         }
-        Energies { membrane_j, bending_j, gravity_j: gravity::energy(&self.masses_kg, g, x) }
+        Energies {
+            membrane_j,
+            bending_j,
+            gravity_j: gravity::energy(&self.masses_kg, g, x),
+        }
     }
 
     /// The constant bending system for the initial guess: B·Q_ff (+ identity rows for fixed

@@ -50,6 +50,7 @@ impl Default for NewtonParams {
 pub struct Workspace {
     factor: NumericFactor,
     values: Vec<f64>,
+    base: Vec<f64>,
     grad: Vec<Vector3<f64>>,
     coupling: Vec<Vector3<f64>>,
     delta: Vec<Vector3<f64>>,
@@ -65,6 +66,7 @@ impl Workspace {
         Self {
             factor: NumericFactor::new(model.symbolic()),
             values: vec![0.0; model.pattern().nnz()],
+            base: vec![0.0; model.pattern().nnz()],
             grad: vec![Vector3::zeros(); n],
             coupling: vec![Vector3::zeros(); n],
             delta: vec![Vector3::zeros(); n],
@@ -130,12 +132,22 @@ pub fn solve_with(
     let tol = (params.tolerance_rel * max_weight).max(floor);
 
     let mut x = match initial {
-        Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => x0.to_vec(),
+        Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => {
+            x0.to_vec()
+        }
         _ => initial_guess(model, ws, &bc),
     };
     let budget = params.max_iterations;
-    let (mut status, mut iterations) =
-        newton(model, ws, &bc, gravity, &mut x, params.direct_iterations.min(budget), tol, params);
+    let (mut status, mut iterations) = newton(
+        model,
+        ws,
+        &bc,
+        gravity,
+        &mut x,
+        params.direct_iterations.min(budget),
+        tol,
+        params,
+    );
     let mut load_steps = 1;
     if status != SolveStatus::Converged && params.load_stepping && iterations < budget {
         let mut x_ok = initial_guess(model, ws, &bc);
@@ -184,7 +196,11 @@ pub fn solve_with(
                 force += ws.grad[v];
                 moment += (x[v] - s.reference_point).cross(&ws.grad[v]);
             }
-            Reaction { force_n: force, moment_nm: moment, point_m: s.reference_point }
+            Reaction {
+                force_n: force,
+                moment_nm: moment,
+                point_m: s.reference_point,
+            }
         })
         .collect();
     SolveReport {
@@ -201,7 +217,11 @@ pub fn solve_with(
 }
 
 fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
-    grad.iter().zip(fixed).filter(|(_, f)| !**f).map(|(g, _)| g.norm()).fold(0.0, f64::max)
+    grad.iter()
+        .zip(fixed)
+        .filter(|(_, f)| !**f)
+        .map(|(g, _)| g.norm())
+        .fold(0.0, f64::max)
 }
 
 /// The flat sheet with fixed vertices at their targets and free vertices where the bending energy
@@ -218,7 +238,11 @@ fn initial_guess(model: &ShellModel, ws: &mut Workspace, bc: &Bc) -> Vec<Point3>
         return x;
     }
     model.bending_system(&x, &bc.fixed, &mut ws.values, &mut ws.coupling);
-    let max_diag = ws.values.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+    let max_diag = ws
+        .values
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(1e-300);
     let eps = 1e-9 * max_diag;
     for v in 0..n {
         for p in 0..3 {
@@ -250,7 +274,11 @@ fn magnitude(e: &Energies) -> f64 {
     e.membrane_j.abs() + e.bending_j.abs() + e.gravity_j.abs()
 }
 
-/// Newton iterations at fixed load. Returns the status and the iterations used.
+/// Damped Newton (Levenberg–Marquardt on the potential) at fixed load: each step solves
+/// (H + μM)·d = −g with M the lumped masses, so a large μ gives a short, safe, gradient-like step
+/// (a pseudo-time step of a heavily damped dynamics) and μ → 0 gives pure Newton with quadratic
+/// convergence. μ shrinks after every full step and grows when a step fails to lower the energy
+/// or H + μM is not positive definite. Returns the status and the iterations used.
 #[allow(clippy::too_many_arguments)]
 fn newton(
     model: &ShellModel,
@@ -263,10 +291,20 @@ fn newton(
     params: &NewtonParams,
 ) -> (SolveStatus, usize) {
     let n = model.vertex_count();
+    let masses = model.masses_kg();
+    let slots: Vec<[usize; 3]> = (0..n)
+        .map(|v| [0, 1, 2].map(|p| model.diagonal_slot(v, p)))
+        .collect();
+    let mut mu = 0.0f64;
+    let mut mu_scale = 0.0f64;
     for it in 0..max_iterations {
         let mut moving = false;
         for v in 0..n {
-            ws.delta[v] = if bc.fixed[v] { bc.target[v] - x[v] } else { Vector3::zeros() };
+            ws.delta[v] = if bc.fixed[v] {
+                bc.target[v] - x[v]
+            } else {
+                Vector3::zeros()
+            };
             moving |= ws.delta[v] != Vector3::zeros();
         }
         if !moving {
@@ -275,75 +313,82 @@ fn newton(
                 return (SolveStatus::Converged, it);
             }
         }
-        // Exact Hessian first (quadratic convergence near a stable equilibrium); where it is not
-        // positive definite, the PSD-projected one with damping.
-        let mut e0 = Energies::default();
-        let mut factored = false;
-        for project in [false, true] {
-            if project && !params.project_hessian {
-                break;
+        let e0 = model.hessian(
+            x,
+            g,
+            &bc.sup,
+            false,
+            &mut ws.grad,
+            &mut ws.base,
+            Some((&ws.delta, &mut ws.coupling)),
+        );
+        if mu_scale == 0.0 {
+            // μ·m has the units of a stiffness; scale it by the mean free diagonal per unit mass.
+            let (mut dsum, mut msum) = (0.0, 0.0);
+            for v in (0..n).filter(|&v| !bc.fixed[v]) {
+                dsum += slots[v].iter().map(|&s| ws.base[s].abs()).sum::<f64>() / 3.0;
+                msum += masses[v];
             }
-            e0 = model.hessian(
-                x,
-                g,
-                &bc.sup,
-                project,
-                &mut ws.grad,
-                &mut ws.values,
-                Some((&ws.delta, &mut ws.coupling)),
-            );
-            factored = if project {
-                factorise_regularised(model, ws, &bc.fixed)
-            } else {
-                ws.factorisations += 1;
-                ws.factor.factorize(&ws.values).is_ok()
-            };
-            if factored {
-                break;
-            }
-        }
-        if !factored {
-            return (SolveStatus::FactorisationFailed, it + 1);
+            mu_scale = if msum > 0.0 { dsum / msum } else { 1.0 };
         }
         let residual = free_residual(&ws.grad, &bc.fixed);
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
-            eprintln!("it {it} residual {residual:.3e} tol {tol:.3e} E {:?} moving {moving}", e0);
+            eprintln!(
+                "it {it} residual {residual:.3e} tol {tol:.3e} mu {:.1e} E {:?}",
+                mu / mu_scale.max(1e-300),
+                e0
+            );
         }
-        for v in 0..n {
-            for p in 0..3 {
-                ws.rhs[3 * v + p] = if bc.fixed[v] {
-                    ws.delta[v][p]
-                } else {
-                    -(ws.grad[v][p] + ws.coupling[v][p])
-                };
-            }
-        }
-        ws.factor.solve_in_place(&mut ws.rhs);
-        let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
-        if moving {
-            for v in 0..n {
-                x[v] = if bc.fixed[v] { bc.target[v] } else { x[v] + d(v) };
-            }
-            if !x.iter().all(|p| p.iter().all(|c| c.is_finite())) {
-                return (SolveStatus::Diverged, it + 1);
-            }
-            continue;
-        }
-        let slope: f64 = (0..n).filter(|&v| !bc.fixed[v]).map(|v| ws.grad[v].dot(&d(v))).sum();
         let phi0 = e0.total_j();
         let slack = 1e-13 * magnitude(&e0);
-        let mut alpha = 1.0;
         let mut accepted = false;
-        for _ in 0..40 {
-            for v in 0..n {
-                ws.trial[v] = x[v] + d(v) * alpha;
+        for _attempt in 0..12 {
+            ws.values.copy_from_slice(&ws.base);
+            for v in (0..n).filter(|&v| !bc.fixed[v]) {
+                for &s in &slots[v] {
+                    ws.values[s] += mu * masses[v].max(1e-30);
+                }
             }
+            ws.factorisations += 1;
+            if ws.factor.factorize(&ws.values).is_err() {
+                mu = (mu * 10.0).max(1e-6 * mu_scale);
+                continue;
+            }
+            for v in 0..n {
+                for p in 0..3 {
+                    ws.rhs[3 * v + p] = if bc.fixed[v] {
+                        ws.delta[v][p]
+                    } else {
+                        -(ws.grad[v][p] + ws.coupling[v][p])
+                    };
+                }
+            }
+            ws.factor.solve_in_place(&mut ws.rhs);
+            let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
+            for v in 0..n {
+                ws.trial[v] = if bc.fixed[v] {
+                    bc.target[v]
+                } else {
+                    x[v] + d(v)
+                };
+            }
+            if moving {
+                if ws.trial.iter().all(|p| p.iter().all(|c| c.is_finite())) {
+                    accepted = true;
+                    break;
+                }
+                return (SolveStatus::Diverged, it + 1);
+            }
+            let slope: f64 = (0..n)
+                .filter(|&v| !bc.fixed[v])
+                .map(|v| ws.grad[v].dot(&d(v)))
+                .sum();
             let e = model.energies(&ws.trial, g, &bc.sup).total_j();
-            if e.is_finite() && e <= phi0 + 1e-4 * alpha * slope.min(0.0) + slack {
+            if e.is_finite() && e <= phi0 + 1e-4 * slope.min(0.0) + slack {
                 accepted = true;
                 break;
             }
-            if alpha == 1.0 && e.is_finite() && (e - phi0).abs() <= 1e3 * slack {
+            if e.is_finite() && (e - phi0).abs() <= 1e3 * slack {
                 // Energy change at round-off level: accept if the residual force drops.
                 model.gradient(&ws.trial, g, &bc.sup, &mut ws.coupling);
                 if free_residual(&ws.coupling, &bc.fixed) < residual {
@@ -351,12 +396,17 @@ fn newton(
                     break;
                 }
             }
-            alpha *= 0.5;
+            mu = (mu * 10.0).max(1e-4 * mu_scale);
         }
         if !accepted {
             return (SolveStatus::LineSearchFailed, it + 1);
         }
         x.copy_from_slice(&ws.trial);
+        mu *= 0.1;
+        if mu < 1e-12 * mu_scale {
+            mu = 0.0;
+        }
+        let _ = params;
     }
     model.gradient(x, g, &bc.sup, &mut ws.grad);
     let moving = (0..n).any(|v| bc.fixed[v] && x[v] != bc.target[v]);
@@ -365,34 +415,4 @@ fn newton(
     } else {
         (SolveStatus::MaxIterations, max_iterations)
     }
-}
-
-/// Factorises `ws.values`; on failure adds a growing multiple of the largest diagonal entry to the
-/// free diagonal (Levenberg–Marquardt style damping) and retries.
-fn factorise_regularised(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> bool {
-    ws.factorisations += 1;
-    if ws.factor.factorize(&ws.values).is_ok() {
-        return true;
-    }
-    let n = model.vertex_count();
-    let slots: Vec<usize> = (0..n)
-        .filter(|&v| !fixed[v])
-        .flat_map(|v| (0..3).map(move |p| (v, p)))
-        .map(|(v, p)| model.diagonal_slot(v, p))
-        .collect();
-    let max_diag = slots.iter().fold(0.0f64, |m, &s| m.max(ws.values[s].abs())).max(1e-300);
-    let mut added = 0.0;
-    let mut mu = 1e-10 * max_diag;
-    for _ in 0..8 {
-        for &s in &slots {
-            ws.values[s] += mu - added;
-        }
-        added = mu;
-        ws.factorisations += 1;
-        if ws.factor.factorize(&ws.values).is_ok() {
-            return true;
-        }
-        mu *= 100.0;
-    }
-    false
 }

@@ -50,7 +50,13 @@ impl BlockPattern {
                 col_ptr.push(row_idx.len());
             }
         }
-        Self { n_vertices, col_ptr, row_idx, lower_ptr, lower }
+        Self {
+            n_vertices,
+            col_ptr,
+            row_idx,
+            lower_ptr,
+            lower,
+        }
     }
 
     /// Number of stored (upper) entries.
@@ -61,7 +67,8 @@ impl BlockPattern {
     /// Position of `a` among the lower neighbours of `b` (requires a ≤ b and a coupled to b).
     pub fn block_index(&self, a: usize, b: usize) -> usize {
         let nb = &self.lower[self.lower_ptr[b]..self.lower_ptr[b + 1]];
-        nb.binary_search(&a).expect("vertex pair not in the pattern")
+        nb.binary_search(&a)
+            .expect("vertex pair not in the pattern")
     }
 
     /// Index into the values array of entry (3a + p, 3b + q) with a ≤ b (and p ≤ q when a = b),

@@ -4,11 +4,11 @@
 use std::sync::Arc;
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
-use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -39,7 +39,11 @@ impl SymbolicFactor {
             CholeskySymbolicParams::default(),
         )
         .map_err(|e| format!("symbolic Cholesky failed: {e:?}"))?;
-        Ok(Self { inner: Arc::new(inner), col_ptr: Arc::new(col_ptr), row_idx: Arc::new(row_idx) })
+        Ok(Self {
+            inner: Arc::new(inner),
+            col_ptr: Arc::new(col_ptr),
+            row_idx: Arc::new(row_idx),
+        })
     }
 
     pub fn dim(&self) -> usize {
@@ -56,7 +60,9 @@ impl NumericFactor {
     pub fn new(symbolic: &SymbolicFactor) -> Self {
         let par = Par::Seq;
         let req = StackReq::any_of(&[
-            symbolic.inner.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+            symbolic
+                .inner
+                .factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.inner.solve_in_place_scratch::<f64>(1, par),
         ]);
         Self {

@@ -1,0 +1,122 @@
+//! Black-box tests of `layup simulate`: bad scenarios exit with code 2 and name the field; a good
+//! one prints the SPEC §8 report.
+
+use std::process::Command;
+
+fn layup() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_layup"))
+}
+
+const GOOD: &str = r#"{"ply": {"outline": [[-0.02, 0], [0.2, 0], [0.2, 0.05], [-0.02, 0.05]], "edge_length": 0.02},
+ "material": {"areal_density": 0.00127, "thickness": 3e-4,
+              "membrane": {"young": 5e8, "poisson": 0.3}, "bending_rigidity": 1e-3},
+ "clamps": [{"region": [[-0.03, -0.01], [0, -0.01], [0, 0.06], [-0.03, 0.06]],
+             "translation": [0, 0, 1], "rotation": [0, 0, 0]}],
+ "gravity": [0, 0, -9.81]}"#;
+
+fn run(text: &str) -> (i32, String, String) {
+    let dir = std::env::temp_dir().join(format!("layup-sim-{}-{}", std::process::id(), text.len()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("s.json");
+    std::fs::write(&path, text).unwrap();
+    let out = layup().arg("simulate").arg(&path).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn good_scenario_reports_spec_fields() {
+    let (code, stdout, stderr) = run(GOOD);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    for key in [
+        "converged",
+        "iterations",
+        "residual",
+        "energy",
+        "clamps",
+        "rest",
+        "vertices",
+        "triangles",
+        "seconds",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(v["converged"], true);
+    let n = v["rest"].as_array().unwrap().len();
+    assert_eq!(v["vertices"].as_array().unwrap().len(), n);
+    // The clamp holds the whole weight: areal density × area × g.
+    let weight = 0.00127 * 0.22 * 0.05 * 9.81;
+    let fz = v["clamps"][0]["force"][2].as_f64().unwrap();
+    assert!((fz - weight).abs() < 1e-6 * weight, "{fz} vs {weight}");
+    // Clamped vertices sit at z = 1 (translation).
+    for (r, x) in v["rest"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(v["vertices"].as_array().unwrap())
+    {
+        if r[0].as_f64().unwrap() <= 0.0 {
+            assert!((x[2].as_f64().unwrap() - 1.0).abs() < 1e-12);
+        }
+    }
+}
+
+fn expect_bad(text: &str, field: &str) {
+    let (code, _, stderr) = run(text);
+    assert_eq!(code, 2, "stderr: {stderr}");
+    assert!(stderr.contains(field), "expected '{field}' in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn bad_scenarios_exit_2_naming_the_field() {
+    expect_bad(
+        &GOOD.replace("\"thickness\": 3e-4", "\"thickness\": -3e-4"),
+        "material.thickness",
+    );
+    expect_bad(
+        &GOOD.replace("\"bending_rigidity\": 1e-3", "\"bending_rigidity\": NaN"),
+        "line",
+    );
+    expect_bad(&GOOD.replace("\"young\": 5e8", "\"young\": 1e999"), "young");
+    expect_bad(
+        &GOOD.replace(
+            "[[-0.03, -0.01], [0, -0.01], [0, 0.06], [-0.03, 0.06]]",
+            "[[-0.5, -0.5], [-0.4, -0.5], [-0.4, -0.4], [-0.5, -0.4]]",
+        ),
+        "clamps[0].region",
+    );
+    expect_bad(
+        &GOOD.replace("[[-0.02, 0], [0.2, 0], [0.2, 0.05], [-0.02, 0.05]]", "[]"),
+        "ply.outline",
+    );
+    expect_bad(
+        &GOOD.replace(
+            "[[-0.02, 0], [0.2, 0], [0.2, 0.05], [-0.02, 0.05]]",
+            "[[0,0],[1,1],[1,0],[0,1]]",
+        ),
+        "ply.outline",
+    );
+    expect_bad(
+        &GOOD.replace("\"edge_length\": 0.02", "\"edge_length\": 0"),
+        "ply.edge_length",
+    );
+    expect_bad(
+        &GOOD.replace("\"poisson\": 0.3", "\"poisson\": \"x\""),
+        "material.membrane",
+    );
+    expect_bad("{", "(document)");
+}
+
+#[test]
+fn missing_file_is_bad_input() {
+    let out = layup()
+        .args(["simulate", "/nonexistent/s.json"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
