@@ -71,6 +71,8 @@ const STENCIL_PAIRS: [(usize, usize); 10] = [
 pub struct Supports {
     pub fixed: Vec<bool>,
     pub(crate) bending_extras: Vec<(usize, f64)>,
+    /// Multiplier on the membrane stiffness (1 = physical; smaller during continuation).
+    pub(crate) membrane_factor: f64,
 }
 
 impl ShellModel {
@@ -203,6 +205,7 @@ impl ShellModel {
         Supports {
             fixed,
             bending_extras,
+            membrane_factor: 1.0,
         }
     }
     /// Mean rest edge length, m.
@@ -221,7 +224,7 @@ impl ShellModel {
 
     /// Energies at `x` (J), with gravity `g` (m/s²).
     pub fn energies(&self, x: &[Point3], g: &Vector3<f64>, sup: &Supports) -> Energies {
-        let c = &self.stiffness;
+        let c = &(self.stiffness * sup.membrane_factor);
         Energies {
             membrane_j: self.membrane.iter().map(|e| e.energy(x, c)).sum(),
             bending_j: bending::energy(
@@ -245,7 +248,7 @@ impl ShellModel {
         for (gi, m) in grad.iter_mut().zip(&self.masses_kg) {
             *gi = -g * *m;
         }
-        let c = &self.stiffness;
+        let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
         for e in &self.membrane {
             let (en, ge) = e.gradient(x, c);
@@ -324,7 +327,7 @@ impl ShellModel {
         }
         let bending_j = bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, grad);
         // Membrane.
-        let c = &self.stiffness;
+        let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
         for (e, blocks) in self.membrane.iter().zip(&self.membrane_blocks) {
             let t = e.hessian(x, c, project);

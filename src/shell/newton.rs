@@ -77,6 +77,7 @@ impl Workspace {
     }
 }
 
+#[derive(Clone)]
 struct Bc {
     fixed: Vec<bool>,
     target: Vec<Point3>,
@@ -149,6 +150,41 @@ pub fn solve_with(
         params,
     );
     let mut load_steps = 1;
+    if status != SolveStatus::Converged && iterations < budget {
+        // Membrane continuation: a soft membrane lets Newton take large rotations; stiffen it
+        // step by step, warm-starting each solve from the previous one.
+        let mut xc = initial_guess(model, ws, &bc);
+        let mut soft = Bc {
+            fixed: bc.fixed.clone(),
+            target: bc.target.clone(),
+            sup: bc.sup.clone(),
+        };
+        let mut ok = true;
+        for factor in [1e-4, 1e-3, 1e-2, 1e-1, 1.0] {
+            soft.sup.membrane_factor = factor;
+            let (st, it) = newton(
+                model,
+                ws,
+                &soft,
+                gravity,
+                &mut xc,
+                80.min(budget.saturating_sub(iterations)),
+                tol,
+                params,
+            );
+            iterations += it;
+            load_steps += 1;
+            if st != SolveStatus::Converged {
+                ok = false;
+                status = st;
+                break;
+            }
+        }
+        if ok {
+            status = SolveStatus::Converged;
+            x = xc;
+        }
+    }
     if status != SolveStatus::Converged && params.load_stepping && iterations < budget {
         let mut x_ok = initial_guess(model, ws, &bc);
         let (mut s, mut ds) = (0.0f64, 0.25f64);
@@ -228,12 +264,7 @@ fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
 /// B·Q alone would put them (a smooth interpolation; exact for rigid clamps).
 fn initial_guess(model: &ShellModel, ws: &mut Workspace, bc: &Bc) -> Vec<Point3> {
     let n = model.vertex_count();
-    let mut x = model.flat();
-    for v in 0..n {
-        if bc.fixed[v] {
-            x[v] = bc.target[v];
-        }
-    }
+    let mut x = carried_along(model, bc);
     if !bc.fixed.iter().any(|&f| f) {
         return x;
     }
@@ -266,6 +297,98 @@ fn initial_guess(model: &ShellModel, ws: &mut Workspace, bc: &Bc) -> Vec<Point3>
                 x[v] = p;
             }
         }
+    }
+    x
+}
+
+/// Every free vertex carried along rigidly with its nearest fixed vertex's set: the best-fit rigid
+/// motion (Kabsch) of that set's vertices from (u, v, 0) to their targets.
+fn carried_along(model: &ShellModel, bc: &Bc) -> Vec<Point3> {
+    use nalgebra::{Matrix3, Rotation3};
+    let mesh = model.mesh();
+    let n = model.vertex_count();
+    let flat = model.flat();
+    // One best-fit rigid transform per connected component of fixed vertices in the mesh graph.
+    let mut comp = vec![usize::MAX; n];
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for t in &mesh.triangles {
+        for k in 0..3 {
+            adj[t[k]].push(t[(k + 1) % 3]);
+            adj[t[(k + 1) % 3]].push(t[k]);
+        }
+    }
+    let mut transforms: Vec<(Rotation3<f64>, Vector3<f64>)> = Vec::new();
+    for s in 0..n {
+        if !bc.fixed[s] || comp[s] != usize::MAX {
+            continue;
+        }
+        let id = transforms.len();
+        let mut stack = vec![s];
+        let mut members = Vec::new();
+        comp[s] = id;
+        while let Some(v) = stack.pop() {
+            members.push(v);
+            for &w in &adj[v] {
+                if bc.fixed[w] && comp[w] == usize::MAX {
+                    comp[w] = id;
+                    stack.push(w);
+                }
+            }
+        }
+        let k = members.len() as f64;
+        let pc = members.iter().map(|&v| flat[v]).sum::<Point3>() / k;
+        let qc = members.iter().map(|&v| bc.target[v]).sum::<Point3>() / k;
+        let mut h = Matrix3::zeros();
+        for &v in &members {
+            h += (flat[v] - pc) * (bc.target[v] - qc).transpose();
+        }
+        let svd = h.svd(true, true);
+        let sv = svd.singular_values;
+        let degenerate = sv[1] <= 1e-9 * sv[0].max(1e-300); // collinear or single vertex
+        let rot = match (svd.u, svd.v_t) {
+            _ if degenerate => Rotation3::identity(),
+            (Some(u), Some(vt)) => {
+                let mut r = vt.transpose() * u.transpose();
+                if r.determinant() < 0.0 {
+                    let mut vt2 = vt;
+                    vt2.row_mut(2).neg_mut();
+                    r = vt2.transpose() * u.transpose();
+                }
+                // V·Uᵀ is orthogonal by construction (from_matrix would iterate, unbounded on NaN).
+                if r.iter().all(|c| c.is_finite()) {
+                    Rotation3::from_matrix_unchecked(r)
+                } else {
+                    Rotation3::identity()
+                }
+            }
+            _ => Rotation3::identity(),
+        };
+        transforms.push((rot, qc - rot * pc));
+    }
+    let mut x = flat.clone();
+    if transforms.is_empty() {
+        return x;
+    }
+    // Nearest fixed vertex in rest coordinates (breadth-first over the mesh graph).
+    let mut owner = comp.clone();
+    let mut queue: std::collections::VecDeque<usize> = (0..n).filter(|&v| bc.fixed[v]).collect();
+    while let Some(v) = queue.pop_front() {
+        for &w in &adj[v] {
+            if owner[w] == usize::MAX {
+                owner[w] = owner[v];
+                queue.push_back(w);
+            }
+        }
+    }
+    for v in 0..n {
+        x[v] = if bc.fixed[v] {
+            bc.target[v]
+        } else if owner[v] != usize::MAX {
+            let (r, t) = &transforms[owner[v]];
+            r * flat[v] + t
+        } else {
+            flat[v]
+        };
     }
     x
 }
