@@ -355,7 +355,7 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
         &rect(-c, 0.0, l, w),
         &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
         &MeshOptions {
-            edge_length_m: l / 30.0,
+            edge_length_m: l / std::env::var("DIV").map(|s| s.parse::<f64>().unwrap()).unwrap_or(30.0),
             ..Default::default()
         },
     )

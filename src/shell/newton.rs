@@ -139,41 +139,34 @@ pub fn solve_with(
         _ => initial_guess(model, ws, &bc),
     };
     let budget = params.max_iterations;
-    let (mut status, mut iterations) = newton(
-        model,
-        ws,
-        &bc,
-        gravity,
-        &mut x,
-        params.direct_iterations.min(budget),
-        tol,
-        params,
-    );
-    let mut load_steps = 1;
+    let mut iterations = 0;
+    let mut load_steps = 0;
+    let mut status = SolveStatus::MaxIterations;
+    if initial.is_some() {
+        // Warm start: Newton from the neighbouring solution.
+        let (st, it) =
+            newton(model, ws, &bc, gravity, &mut x, params.direct_iterations.min(budget), tol, params);
+        status = st;
+        iterations += it;
+        load_steps += 1;
+    }
     if status != SolveStatus::Converged && iterations < budget {
-        // Membrane continuation: a soft membrane lets Newton take large rotations; stiffen it
-        // step by step, warm-starting each solve from the previous one.
+        // Membrane continuation: a soft membrane lets Newton take large rotations cheaply; the
+        // stiffness is raised step by step, each solve warm-started from the previous one.
         let mut xc = initial_guess(model, ws, &bc);
-        let mut soft = Bc {
-            fixed: bc.fixed.clone(),
-            target: bc.target.clone(),
-            sup: bc.sup.clone(),
-        };
+        let mut soft = bc.clone();
+        let factors = [1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0];
         let mut ok = true;
-        for factor in [1e-4, 1e-3, 1e-2, 1e-1, 1.0] {
+        for (k, &factor) in factors.iter().enumerate() {
             soft.sup.membrane_factor = factor;
-            let (st, it) = newton(
-                model,
-                ws,
-                &soft,
-                gravity,
-                &mut xc,
-                80.min(budget.saturating_sub(iterations)),
-                tol,
-                params,
-            );
+            let left = budget.saturating_sub(iterations);
+            let cap = if k + 1 == factors.len() { left } else { 60.min(left) };
+            let (st, it) = newton(model, ws, &soft, gravity, &mut xc, cap, tol, params);
             iterations += it;
             load_steps += 1;
+            if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+                eprintln!("continuation factor {factor}: {st:?} after {it}");
+            }
             if st != SolveStatus::Converged {
                 ok = false;
                 status = st;
@@ -343,7 +336,8 @@ fn carried_along(model: &ShellModel, bc: &Bc) -> Vec<Point3> {
             h += (flat[v] - pc) * (bc.target[v] - qc).transpose();
         }
         let svd = h.svd(true, true);
-        let sv = svd.singular_values;
+        let mut sv = [svd.singular_values[0], svd.singular_values[1], svd.singular_values[2]];
+        sv.sort_by(|a, b| b.total_cmp(a));
         let degenerate = sv[1] <= 1e-9 * sv[0].max(1e-300); // collinear or single vertex
         let rot = match (svd.u, svd.v_t) {
             _ if degenerate => Rotation3::identity(),
