@@ -343,9 +343,10 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
 }
 
 /// SPEC §3 bar: Peirce/ASTM D1388 cantilever, overhang l = 2(B/w)^(1/3) (λ = 8): the clamp-to-tip
-/// chord is 41.49° below horizontal. Not met yet: the large-rotation solve does not converge.
+/// chord is 41.49° below horizontal. Not met yet: the solve converges but gives 38.6–40.2° for
+/// l/h = 10…80 (the edge-based bending energy is mesh-dependent on Delaunay meshes).
 #[test]
-#[ignore = "large-deflection solve does not converge yet: see issue 2 note"]
+#[ignore = "chord angle 39.7° vs 41.49° ± 0.5°: see issue 2 note"]
 fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     let (b, rho_a): (f64, f64) = (1e-3, 0.3);
     let wgt = rho_a * G;
@@ -355,7 +356,7 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
         &rect(-c, 0.0, l, w),
         &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
         &MeshOptions {
-            edge_length_m: l / std::env::var("DIV").map(|s| s.parse::<f64>().unwrap()).unwrap_or(30.0),
+            edge_length_m: l / 30.0,
             ..Default::default()
         },
     )

@@ -144,8 +144,16 @@ pub fn solve_with(
     let mut status = SolveStatus::MaxIterations;
     if initial.is_some() {
         // Warm start: Newton from the neighbouring solution.
-        let (st, it) =
-            newton(model, ws, &bc, gravity, &mut x, params.direct_iterations.min(budget), tol, params);
+        let (st, it) = newton(
+            model,
+            ws,
+            &bc,
+            gravity,
+            &mut x,
+            params.direct_iterations.min(budget),
+            tol,
+            params,
+        );
         status = st;
         iterations += it;
         load_steps += 1;
@@ -160,7 +168,11 @@ pub fn solve_with(
         for (k, &factor) in factors.iter().enumerate() {
             soft.sup.membrane_factor = factor;
             let left = budget.saturating_sub(iterations);
-            let cap = if k + 1 == factors.len() { left } else { 60.min(left) };
+            let cap = if k + 1 == factors.len() {
+                left
+            } else {
+                60.min(left)
+            };
             let (st, it) = newton(model, ws, &soft, gravity, &mut xc, cap, tol, params);
             iterations += it;
             load_steps += 1;
@@ -336,7 +348,11 @@ fn carried_along(model: &ShellModel, bc: &Bc) -> Vec<Point3> {
             h += (flat[v] - pc) * (bc.target[v] - qc).transpose();
         }
         let svd = h.svd(true, true);
-        let mut sv = [svd.singular_values[0], svd.singular_values[1], svd.singular_values[2]];
+        let mut sv = [
+            svd.singular_values[0],
+            svd.singular_values[1],
+            svd.singular_values[2],
+        ];
         sv.sort_by(|a, b| b.total_cmp(a));
         let degenerate = sv[1] <= 1e-9 * sv[0].max(1e-300); // collinear or single vertex
         let rot = match (svd.u, svd.v_t) {
