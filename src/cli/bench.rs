@@ -116,7 +116,11 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let params = NewtonParams::default();
     let runs = args.runs.max(1);
     println!("# layup bench fem ({} runs per figure, median)", runs);
-    let c = case(0.0165);
+    let h0: f64 = std::env::var("LAYUP_BENCH_H")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.019);
+    let c = case(h0);
     let n = c.model.vertex_count();
     println!(
         "mesh: {n} vertices, {} triangles, L nnz {}",

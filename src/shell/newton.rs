@@ -475,6 +475,7 @@ fn newton(
         let phi0 = e0.total_j();
         let slack = 1e-13 * magnitude(&e0);
         let mut accepted = false;
+        let mut projected = false;
         for _attempt in 0..12 {
             ws.values.copy_from_slice(&ws.base);
             for v in (0..n).filter(|&v| !bc.fixed[v]) {
@@ -484,6 +485,21 @@ fn newton(
             }
             ws.factorisations += 1;
             if ws.factor.factorize(&ws.values).is_err() {
+                if !projected && params.project_hessian {
+                    // Not positive definite: compressive stress in the geometric stiffness. Use the
+                    // PSD-projected Hessian (same gradient) before resorting to more damping.
+                    model.hessian(
+                        x,
+                        g,
+                        &bc.sup,
+                        true,
+                        &mut ws.grad,
+                        &mut ws.base,
+                        Some((&ws.delta, &mut ws.coupling)),
+                    );
+                    projected = true;
+                    continue;
+                }
                 mu = (mu * 10.0).max(1e-6 * mu_scale);
                 continue;
             }
