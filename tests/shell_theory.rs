@@ -8,13 +8,7 @@ use nalgebra::{Rotation3, Vector3};
 const G: f64 = 9.81;
 
 fn rect(u0: f64, v0: f64, u1: f64, v1: f64) -> Polygon {
-    Polygon::new(vec![
-        Point2::new(u0, v0),
-        Point2::new(u1, v0),
-        Point2::new(u1, v1),
-        Point2::new(u0, v1),
-    ])
-    .unwrap()
+    Polygon::rectangle(u0, v0, u1, v1).expect("valid rectangle")
 }
 
 fn strip_mesh(l: f64, w: f64, h: f64) -> PlyMesh {

@@ -7,7 +7,7 @@ use std::time::Instant;
 use nalgebra::{Rotation3, Vector3};
 
 use super::Failure;
-use crate::geometry::{MeshOptions, Point2, Point3, Polygon, mesh_ply};
+use crate::geometry::{MeshOptions, Point3, Polygon, mesh_ply};
 use crate::shell::newton::Workspace;
 use crate::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, solve_with};
 
@@ -24,13 +24,7 @@ pub struct Args {
 }
 
 fn rect(u0: f64, v0: f64, u1: f64, v1: f64) -> Polygon {
-    Polygon::new(vec![
-        Point2::new(u0, v0),
-        Point2::new(u1, v0),
-        Point2::new(u1, v1),
-        Point2::new(u0, v1),
-    ])
-    .expect("valid rectangle")
+    Polygon::rectangle(u0, v0, u1, v1).expect("valid rectangle")
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

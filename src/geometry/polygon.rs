@@ -70,6 +70,16 @@ impl Polygon {
         Ok(Self { points })
     }
 
+    /// The axis-aligned rectangle [u0, u1] × [v0, v1], m (u0 < u1, v0 < v1).
+    pub fn rectangle(u0: f64, v0: f64, u1: f64, v1: f64) -> Result<Self, PolygonError> {
+        Self::new(vec![
+            Point2::new(u0, v0),
+            Point2::new(u1, v0),
+            Point2::new(u1, v1),
+            Point2::new(u0, v1),
+        ])
+    }
+
     /// The vertices, counter-clockwise.
     pub fn points(&self) -> &[Point2] {
         &self.points
