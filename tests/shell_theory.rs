@@ -1,7 +1,7 @@
 //! The thin-shell FEM against theory (SPEC §3 accuracy bars): membrane tension, rigid motions,
 //! equilibrium of reactions, and cantilevers under self-weight.
 
-use layup::geometry::{MeshOptions, PlyMesh, Point2, Point3, Polygon, mesh_ply};
+use layup::geometry::{MeshOptions, PlyMesh, Point3, Polygon, mesh_ply};
 use layup::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, solve};
 use nalgebra::{Rotation3, Vector3};
 
