@@ -46,6 +46,17 @@ impl Failure {
     }
 }
 
+/// Writes `text` and a newline to stdout; a closed pipe (`| head`) ends quietly, not in a panic.
+pub fn print_stdout(text: &str) -> Result<(), Failure> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|_| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(Failure::other(format!("stdout: {e}"))),
+    }
+}
+
 /// Parses the command line and runs it; returns the process exit code.
 pub fn run() -> i32 {
     let cli = match Cli::try_parse() {

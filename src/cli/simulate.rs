@@ -57,10 +57,8 @@ pub fn run(args: Args) -> Result<(), Failure> {
         "seconds": report.seconds,
         "units": {"length": "m", "force": "N", "moment": "N·m", "energy": "J", "time": "s"},
     });
-    println!(
-        "{}",
-        serde_json::to_string(&out).map_err(|e| Failure::other(e.to_string()))?
-    );
+    let text = serde_json::to_string(&out).map_err(|e| Failure::other(e.to_string()))?;
+    super::print_stdout(&text)?;
     if !converged {
         return Err(Failure::other(format!(
             "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape",
