@@ -301,19 +301,16 @@ fn cantilever_reaction_balances_the_weight_and_deflection_is_near_beam_theory() 
     );
     let expected = q * l.powi(4) / (8.0 * b);
     let d = -tip_z(&model, &r.positions, l);
-    // Coarse mesh: within 5 % (the 2 % bar at the finest mesh is the ignored test below).
+    // Coarse mesh (h = 20 mm): within 5 %; the 2 % bar at the finest mesh is the next test.
     assert!(
         (d - expected).abs() < 0.05 * expected,
         "tip {d} vs {expected}"
     );
 }
 
-/// SPEC §3 bar: within 2 % at the finest test mesh and converging under refinement. Not met yet
-/// (see the note on issue 2): Delaunay meshes give −0.5 %, +4.3 %, +2.3 % at h = 20, 10, 5 mm and
-/// the solve does not converge at 2.5 mm; right-triangle grids are ~22 % soft (a spurious
-/// free-edge mode of the edge-based bending energy on co-circular meshes).
+/// SPEC §3 bar: tip deflection within 2 % of qL⁴/(8B) at the finest test mesh (h = 2.5 mm),
+/// closer than at the coarsest, on Delaunay meshes (measured: +4.3 %, +2.3 %, −0.9 %).
 #[test]
-#[ignore = "accuracy bar not met yet: see issue 2 note"]
 fn small_deflection_cantilever_meets_the_two_percent_bar() {
     let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
     let q = 0.1 * b / l.powi(3);
@@ -337,10 +334,11 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
 }
 
 /// SPEC §3 bar: Peirce/ASTM D1388 cantilever, overhang l = 2(B/w)^(1/3) (λ = 8): the clamp-to-tip
-/// chord is 41.49° below horizontal. Not met yet: the solve converges but gives 38.6–40.2° for
-/// l/h = 10…80 (the edge-based bending energy is mesh-dependent on Delaunay meshes).
+/// chord is 41.49° below horizontal. Not met yet: the solve converges but gives 40.5°, 39.7°,
+/// 39.4° at l/h = 15, 30, 60 — too stiff, and more so on finer Delaunay meshes (the edge-based
+/// bending energy is mesh-dependent on irregular meshes; a softer membrane moves it up by ~1°).
 #[test]
-#[ignore = "chord angle 39.7° vs 41.49° ± 0.5°: see issue 2 note"]
+#[ignore = "chord angle 39.7° vs 41.49° ± 0.5°: see the closing note"]
 fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     let (b, rho_a): (f64, f64) = (1e-3, 0.3);
     let wgt = rho_a * G;

@@ -208,6 +208,16 @@ impl ShellModel {
             membrane_factor: 1.0,
         }
     }
+    /// Size of the flat sheet (rest bounding-box diagonal), m.
+    pub fn extent_m(&self) -> f64 {
+        let (mut lo, mut hi) = (self.mesh.rest[0], self.mesh.rest[0]);
+        for p in &self.mesh.rest {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        (hi - lo).norm().max(self.mean_edge_m)
+    }
+
     /// Mean rest edge length, m.
     pub fn mean_edge_m(&self) -> f64 {
         self.mean_edge_m

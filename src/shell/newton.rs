@@ -25,7 +25,7 @@ pub struct NewtonParams {
     /// Iterations allowed at full load before falling back to load stepping (default 60).
     pub direct_iterations: usize,
     /// Residual tolerance relative to the largest lumped vertex weight (default 1e-6); never below
-    /// the round-off floor of the membrane forces (64 ε · E·h · mean edge length).
+    /// the round-off floor of the membrane forces (32 ε · E·h · sheet size).
     pub tolerance_rel: f64,
     /// Where the exact Hessian is not positive definite, retry with the compressive stress clamped
     /// in the geometric stiffness (PSD) plus damping (default true; false: regularise only).
@@ -128,8 +128,9 @@ pub fn solve_with(
     let n = model.vertex_count();
     let bc = Bc::new(model, sets);
     let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
-    // Below ~64 ulp of a membrane force the residual is round-off, not physics.
-    let floor = 64.0 * f64::EPSILON * model.material().membrane_scale_n_m() * model.mean_edge_m();
+    // Round-off floor of the residual: positions of magnitude ~ the sheet size carry relative
+    // errors of ε, which the membrane stiffness turns into forces of ~ ε·E·h·size.
+    let floor = 32.0 * f64::EPSILON * model.material().membrane_scale_n_m() * model.extent_m();
     let tol = (params.tolerance_rel * max_weight).max(floor);
 
     let mut x = match initial {
