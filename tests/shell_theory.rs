@@ -362,3 +362,66 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     let angle = (-p.z).atan2(p.x).to_degrees();
     assert!((angle - 41.49).abs() < 0.5, "chord angle {angle}°");
 }
+
+/// A warm start from a neighbouring solution (clamp moved 2 cm and tilted) reaches the same
+/// equilibrium as a cold solve of the moved state.
+#[test]
+fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
+    let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
+    let mesh = mesh_ply(
+        &rect(-c, 0.0, l, w),
+        &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
+        &MeshOptions {
+            edge_length_m: 0.01,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let material = Material::new(
+        0.3,
+        3e-4,
+        Membrane::Isotropic {
+            young_pa: 5e8,
+            poisson: 0.3,
+        },
+        b,
+    )
+    .unwrap();
+    let model = ShellModel::new(mesh, material).unwrap();
+    let clamped: Vec<usize> = (0..model.vertex_count())
+        .filter(|&i| model.mesh().rest[i].x <= 1e-12)
+        .collect();
+    let g = Vector3::new(0.0, 0.0, -G);
+    let p = NewtonParams::default();
+    let s0 = FixedSet::rigid(
+        model.mesh(),
+        clamped.clone(),
+        &Rotation3::identity(),
+        &Vector3::zeros(),
+    );
+    let r0 = solve(&model, &[s0], &g, None, &p);
+    assert!(r0.converged());
+    let rot = Rotation3::from_scaled_axis(Vector3::new(0.0, -0.1, 0.0));
+    let s1 = FixedSet::rigid(model.mesh(), clamped, &rot, &Vector3::new(0.02, 0.0, 0.01));
+    let warm = solve(
+        &model,
+        std::slice::from_ref(&s1),
+        &g,
+        Some(&r0.positions),
+        &p,
+    );
+    let cold = solve(&model, &[s1], &g, None, &p);
+    assert!(
+        warm.converged() && cold.converged(),
+        "{:?} {:?}",
+        warm.status,
+        cold.status
+    );
+    let diff = warm
+        .positions
+        .iter()
+        .zip(&cold.positions)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(diff < 1e-6, "warm and cold differ by {diff} m");
+}

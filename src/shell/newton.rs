@@ -22,7 +22,7 @@ use crate::geometry::Point3;
 pub struct NewtonParams {
     /// Newton iterations allowed over all load steps (default 400).
     pub max_iterations: usize,
-    /// Iterations allowed at full load before falling back to load stepping (default 60).
+    /// Iterations allowed per intermediate continuation stage (default 60).
     pub direct_iterations: usize,
     /// Residual tolerance relative to the largest lumped vertex weight (default 1e-6); never below
     /// the round-off floor of the membrane forces (32 ε · E·h · sheet size).
@@ -32,6 +32,9 @@ pub struct NewtonParams {
     pub project_hessian: bool,
     /// Fall back to gravity load stepping when the full-load solve fails (default true).
     pub load_stepping: bool,
+    /// Largest move of a held vertex towards its target in one Newton iteration, m (default
+    /// 0.005); larger prescribed moves (a warm start after a gripper moved) are taken in steps.
+    pub max_prescribed_step_m: f64,
 }
 
 impl Default for NewtonParams {
@@ -42,6 +45,7 @@ impl Default for NewtonParams {
             tolerance_rel: 1e-6,
             project_hessian: true,
             load_stepping: true,
+            max_prescribed_step_m: 0.005,
         }
     }
 }
@@ -144,50 +148,37 @@ pub fn solve_with(
     let mut load_steps = 0;
     let mut status = SolveStatus::MaxIterations;
     if initial.is_some() {
-        // Warm start: Newton from the neighbouring solution.
-        let (st, it) = newton(
+        // Warm start from a neighbouring solution: Newton, the held vertices moving towards
+        // their new targets in steps of at most `max_prescribed_step_m`.
+        let mut xw = x.clone();
+        let cap = (params.direct_iterations + (params.max_iterations / 4)).min(budget);
+        let (st, it) = newton(model, ws, &bc, gravity, &mut xw, cap, tol, params);
+        iterations += it;
+        load_steps += 1;
+        status = st;
+        if st == SolveStatus::Converged {
+            x = xw;
+        }
+    }
+    if status != SolveStatus::Converged && iterations < budget {
+        // Cold start: a very soft membrane lets Newton take large rotations cheaply; the
+        // stiffness is raised in steps, each solve warm-started from the previous one.
+        let mut xc = initial_guess(model, ws, &bc);
+        let (st, it, steps) = continuation(
             model,
             ws,
             &bc,
             gravity,
-            &mut x,
-            params.direct_iterations.min(budget),
+            &mut xc,
+            &[1e-4, 1e-2, 1.0],
+            budget - iterations,
             tol,
             params,
         );
-        status = st;
         iterations += it;
-        load_steps += 1;
-    }
-    if status != SolveStatus::Converged && iterations < budget {
-        // Membrane continuation: a soft membrane lets Newton take large rotations cheaply; the
-        // stiffness is raised step by step, each solve warm-started from the previous one.
-        let mut xc = initial_guess(model, ws, &bc);
-        let mut soft = bc.clone();
-        let factors = [1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0];
-        let mut ok = true;
-        for (k, &factor) in factors.iter().enumerate() {
-            soft.sup.membrane_factor = factor;
-            let left = budget.saturating_sub(iterations);
-            let cap = if k + 1 == factors.len() {
-                left
-            } else {
-                60.min(left)
-            };
-            let (st, it) = newton(model, ws, &soft, gravity, &mut xc, cap, tol, params);
-            iterations += it;
-            load_steps += 1;
-            if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
-                eprintln!("continuation factor {factor}: {st:?} after {it}");
-            }
-            if st != SolveStatus::Converged {
-                ok = false;
-                status = st;
-                break;
-            }
-        }
-        if ok {
-            status = SolveStatus::Converged;
+        load_steps += steps;
+        status = st;
+        if st == SolveStatus::Converged {
             x = xc;
         }
     }
@@ -264,6 +255,44 @@ fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
         .filter(|(_, f)| !**f)
         .map(|(g, _)| g.norm())
         .fold(0.0, f64::max)
+}
+
+/// Newton solves with the membrane stiffness scaled by each of `factors` in turn (the last should
+/// be 1), each from the previous solution; the last stage gets the rest of `budget`. Returns the
+/// status of the last stage run, the iterations and the stages.
+#[allow(clippy::too_many_arguments)]
+fn continuation(
+    model: &ShellModel,
+    ws: &mut Workspace,
+    bc: &Bc,
+    gravity: &Vector3<f64>,
+    x: &mut [Point3],
+    factors: &[f64],
+    budget: usize,
+    tol: f64,
+    params: &NewtonParams,
+) -> (SolveStatus, usize, usize) {
+    let mut soft = bc.clone();
+    let (mut iterations, mut stages) = (0, 0);
+    for (k, &factor) in factors.iter().enumerate() {
+        soft.sup.membrane_factor = factor;
+        let left = budget.saturating_sub(iterations);
+        let cap = if k + 1 == factors.len() {
+            left
+        } else {
+            params.direct_iterations.min(left)
+        };
+        let (st, it) = newton(model, ws, &soft, gravity, x, cap, tol, params);
+        iterations += it;
+        stages += 1;
+        if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+            eprintln!("continuation factor {factor}: {st:?} after {it}");
+        }
+        if st != SolveStatus::Converged {
+            return (st, iterations, stages);
+        }
+    }
+    (SolveStatus::Converged, iterations, stages)
 }
 
 /// The flat sheet with fixed vertices at their targets and free vertices where the bending energy
@@ -430,9 +459,11 @@ fn newton(
         .map(|v| [0, 1, 2].map(|p| model.diagonal_slot(v, p)))
         .collect();
     let mut mu = 0.0f64;
+    let mut nu = 2.0f64;
     let mut mu_scale = 0.0f64;
     for it in 0..max_iterations {
         let mut moving = false;
+        let mut dmax = 0.0f64;
         for v in 0..n {
             ws.delta[v] = if bc.fixed[v] {
                 bc.target[v] - x[v]
@@ -440,6 +471,19 @@ fn newton(
                 Vector3::zeros()
             };
             moving |= ws.delta[v] != Vector3::zeros();
+            dmax = dmax.max(ws.delta[v].norm());
+        }
+        // Held vertices move at most `max_prescribed_step_m` per iteration: the linearised
+        // response to a large prescribed move (stretching) is far from the real one (bending).
+        let step_scale = if dmax > params.max_prescribed_step_m {
+            params.max_prescribed_step_m / dmax
+        } else {
+            1.0
+        };
+        if step_scale < 1.0 {
+            for d in ws.delta.iter_mut() {
+                *d *= step_scale;
+            }
         }
         if !moving {
             model.gradient(x, g, &bc.sup, &mut ws.grad);
@@ -477,7 +521,8 @@ fn newton(
         let slack = 1e-13 * magnitude(&e0);
         let mut accepted = false;
         let mut projected = false;
-        for _attempt in 0..12 {
+        let mut gain = 1.0;
+        for _attempt in 0..16 {
             ws.values.copy_from_slice(&ws.base);
             for v in (0..n).filter(|&v| !bc.fixed[v]) {
                 for &s in &slots[v] {
@@ -516,10 +561,12 @@ fn newton(
             ws.factor.solve_in_place(&mut ws.rhs);
             let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
             for v in 0..n {
-                ws.trial[v] = if bc.fixed[v] {
-                    bc.target[v]
-                } else {
+                ws.trial[v] = if !bc.fixed[v] {
                     x[v] + d(v)
+                } else if step_scale < 1.0 {
+                    x[v] + ws.delta[v]
+                } else {
+                    bc.target[v]
                 };
             }
             if moving {
@@ -535,6 +582,18 @@ fn newton(
                 .sum();
             let e = model.energies(&ws.trial, g, &bc.sup).total_j();
             if e.is_finite() && e <= phi0 + 1e-4 * slope.min(0.0) + slack {
+                // Gain ratio against the quadratic model's predicted decrease
+                // −½gᵀd + ½μ dᵀMd (Nielsen's damping update).
+                let dmd: f64 = (0..n)
+                    .filter(|&v| !bc.fixed[v])
+                    .map(|v| masses[v] * d(v).norm_squared())
+                    .sum();
+                let predicted = -0.5 * slope + 0.5 * mu * dmd;
+                gain = if predicted > 0.0 {
+                    (phi0 - e) / predicted
+                } else {
+                    1.0
+                };
                 accepted = true;
                 break;
             }
@@ -542,17 +601,20 @@ fn newton(
                 // Energy change at round-off level: accept if the residual force drops.
                 model.gradient(&ws.trial, g, &bc.sup, &mut ws.coupling);
                 if free_residual(&ws.coupling, &bc.fixed) < residual {
+                    gain = 1.0;
                     accepted = true;
                     break;
                 }
             }
-            mu = (mu * 10.0).max(1e-4 * mu_scale);
+            mu = (mu * nu).max(1e-6 * mu_scale);
+            nu *= 2.0;
         }
         if !accepted {
             return (SolveStatus::LineSearchFailed, it + 1);
         }
         x.copy_from_slice(&ws.trial);
-        mu *= 0.1;
+        mu *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
+        nu = 2.0;
         if mu < 1e-12 * mu_scale {
             mu = 0.0;
         }
