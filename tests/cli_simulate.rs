@@ -110,6 +110,13 @@ fn bad_scenarios_exit_2_naming_the_field() {
         "material.membrane",
     );
     expect_bad("{", "(document)");
+    let unclamped = GOOD.replace(
+        r#"[{"region": [[-0.03, -0.01], [0, -0.01], [0, 0.06], [-0.03, 0.06]],
+             "translation": [0, 0, 1], "rotation": [0, 0, 0]}]"#,
+        "[]",
+    );
+    assert_ne!(unclamped, GOOD);
+    expect_bad(&unclamped, "clamps");
 }
 
 #[test]

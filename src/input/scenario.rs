@@ -242,6 +242,12 @@ impl Scenario {
         for (k, v) in doc.gravity.iter().enumerate() {
             finite(&format!("gravity[{k}]"), *v)?;
         }
+        if clamps.is_empty() && doc.gravity.iter().any(|&g| g != 0.0) {
+            return Err(InputError::new(
+                "clamps",
+                "is empty: a sheet held by nothing has no static equilibrium under gravity",
+            ));
+        }
         let mut solver = NewtonParams::default();
         if let Some(n) = doc.solver.max_iterations {
             if n == 0 || n > 100_000 {
