@@ -335,8 +335,9 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
 
 /// SPEC §3 bar: Peirce/ASTM D1388 cantilever, overhang l = 2(B/w)^(1/3) (λ = 8): the clamp-to-tip
 /// chord is 41.49° below horizontal. Not met yet: the solve converges but gives 40.5°, 39.7°,
-/// 39.4° at l/h = 15, 30, 60 — too stiff, and more so on finer Delaunay meshes (the edge-based
-/// bending energy is mesh-dependent on irregular meshes; a softer membrane moves it up by ~1°).
+/// 39.4° at l/h = 15, 30, 60 (E = 5e8 Pa). The cause is membrane locking of the conforming CST
+/// membrane (a Delaunay triangulation cannot bend isometrically): with E = 5e4 Pa the same meshes
+/// give 42.4°, 41.7°, 41.2°. Small deflections are not affected (the 2 % bar above passes).
 #[test]
 #[ignore = "chord angle 39.7° vs 41.49° ± 0.5°: see the closing note"]
 fn peirce_cantilever_chord_angle_is_41_5_degrees() {
