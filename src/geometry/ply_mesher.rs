@@ -118,66 +118,39 @@ pub fn mesh_ply(
         }
     }
 
-    let mut cdt: ConstrainedDelaunayTriangulation<SPoint<f64>> =
-        ConstrainedDelaunayTriangulation::new();
-    let err = |e: spade::InsertionError| MeshError::Triangulation(format!("{e:?}"));
-    // Points closer than `tol` are one point (intersections computed twice differ by round-off, and
-    // near-coincident points would make the refinement run away).
-    let mut snapped: HashMap<(i64, i64), Vec<(Point2, spade::handles::FixedVertexHandle)>> =
-        HashMap::new();
-    // spade's refinement runs away on some inputs that straddle a coordinate axis; meshing in a
-    // frame shifted to positive coordinates avoids it. Input points keep their exact coordinates.
+    // Meshing happens in a frame shifted to positive coordinates (a run-away refinement was first
+    // seen on inputs straddling an axis; the pre-split constraint edges, since removed, were the
+    // likelier cause). Input points keep their exact coordinates.
     let (lo, _) = outline.bounds();
     let shift = Point2::new(outline.size() - lo.x, outline.size() - lo.y);
-    let mut originals: HashMap<usize, Point2> = HashMap::new();
-    let mut insert = |cdt: &mut ConstrainedDelaunayTriangulation<SPoint<f64>>, p: Point2| {
-        let key = ((p.x / tol).round() as i64, (p.y / tol).round() as i64);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                if let Some(list) = snapped.get(&(key.0 + dx, key.1 + dy)) {
-                    if let Some((_, hnd)) = list.iter().find(|(q, _)| (q - p).norm() <= tol) {
-                        return Ok(*hnd);
-                    }
-                }
-            }
+    // Ruppert refinement may not terminate near small input angles: fall back to weaker angle
+    // limits (area refinement still applies) rather than fail.
+    let budget = estimate
+        .saturating_mul(4)
+        .saturating_add(10_000)
+        .min(options.max_vertices.saturating_mul(2));
+    let mut built = None;
+    // Last resort: constraint edges pre-split to the target length and kept, area refinement only
+    // (lower quality next to the small input angle, but it terminates).
+    let attempts = [options.min_angle_deg, 20.0, 10.0, 0.0].map(|a| (a, false));
+    for (angle, keep) in attempts.into_iter().chain([(0.0, true)]) {
+        if angle > options.min_angle_deg {
+            continue;
         }
-        let hnd = cdt
-            .insert(SPoint::new(p.x + shift.x, p.y + shift.y))
-            .map_err(err)?;
-        snapped.entry(key).or_default().push((p, hnd));
-        originals.insert(hnd.index(), p);
-        Ok::<_, MeshError>(hnd)
-    };
-    for (p, q) in pieces {
-        let n = ((q - p).norm() / h).ceil().max(1.0) as usize;
-        let mut prev = insert(&mut cdt, p)?;
-        for k in 1..=n {
-            let x = if k == n {
-                q
-            } else {
-                p + (q - p) * (k as f64 / n as f64)
-            };
-            let next = insert(&mut cdt, x)?;
-            if next != prev {
-                cdt.add_constraint_and_split(prev, next, |v| v);
-            }
-            prev = next;
+        let (cdt, originals, complete) =
+            triangulate(&pieces, h, tol, shift, angle, tri_area, budget, keep)?;
+        if complete {
+            built = Some((cdt, originals));
+            break;
         }
     }
-
-    let params = RefinementParameters::<f64>::new()
-        .with_angle_limit(AngleLimit::from_deg(options.min_angle_deg))
-        .with_max_allowed_area(tri_area * 1.25)
-        .with_min_required_area(tri_area * 0.02)
-        .with_max_additional_vertices(options.max_vertices.saturating_mul(2));
-    let result = cdt.refine(params);
-    if !result.refinement_complete {
+    let Some((cdt, originals)) = built else {
         return Err(MeshError::TooManyVertices {
             edge_length_m: h,
-            estimate: cdt.num_vertices(),
+            estimate: budget,
             limit: options.max_vertices,
         });
-    }
+    };
 
     let mut index: HashMap<usize, usize> = HashMap::new();
     let mut rest = Vec::new();
@@ -218,6 +191,84 @@ pub fn mesh_ply(
         });
     }
     Ok(PlyMesh { rest, triangles })
+}
+
+type Cdt = ConstrainedDelaunayTriangulation<SPoint<f64>>;
+
+/// Inserts the constraint pieces (points within `tol` merged; with `keep_constraints` split to
+/// ≤ h first and not split by the refinement) into a CDT in
+/// the frame shifted by `shift` and refines it; returns the CDT, the exact input coordinates of
+/// the inserted points, and whether the refinement completed within `budget` extra vertices.
+#[allow(clippy::too_many_arguments)]
+fn triangulate(
+    pieces: &[(Point2, Point2)],
+    h: f64,
+    tol: f64,
+    shift: Point2,
+    angle_deg: f64,
+    tri_area: f64,
+    budget: usize,
+    keep_constraints: bool,
+) -> Result<(Cdt, HashMap<usize, Point2>, bool), MeshError> {
+    let mut cdt: ConstrainedDelaunayTriangulation<SPoint<f64>> =
+        ConstrainedDelaunayTriangulation::new();
+    let err = |e: spade::InsertionError| MeshError::Triangulation(format!("{e:?}"));
+    // Points closer than `tol` are one point (intersections computed twice differ by round-off, and
+    // near-coincident points would make the refinement run away).
+    let mut snapped: HashMap<(i64, i64), Vec<(Point2, spade::handles::FixedVertexHandle)>> =
+        HashMap::new();
+    let mut originals: HashMap<usize, Point2> = HashMap::new();
+    let mut insert = |cdt: &mut ConstrainedDelaunayTriangulation<SPoint<f64>>, p: Point2| {
+        let key = ((p.x / tol).round() as i64, (p.y / tol).round() as i64);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(list) = snapped.get(&(key.0 + dx, key.1 + dy)) {
+                    if let Some((_, hnd)) = list.iter().find(|(q, _)| (q - p).norm() <= tol) {
+                        return Ok(*hnd);
+                    }
+                }
+            }
+        }
+        let hnd = cdt
+            .insert(SPoint::new(p.x + shift.x, p.y + shift.y))
+            .map_err(err)?;
+        snapped.entry(key).or_default().push((p, hnd));
+        originals.insert(hnd.index(), p);
+        Ok::<_, MeshError>(hnd)
+    };
+    // Pieces go in whole: the refinement splits them to the target size. (Subdividing them first
+    // makes Ruppert's refinement run away next to small input angles.)
+    for &(p, q) in pieces {
+        let n = if keep_constraints {
+            ((q - p).norm() / h).ceil().max(1.0) as usize
+        } else {
+            1
+        };
+        let mut prev = insert(&mut cdt, p)?;
+        for k in 1..=n {
+            let x = if k == n {
+                q
+            } else {
+                p + (q - p) * (k as f64 / n as f64)
+            };
+            let next = insert(&mut cdt, x)?;
+            if next != prev {
+                cdt.add_constraint_and_split(prev, next, |v| v);
+            }
+            prev = next;
+        }
+    }
+
+    let mut params = RefinementParameters::<f64>::new()
+        .with_angle_limit(AngleLimit::from_deg(angle_deg))
+        .with_max_allowed_area(tri_area * 1.25)
+        .with_min_required_area(tri_area * 0.02)
+        .with_max_additional_vertices(budget);
+    if keep_constraints {
+        params = params.keep_constraint_edges();
+    }
+    let result = cdt.refine(params);
+    Ok((cdt, originals, result.refinement_complete))
 }
 
 #[cfg(test)]
@@ -337,5 +388,50 @@ mod tests {
             },
         );
         assert_eq!(e, Err(MeshError::RegionOutside(0)));
+    }
+
+    /// Deterministic pseudo-random star-shaped outlines with random rectangular regions: the mesh
+    /// covers exactly the outline, every triangle has positive area, and region edges are kept.
+    #[test]
+    fn random_star_outlines_mesh_exactly() {
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % 1_000_000) as f64 / 1_000_000.0
+        };
+        for case in 0..25 {
+            let k = 5 + (rnd() * 12.0) as usize;
+            let (cx, cy) = (rnd() - 0.5, rnd() - 0.5);
+            let pts: Vec<Point2> = (0..k)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * (i as f64 + 0.3 * rnd()) / k as f64;
+                    let r = 0.3 + 0.5 * rnd();
+                    Point2::new(cx + r * a.cos(), cy + r * a.sin())
+                })
+                .collect();
+            let outline = Polygon::new(pts).unwrap();
+            let (u0, v0) = (cx - 0.2 + 0.2 * rnd(), cy - 0.2 + 0.2 * rnd());
+            let region = rect(u0, v0, u0 + 0.1 + 0.3 * rnd(), v0 + 0.1 + 0.3 * rnd());
+            let h = 0.03 + 0.05 * rnd();
+            let mesh = mesh_ply(
+                &outline,
+                &[region],
+                &MeshOptions {
+                    edge_length_m: h,
+                    ..Default::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("case {case}: {e}"));
+            assert!(
+                (mesh.area() - outline.area()).abs() < 1e-9 * outline.area(),
+                "case {case}: area"
+            );
+            for t in 0..mesh.triangles.len() {
+                assert!(mesh.triangle_area(t) > 0.0, "case {case}: triangle {t}");
+            }
+            mesh.edge_topology().unwrap();
+        }
     }
 }
