@@ -334,10 +334,10 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
 }
 
 /// SPEC §3 bar: Peirce/ASTM D1388 cantilever, overhang l = 2(B/w)^(1/3) (λ = 8): the clamp-to-tip
-/// chord is 41.49° below horizontal. Not met yet: the solve converges but gives 40.5°, 39.7°,
-/// 39.4° at l/h = 15, 30, 60 (E = 5e8 Pa). The cause is membrane locking of the conforming CST
-/// membrane (a Delaunay triangulation cannot bend isometrically): with E = 5e4 Pa the same meshes
-/// give 42.4°, 41.7°, 41.2°. Small deflections are not affected (the 2 % bar above passes).
+/// chord is 41.49° below horizontal. Not met yet: the solve converges but gives ≈ 39.7° at
+/// l/h = 30 (E = 5e8 Pa). On Ruppert–Delaunay meshes the edge-based bending energy acts like a
+/// plate with D ≈ 1.16 B, ν ≈ −1/3 (measured energy densities of quadratic fields), and the CST
+/// membrane locks somewhat (with E = 5e4 Pa the angle rises to 41.2–42.4°).
 #[test]
 #[ignore = "chord angle 39.7° vs 41.49° ± 0.5°: see the closing note"]
 fn peirce_cantilever_chord_angle_is_41_5_degrees() {
