@@ -618,7 +618,6 @@ fn newton(
         if mu < 1e-12 * mu_scale {
             mu = 0.0;
         }
-        let _ = params;
     }
     model.gradient(x, g, &bc.sup, &mut ws.grad);
     let moving = (0..n).any(|v| bc.fixed[v] && x[v] != bc.target[v]);
