@@ -65,7 +65,8 @@ pub struct SolveReport {
     pub status: SolveStatus,
     /// Newton iterations over all load steps.
     pub iterations: usize,
-    /// Load (gravity) increments used; 1 when the full load converged directly.
+    /// Solver stages run: membrane-continuation stages, the warm-start Newton run and any gravity
+    /// load steps.
     pub load_steps: usize,
     /// Largest residual force on a free vertex, N.
     pub residual_n: f64,
