@@ -334,12 +334,9 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
 }
 
 /// SPEC §3 bar: Peirce/ASTM D1388 cantilever, overhang l = 2(B/w)^(1/3) (λ = 8): the clamp-to-tip
-/// chord is 41.49° below horizontal. Not met yet: the solve converges but gives ≈ 39.7° at
-/// l/h = 30 (E = 5e8 Pa). On Ruppert–Delaunay meshes the edge-based bending energy acts like a
-/// plate with D ≈ 1.16 B, ν ≈ −1/3 (measured energy densities of quadratic fields), and the CST
-/// membrane locks somewhat (with E = 5e4 Pa the angle rises to 41.2–42.4°).
+/// chord is 41.49° ± 0.5° below horizontal (exact inextensible elastica). Measured at l/h = 30:
+/// 41.34°.
 #[test]
-#[ignore = "chord angle 39.7° vs 41.49° ± 0.5°: see the closing note"]
 fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     let (b, rho_a): (f64, f64) = (1e-3, 0.3);
     let wgt = rho_a * G;

@@ -21,6 +21,8 @@ pub struct MeshOptions {
     pub min_angle_deg: f64,
     /// Refuse meshes that would exceed this many vertices (default 200,000).
     pub max_vertices: usize,
+    /// Centroidal smoothing passes over the interior vertices after refinement (default 5).
+    pub smoothing_passes: usize,
 }
 
 impl Default for MeshOptions {
@@ -29,6 +31,7 @@ impl Default for MeshOptions {
             edge_length_m: 0.01,
             min_angle_deg: 25.0,
             max_vertices: 200_000,
+            smoothing_passes: 5,
         }
     }
 }
@@ -155,6 +158,12 @@ pub fn mesh_ply(
     let mut index: HashMap<usize, usize> = HashMap::new();
     let mut rest = Vec::new();
     let mut triangles = Vec::new();
+    // Vertices on constraint edges (outline, region boundaries) never move in smoothing.
+    let pinned_ids: std::collections::HashSet<usize> = cdt
+        .undirected_edges()
+        .filter(|e| e.is_constraint_edge())
+        .flat_map(|e| e.vertices().map(|v| v.fix().index()))
+        .collect();
     for face in cdt.inner_faces() {
         let vs = face.vertices();
         let ps: Vec<Point2> = vs
@@ -190,7 +199,57 @@ pub fn mesh_ply(
             limit: options.max_vertices,
         });
     }
-    Ok(PlyMesh { rest, triangles })
+    let mut pinned = vec![false; rest.len()];
+    for (id, &i) in &index {
+        pinned[i] = pinned_ids.contains(id);
+    }
+    let mut mesh = PlyMesh { rest, triangles };
+    smooth(&mut mesh, &pinned, options.smoothing_passes);
+    Ok(mesh)
+}
+
+/// Centroidal smoothing: each free vertex moves to the area-weighted centroid of its triangles'
+/// centroids, unless that would invert or badly shrink a triangle. Makes the refined mesh closer
+/// to equilateral, which the bending energy is exact on.
+fn smooth(mesh: &mut PlyMesh, pinned: &[bool], passes: usize) {
+    let n = mesh.vertex_count();
+    let mut star: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        for &v in tri {
+            star[v].push(t);
+        }
+    }
+    let area = |m: &PlyMesh, t: usize, v: usize, p: Point2| {
+        let tri = m.triangles[t];
+        let q = |k: usize| if tri[k] == v { p } else { m.rest[tri[k]] };
+        0.5 * (q(1) - q(0)).perp(&(q(2) - q(0)))
+    };
+    for _ in 0..passes {
+        for v in 0..n {
+            if pinned[v] || star[v].is_empty() {
+                continue;
+            }
+            let (mut num, mut den) = (Point2::zeros(), 0.0);
+            for &t in &star[v] {
+                let tri = mesh.triangles[t];
+                let a = mesh.triangle_area(t);
+                let c = (mesh.rest[tri[0]] + mesh.rest[tri[1]] + mesh.rest[tri[2]]) / 3.0;
+                num += c * a;
+                den += a;
+            }
+            if den <= 0.0 {
+                continue;
+            }
+            let target = num / den;
+            let ok = star[v].iter().all(|&t| {
+                area(mesh, t, v, target)
+                    > 0.2 * mesh.triangle_area(t).min(den / star[v].len() as f64)
+            });
+            if ok {
+                mesh.rest[v] = target;
+            }
+        }
+    }
 }
 
 type Cdt = ConstrainedDelaunayTriangulation<SPoint<f64>>;

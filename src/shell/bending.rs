@@ -12,6 +12,8 @@
 //! structured and equilateral meshes (the derivation is in `tests` below), is exact for isometric
 //! deformations of any amplitude, vanishes on rigid motions, and has the constant Hessian B·Q ⊗ I₃.
 
+use std::collections::HashMap;
+
 use nalgebra::Vector3;
 
 use crate::geometry::{EdgeTopology, PlyMesh, Point2};
@@ -132,6 +134,119 @@ pub fn add_gradient(
     0.5 * b_nm * e
 }
 
+/// The boundary term that turns the edge energy's effective Poisson ratio from −1/3 (its value on
+/// equilateral meshes: density ½(tr H)² − (4/3)det H) into 0 (½(tr H)² − det H): E_K =
+/// (B/3) Σ_coords ∫ det ∇²x_c dA. The integrand is a null Lagrangian, so the integral is the
+/// signed area swept by the gradient along the boundary, ½∮ ∇f × d∇f, here with the gradients of
+/// the boundary triangles taken in boundary order. Returns the scalar entries (a ≤ b, 1/m², before
+/// the factor B) of its quadratic form: E_K = (B/2) Σ_c xᵀ Q_K x.
+pub fn poisson_boundary_entries(mesh: &PlyMesh, topo: &EdgeTopology) -> PoissonBoundary {
+    // Boundary edges oriented as in their (CCW) triangle: the interior lies to the left.
+    let mut next: HashMap<usize, (usize, usize)> = HashMap::new(); // from vertex → (to, triangle)
+    for (e, &[a, b]) in topo.edges.iter().enumerate() {
+        if let [Some((t, _)), None] = topo.sides[e] {
+            let tri = mesh.triangles[t];
+            let forward = (0..3).any(|k| tri[k] == a && tri[(k + 1) % 3] == b);
+            let (from, to) = if forward { (a, b) } else { (b, a) };
+            next.insert(from, (to, t));
+        }
+    }
+    let grads = |t: usize| -> [(usize, nalgebra::Vector2<f64>); 3] {
+        let tri = mesh.triangles[t];
+        let a2 = 2.0 * mesh.triangle_area(t);
+        std::array::from_fn(|k| {
+            let e = mesh.rest[tri[(k + 2) % 3]] - mesh.rest[tri[(k + 1) % 3]];
+            (tri[k], nalgebra::Vector2::new(-e.y, e.x) / a2)
+        })
+    };
+    let mut out: HashMap<(usize, usize), f64> = HashMap::new();
+    let mut pairs = Vec::new();
+    let mut visited: std::collections::HashSet<usize> = std::collections::HashSet::new();
+    let starts: Vec<usize> = next.keys().copied().collect();
+    for start in starts {
+        if visited.contains(&start) {
+            continue;
+        }
+        // Walk one boundary loop, collecting its triangles in order.
+        let mut seq = Vec::new();
+        let mut v = start;
+        while visited.insert(v) {
+            let Some(&(to, t)) = next.get(&v) else { break };
+            seq.push(t);
+            v = to;
+        }
+        let m = seq.len();
+        for i in 0..m {
+            let (ti, tj) = (seq[i], seq[(i + 1) % m]);
+            if ti == tj {
+                continue;
+            }
+            pairs.push((ti, tj));
+            // ½ (f0_i·f1_j − f1_i·f0_j) = Σ_ab ½(g_a[0] g_b[1] − g_a[1] g_b[0]) x_a·x_b.
+            for (a, ga) in grads(ti) {
+                for (b, gb) in grads(tj) {
+                    let c = 0.5 * (ga[0] * gb[1] - ga[1] * gb[0]) / 3.0;
+                    // E = (B/2)xᵀQx with symmetric Q: each ordered (a,b) adds c to Q_ab + Q_ba.
+                    let key = (a.min(b), a.max(b));
+                    *out.entry(key).or_insert(0.0) += if a == b { 2.0 * c } else { c };
+                }
+            }
+        }
+    }
+    (
+        out.into_iter().map(|((a, b), v)| (a, b, v)).collect(),
+        pairs,
+    )
+}
+
+/// Scalar Hessian entries (a ≤ b, 1/m²) and the consecutive boundary-triangle pairs.
+pub type PoissonBoundary = (Vec<(usize, usize, f64)>, Vec<(usize, usize)>);
+
+/// P1 gradient vectors (1/m) of triangle `t`'s vertices in the rest (u, v) frame.
+fn p1_grads(mesh: &PlyMesh, t: usize) -> [(usize, nalgebra::Vector2<f64>); 3] {
+    let tri = mesh.triangles[t];
+    let a2 = 2.0 * mesh.triangle_area(t);
+    std::array::from_fn(|k| {
+        let e = mesh.rest[tri[(k + 2) % 3]] - mesh.rest[tri[(k + 1) % 3]];
+        (tri[k], nalgebra::Vector2::new(-e.y, e.x) / a2)
+    })
+}
+
+/// The Poisson boundary energy (J) evaluated from the boundary triangles' deformation gradients
+/// (no cancellation of absolute positions); with `grad`, adds its gradient (N).
+pub fn poisson_energy(
+    mesh: &PlyMesh,
+    pairs: &[(usize, usize)],
+    b_nm: f64,
+    x: &[Vector3<f64>],
+    mut grad: Option<&mut [Vector3<f64>]>,
+) -> f64 {
+    let f = |t: usize| {
+        let mut f0 = Vector3::zeros();
+        let mut f1 = Vector3::zeros();
+        for (v, g) in p1_grads(mesh, t) {
+            f0 += x[v] * g[0];
+            f1 += x[v] * g[1];
+        }
+        (f0, f1)
+    };
+    let c = b_nm / 3.0;
+    let mut e = 0.0;
+    for &(ti, tj) in pairs {
+        let ((f0i, f1i), (f0j, f1j)) = (f(ti), f(tj));
+        e += 0.5 * (f0i.dot(&f1j) - f1i.dot(&f0j));
+        if let Some(gr) = grad.as_deref_mut() {
+            for (a, g) in p1_grads(mesh, ti) {
+                gr[a] += (f1j * g[0] - f0j * g[1]) * (0.5 * c);
+            }
+            for (b, g) in p1_grads(mesh, tj) {
+                gr[b] += (f0i * g[1] - f1i * g[0]) * (0.5 * c);
+            }
+        }
+    }
+    c * e
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -242,5 +357,59 @@ mod tests {
             })
             .collect();
         assert!(energy(&st, &[], 1.0, &x) < 1e-24);
+    }
+
+    /// The Poisson boundary term is (1/3)∫det ∇²f dA: for quadratic fields (1/3)·det H·area, up
+    /// to the O(h) offset of the boundary triangles' centroids.
+    #[test]
+    fn poisson_boundary_term_integrates_det_h() {
+        let outline = crate::geometry::Polygon::rectangle(0.0, 0.0, 0.4, 0.3).unwrap();
+        let mesh = crate::geometry::mesh_ply(
+            &outline,
+            &[],
+            &crate::geometry::MeshOptions {
+                edge_length_m: 0.005,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let topo = mesh.edge_topology().unwrap();
+        let (entries, pairs) = poisson_boundary_entries(&mesh, &topo);
+        let k = 1e-2;
+        let area = 0.4 * 0.3;
+        for (h, det) in [
+            ([1.0, -1.0, 0.0], -1.0),
+            ([1.0, 1.0, 0.0], 1.0),
+            ([1.0, 0.0, 0.0], 0.0),
+            ([0.0, 0.0, 1.0], -1.0),
+        ] {
+            let x: Vec<Vector3<f64>> = mesh
+                .rest
+                .iter()
+                .map(|p| {
+                    Vector3::new(
+                        0.0,
+                        0.0,
+                        0.5 * k * (h[0] * p.x * p.x + 2.0 * h[2] * p.x * p.y + h[1] * p.y * p.y),
+                    )
+                })
+                .collect();
+            let e = poisson_energy(&mesh, &pairs, 1.0, &x, None);
+            let expected = det * k * k * area / 3.0;
+            assert!(
+                (e - expected).abs() < 0.03 * k * k * area / 3.0,
+                "{h:?}: {e} vs {expected}"
+            );
+            // The quadratic-form entries give the same energy.
+            let mut eq = 0.0;
+            for &(a, b, v) in &entries {
+                eq += if a == b {
+                    v * x[a].norm_squared()
+                } else {
+                    2.0 * v * x[a].dot(&x[b])
+                };
+            }
+            assert!((0.5 * eq - e).abs() < 1e-9 * k * k * area, "{eq} vs {e}");
+        }
     }
 }

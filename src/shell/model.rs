@@ -39,6 +39,9 @@ pub struct ShellModel {
     /// Membrane stiffness h·C in the material frame, N/m.
     stiffness: Matrix3<f64>,
     bending: Vec<BendingStencil>,
+    /// The consecutive boundary-triangle pairs of the Poisson boundary term (see
+    /// [`bending::poisson_boundary_entries`]); empty when the term is not used on this mesh.
+    poisson_pairs: Vec<(usize, usize)>,
     masses_kg: Vec<f64>,
     pattern: BlockPattern,
     symbolic: SymbolicFactor,
@@ -97,6 +100,7 @@ impl ShellModel {
         }
         let topo = mesh.edge_topology().map_err(ModelError::Topology)?;
         let bending = bending::stencils(&mesh, &topo);
+        let (poisson, poisson_pairs) = bending::poisson_boundary_entries(&mesh, &topo);
         let masses_kg = gravity::lumped_masses(&mesh, material.areal_density_kg_m2());
 
         let pairs = mesh
@@ -113,7 +117,8 @@ impl ShellModel {
                     (v[1], v[3]),
                     (v[2], v[3]),
                 ]
-            }));
+            }))
+            .chain(poisson.iter().map(|&(a, b, _)| (a, b)));
         let pattern = BlockPattern::new(n, pairs);
         let symbolic =
             SymbolicFactor::analyse(3 * n, pattern.col_ptr.clone(), pattern.row_idx.clone())
@@ -138,6 +143,18 @@ impl ShellModel {
                 }
             }
         }
+        // The Poisson boundary term is indefinite on its own; keep it only if the bending form
+        // stays positive semi-definite on this mesh (checked by a lightly regularised Cholesky).
+        let mut with_poisson = q.clone();
+        for &(a, b, v) in &poisson {
+            *with_poisson.entry((a, b)).or_insert(0.0) += b_nm * v;
+        }
+        let mut poisson_pairs = poisson_pairs;
+        if !poisson.is_empty() && is_psd(&pattern, &symbolic, &with_poisson, n) {
+            q = with_poisson;
+        } else {
+            poisson_pairs.clear();
+        }
         let mut bending_entries: Vec<(u32, u32, u32, f64)> = q
             .into_iter()
             .map(|((a, b), v)| (a as u32, b as u32, pattern.block_index(a, b) as u32, v))
@@ -160,6 +177,7 @@ impl ShellModel {
             membrane,
             stiffness,
             bending,
+            poisson_pairs,
             masses_kg,
             pattern,
             symbolic,
@@ -242,6 +260,12 @@ impl ShellModel {
                 &sup.bending_extras,
                 self.material.bending_rigidity_nm(),
                 x,
+            ) + bending::poisson_energy(
+                &self.mesh,
+                &self.poisson_pairs,
+                self.material.bending_rigidity_nm(),
+                x,
+                None,
             ),
             gravity_j: gravity::energy(&self.masses_kg, g, x),
         }
@@ -273,6 +297,12 @@ impl ShellModel {
             self.material.bending_rigidity_nm(),
             x,
             grad,
+        ) + bending::poisson_energy(
+            &self.mesh,
+            &self.poisson_pairs,
+            self.material.bending_rigidity_nm(),
+            x,
+            Some(grad),
         );
         Energies {
             membrane_j,
@@ -335,7 +365,8 @@ impl ShellModel {
                 (true, true) => {}
             }
         }
-        let bending_j = bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, grad);
+        let bending_j = bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, grad)
+            + bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, x, Some(grad));
         // Membrane.
         let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
@@ -437,4 +468,34 @@ impl ShellModel {
         let k = self.pattern.block_index(v, v);
         self.pattern.slot(v, k, p, p)
     }
+}
+
+/// Whether the scalar quadratic form `q` (a ≤ b entries) ⊗ I₃ is positive semi-definite, tested by
+/// a Cholesky factorisation after adding 1e-10 of its largest diagonal entry.
+fn is_psd(
+    pattern: &BlockPattern,
+    symbolic: &SymbolicFactor,
+    q: &HashMap<(usize, usize), f64>,
+    n: usize,
+) -> bool {
+    let mut values = vec![0.0; pattern.nnz()];
+    let mut max_diag = 0.0f64;
+    for (&(a, b), &v) in q {
+        let k = pattern.block_index(a, b);
+        for p in 0..3 {
+            values[pattern.slot(b, k, p, p)] += v;
+        }
+        if a == b {
+            max_diag = max_diag.max(v.abs());
+        }
+    }
+    let delta = 1e-10 * max_diag.max(1e-300);
+    for v in 0..n {
+        let k = pattern.block_index(v, v);
+        for p in 0..3 {
+            values[pattern.slot(v, k, p, p)] += delta;
+        }
+    }
+    let mut factor = super::sparse_cholesky::NumericFactor::new(symbolic);
+    factor.factorize(&values).is_ok()
 }
