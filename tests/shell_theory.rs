@@ -301,7 +301,7 @@ fn cantilever_reaction_balances_the_weight_and_deflection_is_near_beam_theory() 
     );
     let expected = q * l.powi(4) / (8.0 * b);
     let d = -tip_z(&model, &r.positions, l);
-    // h = 5 mm: within 5 % (measured +2.8 %); the 2 % bar at the finest mesh is the next test.
+    // h = 5 mm: within 5 % (measured +1.9 %); the 2 % bar at the finest mesh is the next test.
     assert!(
         (d - expected).abs() < 0.05 * expected,
         "tip {d} vs {expected}"
@@ -309,7 +309,7 @@ fn cantilever_reaction_balances_the_weight_and_deflection_is_near_beam_theory() 
 }
 
 /// SPEC §3 bar: tip deflection within 2 % of qL⁴/(8B) at the finest test mesh (h = 2.5 mm),
-/// closer than at the coarsest, on Delaunay meshes (measured: +7.0 %, +2.8 %, +0.04 %).
+/// closer than at the coarsest, on Delaunay meshes (measured: +4.0 %, +1.9 %, −0.6 %).
 #[test]
 fn small_deflection_cantilever_meets_the_two_percent_bar() {
     let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
