@@ -170,7 +170,7 @@ pub fn solve_with(
             &bc,
             gravity,
             &mut xc,
-            &[1e-4, 1e-2, 1.0],
+            &[1e-4, 1e-2, 1e-1, 1.0],
             budget - iterations,
             tol,
             params,
