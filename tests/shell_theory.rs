@@ -240,7 +240,8 @@ fn upper_csc_times(model: &ShellModel, values: &[f64], x: &[Vector3<f64>]) -> Ve
         .collect()
 }
 
-fn cantilever(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, layup::shell::SolveReport) {
+/// The strip model (E = 5e8 Pa, h = 0.3 mm, ν = 0.3) and its vertices at u ≤ 0 (the clamp).
+fn strip_model(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, Vec<usize>) {
     let material = Material::new(
         rho_a,
         3e-4,
@@ -255,6 +256,11 @@ fn cantilever(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, layup::shell::S
     let clamped: Vec<usize> = (0..model.vertex_count())
         .filter(|&i| model.mesh().rest[i].x <= 1e-12)
         .collect();
+    (model, clamped)
+}
+
+fn cantilever(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, layup::shell::SolveReport) {
+    let (model, clamped) = strip_model(mesh, rho_a, b);
     let set = FixedSet::rigid(
         model.mesh(),
         clamped,
@@ -375,20 +381,7 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
         },
     )
     .unwrap();
-    let material = Material::new(
-        0.3,
-        3e-4,
-        Membrane::Isotropic {
-            young_pa: 5e8,
-            poisson: 0.3,
-        },
-        b,
-    )
-    .unwrap();
-    let model = ShellModel::new(mesh, material).unwrap();
-    let clamped: Vec<usize> = (0..model.vertex_count())
-        .filter(|&i| model.mesh().rest[i].x <= 1e-12)
-        .collect();
+    let (model, clamped) = strip_model(mesh, 0.3, b);
     let g = Vector3::new(0.0, 0.0, -G);
     let p = NewtonParams::default();
     let s0 = FixedSet::rigid(
