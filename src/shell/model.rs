@@ -54,6 +54,10 @@ pub struct ShellModel {
     mean_edge_m: f64,
 }
 
+/// Prescribed values per vertex (increments δ or positions) and the output that receives
+/// H_fc·(those values) for free rows.
+pub type Coupling<'a> = Option<(&'a [Vector3<f64>], &'a mut [Vector3<f64>])>;
+
 const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
 const STENCIL_PAIRS: [(usize, usize); 10] = [
     (0, 0),
@@ -315,7 +319,7 @@ impl ShellModel {
     /// Rows and columns of `fixed` vertices are replaced by identity rows. `coupling`, when given,
     /// receives H_fc·δ for the prescribed increments `delta` of fixed vertices (zero elsewhere), the
     /// term that moves free vertices along with a moved clamp in the Newton step.
-    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    #[allow(clippy::too_many_arguments)]
     pub fn hessian(
         &self,
         x: &[Point3],
@@ -324,7 +328,7 @@ impl ShellModel {
         project: bool,
         grad: &mut [Vector3<f64>],
         values: &mut [f64],
-        mut coupling: Option<(&[Vector3<f64>], &mut [Vector3<f64>])>,
+        mut coupling: Coupling<'_>,
     ) -> Energies {
         let fixed = &sup.fixed;
         values.iter_mut().for_each(|v| *v = 0.0);
@@ -345,26 +349,12 @@ impl ShellModel {
                 (a as u32, b as u32, k, f * b_nm * s.w[p] * s.w[q])
             })
         });
-        for (a, b, k, v) in self.bending_entries.iter().copied().chain(extra_entries) {
-            let (a, b, k) = (a as usize, b as usize, k as usize);
-            match (fixed[a], fixed[b]) {
-                (false, false) => {
-                    for p in 0..3 {
-                        values[pat.slot(b, k, p, p)] += v;
-                    }
-                }
-                (true, false) | (false, true) => {
-                    if let Some((delta, out)) = coupling.as_mut() {
-                        if fixed[a] {
-                            out[b] += delta[a] * v;
-                        } else {
-                            out[a] += delta[b] * v;
-                        }
-                    }
-                }
-                (true, true) => {}
-            }
-        }
+        self.scatter_scalar(
+            self.bending_entries.iter().copied().chain(extra_entries),
+            fixed,
+            values,
+            coupling.as_mut().map(|(d, o)| (*d, &mut **o)),
+        );
         let bending_j = bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, grad)
             + bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, x, Some(grad));
         // Membrane.
@@ -411,16 +401,7 @@ impl ShellModel {
                 }
             }
         }
-        for (v, &f) in fixed.iter().enumerate() {
-            if f {
-                let k = pat.block_index(v, v);
-                for q in 0..3 {
-                    for p in 0..=q {
-                        values[pat.slot(v, k, p, q)] = if p == q { 1.0 } else { 0.0 };
-                    }
-                }
-            }
-        }
+        self.set_identity_rows(fixed, values);
         Energies {
             membrane_j,
             bending_j,
@@ -439,8 +420,26 @@ impl ShellModel {
     ) {
         values.iter_mut().for_each(|v| *v = 0.0);
         coupling.iter_mut().for_each(|v| *v = Vector3::zeros());
+        self.scatter_scalar(
+            self.bending_entries.iter().copied(),
+            fixed,
+            values,
+            Some((x, coupling)),
+        );
+        self.set_identity_rows(fixed, values);
+    }
+
+    /// Adds scalar entries (a, b, block, value) ⊗ I₃ to the free–free part of `values`; for
+    /// free–fixed pairs adds value·v_fixed to `coupling.1[free]`, with v from `coupling.0`.
+    fn scatter_scalar(
+        &self,
+        entries: impl Iterator<Item = (u32, u32, u32, f64)>,
+        fixed: &[bool],
+        values: &mut [f64],
+        mut coupling: Coupling<'_>,
+    ) {
         let pat = &self.pattern;
-        for &(a, b, k, v) in &self.bending_entries {
+        for (a, b, k, v) in entries {
             let (a, b, k) = (a as usize, b as usize, k as usize);
             match (fixed[a], fixed[b]) {
                 (false, false) => {
@@ -448,16 +447,31 @@ impl ShellModel {
                         values[pat.slot(b, k, p, p)] += v;
                     }
                 }
-                (true, false) => coupling[b] += x[a] * v,
-                (false, true) => coupling[a] += x[b] * v,
+                (true, false) | (false, true) => {
+                    if let Some((src, out)) = coupling.as_mut() {
+                        if fixed[a] {
+                            out[b] += src[a] * v;
+                        } else {
+                            out[a] += src[b] * v;
+                        }
+                    }
+                }
                 (true, true) => {}
             }
         }
+    }
+
+    /// Replaces the diagonal blocks of fixed vertices by identities (their other entries are
+    /// never filled).
+    fn set_identity_rows(&self, fixed: &[bool], values: &mut [f64]) {
+        let pat = &self.pattern;
         for (v, &f) in fixed.iter().enumerate() {
             if f {
                 let k = pat.block_index(v, v);
-                for p in 0..3 {
-                    values[pat.slot(v, k, p, p)] = 1.0;
+                for q in 0..3 {
+                    for p in 0..=q {
+                        values[pat.slot(v, k, p, q)] = if p == q { 1.0 } else { 0.0 };
+                    }
                 }
             }
         }

@@ -440,8 +440,9 @@ fn magnitude(e: &Energies) -> f64 {
 /// Damped Newton (Levenberg–Marquardt on the potential) at fixed load: each step solves
 /// (H + μM)·d = −g with M the lumped masses, so a large μ gives a short, safe, gradient-like step
 /// (a pseudo-time step of a heavily damped dynamics) and μ → 0 gives pure Newton with quadratic
-/// convergence. μ shrinks after every full step and grows when a step fails to lower the energy
-/// or H + μM is not positive definite. Returns the status and the iterations used.
+/// convergence. μ follows Nielsen's gain-ratio rule after an accepted step and grows when a step
+/// fails to lower the energy; a Hessian that is not positive definite is first replaced by its
+/// PSD projection, then damped. Returns the status and the iterations used.
 #[allow(clippy::too_many_arguments)]
 fn newton(
     model: &ShellModel,
