@@ -15,4 +15,5 @@
 pub mod cli;
 pub mod geometry;
 pub mod input;
+pub mod robot;
 pub mod shell;

@@ -2,6 +2,7 @@
 //! 2 bad input (the message names the field or file), 1 anything else.
 
 mod bench;
+mod robot;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -21,6 +22,8 @@ struct Cli {
 enum Command {
     /// One thin-shell static solve of a scenario (SPEC §8); JSON report on stdout.
     Simulate(simulate::Args),
+    /// Robot arm kinematics: `fk` (flange pose, manipulability) and `ik` (SPEC §8).
+    Robot(robot::Args),
     /// Speed measurements of the FEM (figures for BENCHMARKS.md).
     Bench(bench::Args),
 }
@@ -70,6 +73,7 @@ pub fn run() -> i32 {
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Robot(a) => robot::run(a),
     };
     match result {
         Ok(()) => 0,

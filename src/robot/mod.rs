@@ -1,0 +1,14 @@
+//! Robot arms: DH chains of real industrial models, forward kinematics, the geometric Jacobian,
+//! Yoshikawa manipulability and damped-least-squares inverse kinematics. Pure numerics.
+
+mod arm;
+mod ik;
+mod kinematics;
+mod manipulability;
+mod pose;
+
+pub use arm::{ArmModel, DhJoint, UnknownModel};
+pub use ik::{IkParams, IkPreference, IkSolution, solve_ik};
+pub use kinematics::{forward, jacobian, joint_frames};
+pub use manipulability::manipulability;
+pub use pose::{Pose, rotation_angle, rotation_log};
