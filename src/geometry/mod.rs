@@ -1,13 +1,22 @@
-//! Sheet geometry in ply coordinates (u, v) in metres: polygons, the ply triangle mesh and its mesher.
+//! Geometry: the flat ply in (u, v) metres (polygons, mesh, mesher), the mold in the cell frame
+//! (import, validation), the draping map, zones and the spatial queries between sheet and mold.
 
 pub mod mesh;
+pub mod mold;
+pub mod mold_import;
+pub mod mold_query;
 pub mod obj;
 pub mod ply_mesher;
 pub mod polygon;
+pub mod self_collision;
 
 pub use mesh::{EdgeTopology, PlyMesh};
+pub use mold::{Mold, MoldError, MoldLimits};
+pub use mold_import::{LengthUnit, MeshFileError, MeshFormat, read_mold, to_stl_binary};
+pub use mold_query::{Closest, MoldContact, MoldQuery};
 pub use ply_mesher::{MeshError, MeshOptions, mesh_ply};
 pub use polygon::{Polygon, PolygonError};
+pub use self_collision::{SelfContact, self_contact};
 
 /// A point in the flat ply's (u, v) coordinates, metres.
 pub type Point2 = nalgebra::Vector2<f64>;

@@ -1,0 +1,227 @@
+//! Spatial queries between the sheet and the mold through parry3d (f64) and its bounding-volume
+//! hierarchy: closest point and signed distance of a point, triangle–mold distance and
+//! intersection, and the sheet-wide contact summary constraint 2 needs. No all-pairs loops.
+
+use std::collections::HashMap;
+
+use parry3d_f64::bounding_volume::Aabb;
+use parry3d_f64::math::{Pose as PPose, Vector as PVec};
+use parry3d_f64::query::{self, PointQuery};
+use parry3d_f64::shape::{CompositeShapeRef, TriMesh, Triangle, TrianglePointLocation};
+
+use super::{Mold, Point3};
+
+pub(crate) fn pv(p: &Point3) -> PVec {
+    PVec::new(p.x, p.y, p.z)
+}
+
+pub(crate) fn nv(p: PVec) -> Point3 {
+    Point3::new(p.x, p.y, p.z)
+}
+
+/// The mold prepared for queries.
+pub struct MoldQuery {
+    mesh: TriMesh,
+    face_normals: Vec<Point3>,
+    vertex_normals: Vec<Point3>,
+    edge_normals: HashMap<(u32, u32), Point3>,
+}
+
+/// The closest point of the mold to a query point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Closest {
+    /// The closest point on the mold (m).
+    pub point: Point3,
+    /// Unsigned distance (m).
+    pub distance_m: f64,
+    /// Distance with the sign of the side: positive on the side the mold's triangle normals face
+    /// (above a tool surface whose normals point up), negative behind it (m).
+    pub signed_distance_m: f64,
+    /// The mold triangle the closest point lies on.
+    pub triangle: usize,
+    /// The mold normal there (angle-weighted pseudo-normal on edges and vertices).
+    pub normal: Point3,
+}
+
+/// Contact between the free sheet and the mold (constraint 2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MoldContact {
+    /// Smallest distance (m) between a considered sheet triangle and the mold; 0 when one intersects.
+    pub min_distance_m: f64,
+    /// The sheet triangle at that distance.
+    pub closest_triangle: Option<usize>,
+    /// Sheet triangles that intersect the mold (up to the first 64).
+    pub intersecting: Vec<usize>,
+}
+
+impl MoldQuery {
+    pub fn new(mold: &Mold) -> Self {
+        let vertices: Vec<PVec> = mold.vertices().iter().map(pv).collect();
+        let indices: Vec<[u32; 3]> = mold
+            .triangles()
+            .iter()
+            .map(|t| [t[0] as u32, t[1] as u32, t[2] as u32])
+            .collect();
+        let mesh =
+            TriMesh::new(vertices, indices.clone()).expect("a validated mold is a valid TriMesh");
+        let v = mold.vertices();
+        let mut face_normals = Vec::with_capacity(indices.len());
+        let mut vertex_normals = vec![Point3::zeros(); v.len()];
+        let mut edge_normals: HashMap<(u32, u32), Point3> = HashMap::new();
+        for t in &indices {
+            let [a, b, c] = t.map(|i| v[i as usize]);
+            let n = (b - a).cross(&(c - a)).normalize();
+            face_normals.push(n);
+            for k in 0..3 {
+                let (i, j, l) = (
+                    t[k] as usize,
+                    t[(k + 1) % 3] as usize,
+                    t[(k + 2) % 3] as usize,
+                );
+                let e1 = (v[j] - v[i]).normalize();
+                let e2 = (v[l] - v[i]).normalize();
+                let angle = e1.dot(&e2).clamp(-1.0, 1.0).acos();
+                vertex_normals[i] += n * angle;
+                let key = (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]));
+                *edge_normals.entry(key).or_insert_with(Point3::zeros) += n;
+            }
+        }
+        for n in vertex_normals.iter_mut().chain(edge_normals.values_mut()) {
+            let len = n.norm();
+            if len > 0.0 {
+                *n /= len;
+            }
+        }
+        Self {
+            mesh,
+            face_normals,
+            vertex_normals,
+            edge_normals,
+        }
+    }
+
+    /// The parry mesh (for callers that need raw queries).
+    pub fn trimesh(&self) -> &TriMesh {
+        &self.mesh
+    }
+
+    /// The closest mold point to `p`.
+    pub fn closest(&self, p: &Point3) -> Closest {
+        let (tri, proj, loc) = CompositeShapeRef(&self.mesh)
+            .project_local_point_and_get_location(pv(p), f64::MAX, false)
+            .expect("a mold has triangles and the point is finite");
+        let q = nv(proj.point);
+        let t = self.mesh.indices()[tri as usize];
+        let normal = match loc {
+            TrianglePointLocation::OnVertex(i) => self.vertex_normals[t[i as usize] as usize],
+            TrianglePointLocation::OnEdge(i, _) => {
+                let (a, b) = (t[i as usize], t[(i as usize + 1) % 3]);
+                self.edge_normals[&(a.min(b), a.max(b))]
+            }
+            _ => self.face_normals[tri as usize],
+        };
+        let d = (p - q).norm();
+        let side = (p - q).dot(&normal);
+        Closest {
+            point: q,
+            distance_m: d,
+            signed_distance_m: if side < 0.0 { -d } else { d },
+            triangle: tri as usize,
+            normal,
+        }
+    }
+
+    /// Unsigned distance (m) from `p` to the mold.
+    pub fn distance(&self, p: &Point3) -> f64 {
+        nv(self.mesh.project_local_point(pv(p), false).point).metric_distance(p)
+    }
+
+    /// Smallest distance (m) from the triangle (a, b, c) to the mold, considering only mold
+    /// triangles within `max_distance_m` of its bounding box; `None` when there is none that close.
+    pub fn triangle_distance(
+        &self,
+        tri: &[Point3; 3],
+        max_distance_m: f64,
+    ) -> Option<(f64, usize)> {
+        let t = Triangle::new(pv(&tri[0]), pv(&tri[1]), pv(&tri[2]));
+        let aabb = aabb_of(tri, max_distance_m);
+        let mut best: Option<(f64, usize)> = None;
+        for m in self.mesh.bvh().intersect_aabb(&aabb) {
+            let mt = self.mesh.triangle(m);
+            let d = query::distance(&PPose::IDENTITY, &t, &PPose::IDENTITY, &mt)
+                .map(|r| r.distance)
+                .unwrap_or(f64::INFINITY);
+            if d <= max_distance_m && best.is_none_or(|(b, _)| d < b) {
+                best = Some((d, m as usize));
+            }
+        }
+        best
+    }
+
+    /// The first mold triangle the triangle (a, b, c) intersects, if any.
+    pub fn triangle_intersects(&self, tri: &[Point3; 3]) -> Option<usize> {
+        let t = Triangle::new(pv(&tri[0]), pv(&tri[1]), pv(&tri[2]));
+        let aabb = aabb_of(tri, 0.0);
+        self.mesh
+            .bvh()
+            .intersect_aabb(&aabb)
+            .find(|&m| {
+                let mt = self.mesh.triangle(m);
+                query::intersection_test(&PPose::IDENTITY, &t, &PPose::IDENTITY, &mt)
+                    .map(|r| r.intersecting)
+                    .unwrap_or(false)
+            })
+            .map(|m| m as usize)
+    }
+
+    /// Contact of the sheet triangles `considered` (indices into `triangles`) at `positions` with
+    /// the mold: the exact smallest triangle–triangle distance and the intersecting triangles.
+    pub fn sheet_contact(
+        &self,
+        positions: &[Point3],
+        triangles: &[[usize; 3]],
+        considered: &[usize],
+    ) -> MoldContact {
+        let mut contact = MoldContact {
+            min_distance_m: f64::INFINITY,
+            closest_triangle: None,
+            intersecting: Vec::new(),
+        };
+        if considered.is_empty() {
+            return contact;
+        }
+        // An upper bound from the vertices first, so that the exact search only looks nearby.
+        let mut best = f64::INFINITY;
+        for &t in considered {
+            for &v in &triangles[t] {
+                best = best.min(self.distance(&positions[v]));
+            }
+        }
+        for &t in considered {
+            let tri = triangles[t].map(|i| positions[i]);
+            if let Some((d, _)) = self.triangle_distance(&tri, best) {
+                if d < contact.min_distance_m {
+                    contact.min_distance_m = d;
+                    contact.closest_triangle = Some(t);
+                }
+                best = best.min(d);
+                if d <= 0.0
+                    && contact.intersecting.len() < 64
+                    && self.triangle_intersects(&tri).is_some()
+                {
+                    contact.intersecting.push(t);
+                }
+            }
+        }
+        if contact.closest_triangle.is_none() {
+            contact.min_distance_m = best;
+        }
+        contact
+    }
+}
+
+pub(crate) fn aabb_of(tri: &[Point3; 3], margin: f64) -> Aabb {
+    let lo = tri[0].inf(&tri[1]).inf(&tri[2]) - Point3::repeat(margin);
+    let hi = tri[0].sup(&tri[1]).sup(&tri[2]) + Point3::repeat(margin);
+    Aabb::new(pv(&lo), pv(&hi))
+}
