@@ -1,6 +1,8 @@
 //! Geometry: the flat ply in (u, v) metres (polygons, mesh, mesher), the mold in the cell frame
 //! (import, validation), the draping map, zones and the spatial queries between sheet and mold.
 
+pub mod draping_map;
+pub mod fishnet;
 pub mod mesh;
 pub mod mold;
 pub mod mold_import;
@@ -9,7 +11,10 @@ pub mod obj;
 pub mod ply_mesher;
 pub mod polygon;
 pub mod self_collision;
+pub mod surface;
 
+pub use draping_map::{DrapingMap, DrapingSource, drape_ply};
+pub use fishnet::{DrapeError, Fishnet, FishnetParams};
 pub use mesh::{EdgeTopology, PlyMesh};
 pub use mold::{Mold, MoldError, MoldLimits};
 pub use mold_import::{LengthUnit, MeshFileError, MeshFormat, read_mold, to_stl_binary};

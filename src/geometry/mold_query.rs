@@ -25,6 +25,7 @@ pub struct MoldQuery {
     face_normals: Vec<Point3>,
     vertex_normals: Vec<Point3>,
     edge_normals: HashMap<(u32, u32), Point3>,
+    extent_m: f64,
 }
 
 /// The closest point of the mold to a query point.
@@ -92,12 +93,19 @@ impl MoldQuery {
                 *n /= len;
             }
         }
+        let (lo, hi) = mold.bounds();
         Self {
+            extent_m: (hi - lo).norm(),
             mesh,
             face_normals,
             vertex_normals,
             edge_normals,
         }
+    }
+
+    /// The mold's bounding-box diagonal (m).
+    pub fn extent_m(&self) -> f64 {
+        self.extent_m
     }
 
     /// The parry mesh (for callers that need raw queries).
