@@ -13,7 +13,9 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod cli;
+pub mod constraints;
 pub mod geometry;
 pub mod input;
+pub mod part;
 pub mod robot;
 pub mod shell;

@@ -94,7 +94,7 @@ impl Fishnet {
         }
         let n0 = seed.normal;
         let wd = params.warp_direction - n0 * params.warp_direction.dot(&n0);
-        if !(wd.norm() > 1e-6 * params.warp_direction.norm()) {
+        if wd.norm().is_nan() || wd.norm() <= 1e-6 * params.warp_direction.norm() {
             return Err(DrapeError::WarpAlongNormal);
         }
         let w0 = wd.normalize();
@@ -253,7 +253,7 @@ fn geodesic_step(mold: &MoldQuery, p: &Point3, d: &Point3, c: f64) -> Option<Poi
 fn fourth_node(mold: &MoldQuery, a: &Point3, b: &Point3, d: &Point3, c: f64) -> Option<Point3> {
     let ab = b - a;
     let l = ab.norm();
-    if !(l < 2.0 * c) || l < 1e-12 {
+    if l.is_nan() || l >= 2.0 * c || l < 1e-12 {
         return None; // the cell has sheared shut
     }
     let e = ab / l;

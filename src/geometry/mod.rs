@@ -12,6 +12,7 @@ pub mod ply_mesher;
 pub mod polygon;
 pub mod self_collision;
 pub mod surface;
+pub mod zones;
 
 pub use draping_map::{DrapingMap, DrapingSource, drape_ply};
 pub use fishnet::{DrapeError, Fishnet, FishnetParams};
@@ -22,6 +23,7 @@ pub use mold_query::{Closest, MoldContact, MoldQuery};
 pub use ply_mesher::{MeshError, MeshOptions, mesh_ply};
 pub use polygon::{Polygon, PolygonError};
 pub use self_collision::{SelfContact, self_contact};
+pub use zones::{Zone, ZoneAssignment, ZoneError, assign_vertices, validate_zones};
 
 /// A point in the flat ply's (u, v) coordinates, metres.
 pub type Point2 = nalgebra::Vector2<f64>;

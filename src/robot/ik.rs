@@ -75,7 +75,7 @@ pub fn solve_ik(arm: &ArmModel, target: &Pose, params: &IkParams) -> Option<IkSo
             seeds.push(clamp(arm, s));
         }
     }
-    let mut rng = SplitMix(0x5eed_1a7u64);
+    let mut rng = SplitMix(0x05ee_d1a7_u64);
     while seeds.len() < params.seeds.max(1) {
         let q: Vec<f64> = arm
             .joints

@@ -2,12 +2,14 @@
 //! Yoshikawa manipulability and damped-least-squares inverse kinematics. Pure numerics.
 
 mod arm;
+mod cell;
 mod ik;
 mod kinematics;
 mod manipulability;
 mod pose;
 
 pub use arm::{ArmModel, DhJoint, UnknownModel};
+pub use cell::{Jaw, RobotSetup};
 pub use ik::{IkParams, IkPreference, IkSolution, solve_ik};
 pub use kinematics::{forward, jacobian, joint_frames};
 pub use manipulability::manipulability;

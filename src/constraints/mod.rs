@@ -1,0 +1,12 @@
+//! The eight process constraints of SPEC §4 (paper §III): limits, the report, and their evaluation
+//! on a solved state; the cheap ones (reachability, manipulability) before any FEM solve.
+
+mod evaluate;
+mod limits;
+mod reach;
+mod report;
+
+pub use evaluate::{SolvedState, evaluate};
+pub use limits::Limits;
+pub use reach::{Reachability, reachability};
+pub use report::{ConstraintKind, ConstraintReport, ConstraintValue};

@@ -1,0 +1,145 @@
+//! Solving a stage state with tack contact: prepreg is tacky, so sheet that comes down onto the
+//! mold next to the draped region sticks there. After each equilibrium, the free vertices that
+//! touch or pass through the mold (signed distance below the thickness) and connect to the draped
+//! region through such vertices are fixed on their draped targets, and the state is solved again
+//! from the previous shape. Only the zone being draped is tacked: a later zone touching the mold,
+//! or touching anywhere else, is a real collision and is left to constraints 2 and 5.
+
+use nalgebra::Vector3;
+
+use super::{Part, StageSupports};
+use crate::shell::{FixedSet, NewtonParams, SolveReport, Workspace, solve_with};
+
+/// Settings of the tack loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SettleParams {
+    pub newton: NewtonParams,
+    /// Most re-solves after tacking. Default 8.
+    pub max_passes: usize,
+    /// Gravity (m/s²). Default (0, 0, −9.81).
+    pub gravity: Vector3<f64>,
+}
+
+impl Default for SettleParams {
+    fn default() -> Self {
+        Self {
+            newton: NewtonParams::default(),
+            max_passes: 8,
+            gravity: Vector3::new(0.0, 0.0, -9.81),
+        }
+    }
+}
+
+/// A settled stage state.
+#[derive(Clone, Debug)]
+pub struct Settled {
+    /// The final solve (its positions are the state's shape).
+    pub report: SolveReport,
+    /// The supports including the tacked vertices (added to `draped`).
+    pub supports: StageSupports,
+    /// Vertices tacked onto the mold beyond the draped zones.
+    pub tacked: Vec<usize>,
+    /// Solves done (1 + tack passes).
+    pub solves: usize,
+    /// Newton iterations over all solves.
+    pub iterations: usize,
+}
+
+/// Solves the state held by `supports`, tacking sheet that lands next to the drape line.
+pub fn settle(
+    part: &Part,
+    ws: &mut Workspace,
+    mut supports: StageSupports,
+    initial: Option<&[crate::geometry::Point3]>,
+    params: &SettleParams,
+) -> Settled {
+    let model = &part.model;
+    let mesh = model.mesh();
+    let h = model.material().thickness_m();
+    let n = mesh.rest.len();
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for t in &mesh.triangles {
+        for k in 0..3 {
+            adj[t[k]].push(t[(k + 1) % 3]);
+            adj[t[(k + 1) % 3]].push(t[k]);
+        }
+    }
+    let mut report = solve_with(
+        model,
+        ws,
+        &supports.sets,
+        &params.gravity,
+        initial,
+        &params.newton,
+    );
+    let mut tacked = Vec::new();
+    let mut solves = 1;
+    let mut iterations = report.iterations;
+    let has_draped = supports.draped.iter().any(|&d| d);
+    let zone = &part.assignment.zone_of_vertex;
+    let stage = supports.stage;
+    while has_draped && report.converged() && solves <= params.max_passes {
+        let x = &report.positions;
+        let touching: Vec<bool> = (0..n)
+            .map(|v| {
+                zone[v] <= stage
+                    && !supports.draped[v]
+                    && !supports.held[v]
+                    && part.mold_query.closest(&x[v]).signed_distance_m < h
+            })
+            .collect();
+        // Flood from the draped region through touching vertices.
+        let mut stack: Vec<usize> = (0..n).filter(|&v| supports.draped[v]).collect();
+        let mut reached = vec![false; n];
+        let mut new = Vec::new();
+        while let Some(v) = stack.pop() {
+            for &w in &adj[v] {
+                if touching[w] && !reached[w] {
+                    reached[w] = true;
+                    new.push(w);
+                    stack.push(w);
+                }
+            }
+        }
+        if new.is_empty() {
+            break;
+        }
+        new.sort_unstable();
+        add_tacked(part, &mut supports, &new);
+        tacked.extend_from_slice(&new);
+        let previous = report.positions.clone();
+        report = solve_with(
+            model,
+            ws,
+            &supports.sets,
+            &params.gravity,
+            Some(&previous),
+            &params.newton,
+        );
+        solves += 1;
+        iterations += report.iterations;
+    }
+    tacked.sort_unstable();
+    Settled {
+        report,
+        supports,
+        tacked,
+        solves,
+        iterations,
+    }
+}
+
+fn add_tacked(part: &Part, supports: &mut StageSupports, new: &[usize]) {
+    for &v in new {
+        supports.draped[v] = true;
+    }
+    let targets: Vec<_> = new.iter().map(|&v| part.draping.targets[v]).collect();
+    if supports.first_grasp_set == 0 {
+        supports.sets.insert(0, FixedSet::at(new.to_vec(), targets));
+        supports.first_grasp_set = 1;
+    } else {
+        let set = &mut supports.sets[0];
+        set.vertices.extend_from_slice(new);
+        set.targets.extend(targets);
+    }
+}

@@ -1,0 +1,56 @@
+//! A robot in the cell: its arm model, base pose in the cell frame, TCP offset on the flange and
+//! gripper jaw. Maps a TCP pose Ψ in the cell frame to a flange target in the base frame.
+
+use super::{ArmModel, IkParams, IkSolution, Pose, solve_ik};
+
+/// The gripper jaw: the patch of sheet it clamps around the grasp point Φ.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Jaw {
+    /// Jaw width along the grasped edge (m). Default 0.06 m.
+    pub width_m: f64,
+    /// How far the jaw reaches into the sheet from the edge (m). Default 0.03 m.
+    pub depth_m: f64,
+}
+
+impl Default for Jaw {
+    fn default() -> Self {
+        Self {
+            width_m: 0.06,
+            depth_m: 0.03,
+        }
+    }
+}
+
+/// One arm installed in the cell.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotSetup {
+    pub arm: ArmModel,
+    /// The robot base frame in the cell frame.
+    pub base: Pose,
+    /// The TCP frame in the flange frame. The TCP frame of a grasp has x along the grasped edge,
+    /// y into the sheet and z along the sheet normal (up for a sheet held flat).
+    pub tcp: Pose,
+    pub jaw: Jaw,
+}
+
+impl RobotSetup {
+    /// The flange pose, in the base frame, that puts the TCP at `tcp_in_cell`.
+    pub fn flange_target(&self, tcp_in_cell: &Pose) -> Pose {
+        self.base
+            .inverse()
+            .compose(tcp_in_cell)
+            .compose(&self.tcp.inverse())
+    }
+
+    /// The TCP pose in the cell frame at joint angles `q` (rad).
+    pub fn tcp_pose(&self, q: &[f64]) -> Pose {
+        self.base
+            .compose(&super::forward(&self.arm, q))
+            .compose(&self.tcp)
+    }
+
+    /// Inverse kinematics for a TCP pose in the cell frame; `None` when unreachable.
+    pub fn reach(&self, tcp_in_cell: &Pose, params: &IkParams) -> Option<IkSolution> {
+        solve_ik(&self.arm, &self.flange_target(tcp_in_cell), params)
+    }
+}
