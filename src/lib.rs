@@ -12,6 +12,7 @@
 // Index loops over vertices and DOFs read like the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod catalog;
 pub mod cli;
 pub mod constraints;
 pub mod geometry;

@@ -2,8 +2,11 @@
 //! 2 bad input (the message names the field or file), 1 anything else.
 
 mod bench;
+mod example_parts;
+mod job_file;
 mod robot;
 mod simulate;
+mod validate;
 
 use clap::{Parser, Subcommand};
 
@@ -22,6 +25,10 @@ struct Cli {
 enum Command {
     /// One thin-shell static solve of a scenario (SPEC §8); JSON report on stdout.
     Simulate(simulate::Args),
+    /// Load and prepare a JOB file (mesh, zones, draping) without planning; JSON summary.
+    Validate(validate::Args),
+    /// Write the generated example parts (STL molds and JOB files).
+    ExampleParts(example_parts::Args),
     /// Robot arm kinematics: `fk` (flange pose, manipulability) and `ik` (SPEC §8).
     Robot(robot::Args),
     /// Speed measurements of the FEM (figures for BENCHMARKS.md).
@@ -74,6 +81,8 @@ pub fn run() -> i32 {
         Command::Simulate(a) => simulate::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Robot(a) => robot::run(a),
+        Command::Validate(a) => validate::run(a),
+        Command::ExampleParts(a) => example_parts::run(a),
     };
     match result {
         Ok(()) => 0,

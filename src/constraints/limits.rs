@@ -9,11 +9,14 @@ pub struct Limits {
     /// 1. Largest elastic energy E_membrane + E_bending (J). Default 1.0 J.
     pub max_elastic_energy_j: f64,
     /// 2. Smallest gap between the undraped sheet and the mold (m). Default: the ply thickness h.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_margin_m: Option<f64>,
     /// 2. Sheet within this rest distance (m) of the draped region is next to the drape line by
     ///    construction and not checked for contact. Default: 2 mean mesh edge lengths.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_exclusion_m: Option<f64>,
     /// 3. Smallest gap between two non-adjacent sheet triangles (m). Default: the thickness h.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub self_margin_m: Option<f64>,
     /// 4. Largest distance of a vertex of the zone being draped from its target (m). Default 0.15 m.
     pub max_draping_distance_m: f64,

@@ -1,7 +1,7 @@
 //! The `layup simulate` scenario (SPEC §8): a flat ply, a material, rigid clamps and gravity.
 
 use nalgebra::{Rotation3, Vector3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::error::{InputError, parse_json};
 use crate::geometry::{MeshOptions, PlyMesh, Point2, Polygon, mesh_ply};
@@ -38,11 +38,13 @@ pub struct PlyDoc {
     pub min_angle_deg: Option<f64>,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialDoc {
     /// kg/m²; alternatively `density` (kg/m³) × `thickness`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub areal_density: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub density: Option<f64>,
     /// m.
     pub thickness: f64,
@@ -51,7 +53,55 @@ pub struct MaterialDoc {
     pub bending_rigidity: f64,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+impl MaterialDoc {
+    /// Validates into a [`Material`]; errors name fields under `prefix` (e.g. `material`).
+    pub fn to_material(&self, prefix: &str) -> Result<Material, InputError> {
+        let m = self;
+        let thickness = m.thickness;
+        let areal = match (m.areal_density, m.density) {
+            (Some(a), None) => a,
+            (None, Some(rho)) => {
+                finite(&format!("{prefix}.density"), rho)?;
+                rho * thickness
+            }
+            (Some(_), Some(_)) => {
+                return Err(InputError::new(
+                    format!("{prefix}.areal_density"),
+                    "give areal_density or density, not both",
+                ));
+            }
+            (None, None) => {
+                return Err(InputError::new(
+                    format!("{prefix}.areal_density"),
+                    "missing (kg/m²; or give density in kg/m³)",
+                ));
+            }
+        };
+        let membrane = match m.membrane {
+            MembraneDoc::Isotropic { young, poisson } => Membrane::Isotropic {
+                young_pa: young,
+                poisson,
+            },
+            MembraneDoc::Orthotropic {
+                e1,
+                e2,
+                nu12,
+                g12,
+                angle,
+            } => Membrane::Orthotropic {
+                e1_pa: e1,
+                e2_pa: e2,
+                nu12,
+                g12_pa: g12,
+                angle_rad: angle,
+            },
+        };
+        Material::new(areal, thickness, membrane, m.bending_rigidity)
+            .map_err(|e| InputError::new(format!("{prefix}.{}", e.field), e.reason))
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(untagged)]
 pub enum MembraneDoc {
     Isotropic {
@@ -100,7 +150,7 @@ pub struct Scenario {
     pub solver: NewtonParams,
 }
 
-fn finite(field: &str, v: f64) -> Result<f64, InputError> {
+pub(crate) fn finite(field: &str, v: f64) -> Result<f64, InputError> {
     if v.is_finite() {
         Ok(v)
     } else {
@@ -108,7 +158,7 @@ fn finite(field: &str, v: f64) -> Result<f64, InputError> {
     }
 }
 
-fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon, InputError> {
+pub(crate) fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon, InputError> {
     if pts.is_empty() {
         return Err(InputError::new(
             field,
@@ -165,48 +215,7 @@ impl Scenario {
             InputError::new(field, e.to_string())
         })?;
 
-        let m = &doc.material;
-        let thickness = m.thickness;
-        let areal = match (m.areal_density, m.density) {
-            (Some(a), None) => a,
-            (None, Some(rho)) => {
-                finite("material.density", rho)?;
-                rho * thickness
-            }
-            (Some(_), Some(_)) => {
-                return Err(InputError::new(
-                    "material.areal_density",
-                    "give areal_density or density, not both",
-                ));
-            }
-            (None, None) => {
-                return Err(InputError::new(
-                    "material.areal_density",
-                    "missing (kg/m²; or give density in kg/m³)",
-                ));
-            }
-        };
-        let membrane = match m.membrane {
-            MembraneDoc::Isotropic { young, poisson } => Membrane::Isotropic {
-                young_pa: young,
-                poisson,
-            },
-            MembraneDoc::Orthotropic {
-                e1,
-                e2,
-                nu12,
-                g12,
-                angle,
-            } => Membrane::Orthotropic {
-                e1_pa: e1,
-                e2_pa: e2,
-                nu12,
-                g12_pa: g12,
-                angle_rad: angle,
-            },
-        };
-        let material = Material::new(areal, thickness, membrane, m.bending_rigidity)
-            .map_err(|e| InputError::new(format!("material.{}", e.field), e.reason))?;
+        let material = doc.material.to_material("material")?;
 
         let tol = 1e-9 * outline.size();
         let mut clamps = Vec::new();

@@ -1,0 +1,58 @@
+//! Pieces the example parts share: prepreg material, strip zones, robot setups.
+
+use crate::input::job::{PoseDoc, RobotDoc, ZoneDoc};
+use crate::input::scenario::{MaterialDoc, MembraneDoc};
+
+/// Smoothstep 3t² − 2t³ of t clamped to [0, 1].
+pub fn smoothstep(t: f64) -> f64 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Prepreg-like: 0.3 kg/m², h = 0.3 mm, E = 3.3 GPa (E·h ≈ 1e6 N/m), B = 1e-3 N·m (the benchmark
+/// material).
+pub fn prepreg() -> MaterialDoc {
+    MaterialDoc {
+        areal_density: Some(0.3),
+        density: None,
+        thickness: 3e-4,
+        membrane: MembraneDoc::Isotropic {
+            young: 3.3e9,
+            poisson: 0.3,
+        },
+        bending_rigidity: 1e-3,
+    }
+}
+
+/// `n` strips of equal length along u over [0, length] × [0, width], draped in +u.
+pub fn strip_zones(length: f64, width: f64, n: usize) -> Vec<ZoneDoc> {
+    (0..n)
+        .map(|k| {
+            let (u0, u1) = (
+                length * k as f64 / n as f64,
+                length * (k + 1) as f64 / n as f64,
+            );
+            ZoneDoc {
+                region: vec![[u0, 0.0], [u1, 0.0], [u1, width], [u0, width]],
+                direction: Some([1.0, 0.0]),
+            }
+        })
+        .collect()
+}
+
+/// A robot with its base at (x, y, 0) turned by `yaw` (rad) about z, flange pointing down onto a
+/// TCP 0.12 m below it whose z axis points up (the sheet normal of a flat-held ply).
+pub fn robot(model: &str, x: f64, y: f64, yaw: f64) -> RobotDoc {
+    RobotDoc {
+        model: model.into(),
+        base: PoseDoc {
+            position: [x, y, 0.0],
+            rotation: [0.0, 0.0, yaw],
+        },
+        tcp: Some(PoseDoc {
+            position: [0.0, 0.0, 0.12],
+            rotation: [std::f64::consts::PI, 0.0, 0.0],
+        }),
+        jaw: None,
+    }
+}

@@ -1,0 +1,522 @@
+//! The JOB document (`layup plan JOB.json`, `POST /v1/jobs`): mold, ply, material, draping, zones,
+//! robots, limits and search settings. Parsed here, validated into a [`Job`] once the mold bytes
+//! are at hand (the caller resolves `mold.file` or an uploaded mold id); errors name the field.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use super::error::{InputError, parse_json};
+use super::scenario::{MaterialDoc, finite, polygon};
+use crate::constraints::Limits;
+use crate::geometry::{
+    DrapeError, DrapingSource, FishnetParams, LengthUnit, MeshError, MeshFormat, MeshOptions, Mold,
+    MoldLimits, Point2, Point3, Zone, ZoneError, read_mold,
+};
+use crate::part::{Part, PartError, PartOptions};
+use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobDoc {
+    /// A name for people (part number, ply id). Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub mold: MoldDoc,
+    pub ply: PlyDoc,
+    pub material: MaterialDoc,
+    pub draping: DrapingDoc,
+    pub zones: Vec<ZoneDoc>,
+    pub robots: Vec<RobotDoc>,
+    #[serde(default)]
+    pub limits: Limits,
+    #[serde(default)]
+    pub search: SearchDoc,
+    /// m/s², default (0, 0, −9.81).
+    #[serde(default = "default_gravity")]
+    pub gravity: [f64; 3],
+}
+
+fn default_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+/// Where the mold comes from.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub enum MoldDoc {
+    /// A mesh file (STL, OBJ, PLY), path relative to the job file. `format` defaults from the
+    /// extension, `unit` to metres.
+    File {
+        file: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        format: Option<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        unit: Option<String>,
+    },
+    /// An uploaded mold (service: `POST /v1/molds`).
+    Id { id: String },
+    /// Inline vertices (in `unit`, default m) and triangles (vertex indices).
+    Inline {
+        vertices: Vec<[f64; 3]>,
+        triangles: Vec<[usize; 3]>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        unit: Option<String>,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlyDoc {
+    /// Outline polygon in (u, v), m.
+    pub outline: Vec<[f64; 2]>,
+    /// Target mesh edge length, m.
+    pub edge_length: f64,
+    /// Smallest triangle angle the mesher aims for, degrees (default 25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_angle_deg: Option<f64>,
+}
+
+/// The draping map: fishnet from a seed, or supplied samples.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub enum DrapingDoc {
+    Fishnet {
+        /// Ply point (u, v), m, that lands on the seed.
+        seed_ply: [f64; 2],
+        /// Point on (or just above) the mold, m.
+        seed_mold: [f64; 3],
+        /// Warp direction at the seed, cell frame.
+        warp_direction: [f64; 3],
+        /// Warp angle in the ply from the u axis, rad (default 0).
+        #[serde(default)]
+        warp_angle: f64,
+        /// Net spacing, m (default: the ply edge length).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        cell: Option<f64>,
+        /// Locking shear angle, degrees (default 50).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        locking_angle_deg: Option<f64>,
+    },
+    Samples {
+        samples: SamplesDoc,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplesDoc {
+    /// Ply points (u, v), m.
+    pub uv: Vec<[f64; 2]>,
+    /// Where each lands on the mold (x, y, z), m.
+    pub xyz: Vec<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZoneDoc {
+    /// Polygon in (u, v), m.
+    pub region: Vec<[f64; 2]>,
+    /// Draping direction (u, v); default: towards the next zone's centroid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub direction: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseDoc {
+    /// m.
+    #[serde(default)]
+    pub position: [f64; 3],
+    /// Rotation vector (axis × angle), rad.
+    #[serde(default)]
+    pub rotation: [f64; 3],
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct JawDoc {
+    /// Along the grasped edge, m.
+    pub width: f64,
+    /// Into the sheet, m.
+    pub depth: f64,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotDoc {
+    /// `kuka-iiwa7` or `ur10`.
+    pub model: String,
+    /// Base frame in the cell frame.
+    pub base: PoseDoc,
+    /// TCP frame in the flange frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tcp: Option<PoseDoc>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jaw: Option<JawDoc>,
+}
+
+/// Planner settings (SPEC §5). Every field optional.
+#[derive(Debug, Clone, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SearchDoc {
+    /// Discretisation as a fraction of the ply size (default 0.04).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fraction: Option<f64>,
+    /// TCP speed during transitions, m/s (default 0.25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tcp_speed: Option<f64>,
+    /// Time to release and re-grasp when the grasp point changes, s (default 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub regrasp_time: Option<f64>,
+    /// Draping force, N (default 10).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drape_force: Option<f64>,
+    /// Impedance stiffness of the arms, N/m (default 1000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impedance: Option<f64>,
+    /// Grasp heights above the mold tried, as fractions of the free sheet length (default
+    /// 0.25, 0.4, 0.55).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_fractions: Option<Vec<f64>>,
+    /// Drop the bounding heuristic (all boundary edges, no symmetry).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exhaustive: Option<bool>,
+}
+
+/// A validated job: the prepared part, the robots and the limits.
+#[derive(Clone)]
+pub struct Job {
+    pub name: String,
+    pub part: Part,
+    pub robots: Vec<RobotSetup>,
+    pub limits: Limits,
+    pub search: SearchDoc,
+    /// m/s².
+    pub gravity: Vector3<f64>,
+}
+
+/// The mold mesh read from bytes the caller fetched, with its format and unit from the document.
+pub fn mold_from_bytes(
+    bytes: &[u8],
+    path: &str,
+    format: Option<&str>,
+    unit: Option<&str>,
+    limits: &MoldLimits,
+) -> Result<Mold, InputError> {
+    let fmt = match format {
+        Some(f) => MeshFormat::parse(f).ok_or_else(|| {
+            InputError::new(
+                "mold.format",
+                format!("unknown format `{f}` (stl, obj, ply)"),
+            )
+        })?,
+        None => {
+            let ext = std::path::Path::new(path)
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("");
+            MeshFormat::from_extension(ext).ok_or_else(|| {
+                InputError::new(
+                    "mold.file",
+                    format!("cannot tell the format of `{path}`; give mold.format (stl, obj, ply)"),
+                )
+            })?
+        }
+    };
+    let unit = parse_unit(unit)?;
+    read_mold(bytes, fmt, unit, limits)
+        .map_err(|e| InputError::new("mold.file", format!("{path}: {e}")))
+}
+
+fn parse_unit(unit: Option<&str>) -> Result<LengthUnit, InputError> {
+    match unit {
+        None => Ok(LengthUnit::Metre),
+        Some(u) => LengthUnit::parse(u).ok_or_else(|| {
+            InputError::new("mold.unit", format!("unknown unit `{u}` (m, cm, mm, in)"))
+        }),
+    }
+}
+
+/// An inline mold.
+pub fn mold_inline(doc: &MoldDoc, limits: &MoldLimits) -> Result<Option<Mold>, InputError> {
+    let MoldDoc::Inline {
+        vertices,
+        triangles,
+        unit,
+    } = doc
+    else {
+        return Ok(None);
+    };
+    let s = parse_unit(unit.as_deref())?.metres();
+    let v = vertices
+        .iter()
+        .map(|p| Point3::new(p[0], p[1], p[2]) * s)
+        .collect();
+    Mold::new(v, triangles.clone(), limits)
+        .map(Some)
+        .map_err(|e| InputError::new("mold", e.to_string()))
+}
+
+fn v3(field: &str, p: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
+    for (k, v) in p.iter().enumerate() {
+        finite(&format!("{field}[{k}]"), *v)?;
+    }
+    Ok(Vector3::new(p[0], p[1], p[2]))
+}
+
+fn pose(field: &str, p: &PoseDoc) -> Result<Pose, InputError> {
+    Ok(Pose::from_vectors(
+        v3(&format!("{field}.position"), &p.position)?,
+        v3(&format!("{field}.rotation"), &p.rotation)?,
+    ))
+}
+
+impl JobDoc {
+    pub fn from_json(text: &str) -> Result<Self, InputError> {
+        parse_json(text)
+    }
+
+    /// Validates the document into a job on the resolved mold.
+    pub fn build(&self, mold: Mold) -> Result<Job, InputError> {
+        let outline = polygon("ply.outline", &self.ply.outline)?;
+        let h = self.ply.edge_length;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(InputError::new(
+                "ply.edge_length",
+                format!("must be a positive length in metres, got {h}"),
+            ));
+        }
+        let min_angle = self.ply.min_angle_deg.unwrap_or(25.0);
+        if !(min_angle.is_finite() && (0.0..=33.0).contains(&min_angle)) {
+            return Err(InputError::new(
+                "ply.min_angle_deg",
+                format!("must be in [0, 33] degrees, got {min_angle}"),
+            ));
+        }
+        let material = self.material.to_material("material")?;
+        if self.zones.is_empty() {
+            return Err(InputError::new(
+                "zones",
+                "is empty: at least one draping zone is needed",
+            ));
+        }
+        let mut regions = Vec::with_capacity(self.zones.len());
+        for (i, z) in self.zones.iter().enumerate() {
+            regions.push(polygon(&format!("zones[{i}].region"), &z.region)?);
+        }
+        let centroid =
+            |p: &crate::geometry::Polygon| p.points().iter().sum::<Point2>() / p.len() as f64;
+        let mut zones = Vec::with_capacity(regions.len());
+        for (i, (z, region)) in self.zones.iter().zip(&regions).enumerate() {
+            let direction = match z.direction {
+                Some(d) => {
+                    let d = Point2::new(d[0], d[1]);
+                    if !(d.x.is_finite() && d.y.is_finite() && d.norm() > 0.0) {
+                        return Err(InputError::new(
+                            format!("zones[{i}].direction"),
+                            "must be a non-zero finite (u, v) vector",
+                        ));
+                    }
+                    d.normalize()
+                }
+                None => {
+                    let d = if i + 1 < regions.len() {
+                        centroid(&regions[i + 1]) - centroid(region)
+                    } else if i > 0 {
+                        centroid(region) - centroid(&regions[i - 1])
+                    } else {
+                        Point2::new(1.0, 0.0)
+                    };
+                    if d.norm() > 0.0 {
+                        d.normalize()
+                    } else {
+                        Point2::new(1.0, 0.0)
+                    }
+                }
+            };
+            zones.push(Zone {
+                region: region.clone(),
+                direction,
+            });
+        }
+        let draping = match &self.draping {
+            DrapingDoc::Fishnet {
+                seed_ply,
+                seed_mold,
+                warp_direction,
+                warp_angle,
+                cell,
+                locking_angle_deg,
+            } => {
+                let cell = cell.unwrap_or(h);
+                if !(cell.is_finite() && cell > 0.0) {
+                    return Err(InputError::new(
+                        "draping.cell",
+                        format!("must be a positive length in metres, got {cell}"),
+                    ));
+                }
+                let lock = locking_angle_deg.unwrap_or(50.0);
+                if !(lock.is_finite() && lock > 0.0 && lock < 90.0) {
+                    return Err(InputError::new(
+                        "draping.locking_angle_deg",
+                        format!("must be in (0, 90) degrees, got {lock}"),
+                    ));
+                }
+                finite("draping.warp_angle", *warp_angle)?;
+                for (k, v) in seed_ply.iter().enumerate() {
+                    finite(&format!("draping.seed_ply[{k}]"), *v)?;
+                }
+                let seed = Point2::new(seed_ply[0], seed_ply[1]);
+                if !outline.contains(seed, 1e-6) {
+                    return Err(InputError::new(
+                        "draping.seed_ply",
+                        "lies outside the ply outline",
+                    ));
+                }
+                let w = v3("draping.warp_direction", warp_direction)?;
+                if w.norm() == 0.0 {
+                    return Err(InputError::new(
+                        "draping.warp_direction",
+                        "must be non-zero",
+                    ));
+                }
+                DrapingSource::Fishnet(FishnetParams {
+                    seed_ply: seed,
+                    seed_mold: v3("draping.seed_mold", seed_mold)?,
+                    warp_direction: w,
+                    warp_angle_rad: *warp_angle,
+                    cell_m: cell,
+                    locking_angle_rad: lock.to_radians(),
+                })
+            }
+            DrapingDoc::Samples { samples } => {
+                if samples.uv.len() != samples.xyz.len() {
+                    return Err(InputError::new(
+                        "draping.samples",
+                        format!(
+                            "uv has {} points but xyz has {}",
+                            samples.uv.len(),
+                            samples.xyz.len()
+                        ),
+                    ));
+                }
+                if samples.uv.len() < 3 {
+                    return Err(InputError::new(
+                        "draping.samples",
+                        "needs at least 3 samples",
+                    ));
+                }
+                let mut uv = Vec::new();
+                for (k, p) in samples.uv.iter().enumerate() {
+                    finite(&format!("draping.samples.uv[{k}][0]"), p[0])?;
+                    finite(&format!("draping.samples.uv[{k}][1]"), p[1])?;
+                    uv.push(Point2::new(p[0], p[1]));
+                }
+                let mut xyz = Vec::new();
+                for (k, p) in samples.xyz.iter().enumerate() {
+                    xyz.push(v3(&format!("draping.samples.xyz[{k}]"), p)?);
+                }
+                DrapingSource::Samples { uv, xyz }
+            }
+        };
+        let options = PartOptions {
+            mesh: MeshOptions {
+                edge_length_m: h,
+                min_angle_deg: min_angle,
+                ..MeshOptions::default()
+            },
+            ..PartOptions::default()
+        };
+        let part =
+            Part::new(mold, outline, zones, material, &draping, &options).map_err(part_error)?;
+
+        if self.robots.len() < 2 {
+            return Err(InputError::new(
+                "robots",
+                format!("needs at least 2 robots, got {}", self.robots.len()),
+            ));
+        }
+        let mut robots = Vec::with_capacity(self.robots.len());
+        for (i, r) in self.robots.iter().enumerate() {
+            let arm = ArmModel::by_name(&r.model)
+                .map_err(|e| InputError::new(format!("robots[{i}].model"), e.to_string()))?;
+            let base = pose(&format!("robots[{i}].base"), &r.base)?;
+            let tcp = match &r.tcp {
+                Some(t) => pose(&format!("robots[{i}].tcp"), t)?,
+                None => Pose::identity(),
+            };
+            let jaw = match &r.jaw {
+                Some(j) => {
+                    for (name, v) in [("width", j.width), ("depth", j.depth)] {
+                        if !(v.is_finite() && v > 0.0) {
+                            return Err(InputError::new(
+                                format!("robots[{i}].jaw.{name}"),
+                                format!("must be a positive length in metres, got {v}"),
+                            ));
+                        }
+                    }
+                    Jaw {
+                        width_m: j.width,
+                        depth_m: j.depth,
+                    }
+                }
+                None => Jaw::default(),
+            };
+            robots.push(RobotSetup {
+                arm,
+                base,
+                tcp,
+                jaw,
+            });
+        }
+        if let Some((field, v)) = self.limits.invalid() {
+            return Err(InputError::new(
+                format!("limits.{field}"),
+                format!("must be a finite non-negative number, got {v}"),
+            ));
+        }
+        let gravity = v3("gravity", &self.gravity)?;
+        Ok(Job {
+            name: self.name.clone().unwrap_or_else(|| "job".into()),
+            part,
+            robots,
+            limits: self.limits.clone(),
+            search: self.search.clone(),
+            gravity,
+        })
+    }
+}
+
+/// Maps a part failure to the job field at fault.
+fn part_error(e: PartError) -> InputError {
+    match e {
+        PartError::Zones(z) => {
+            let field = match &z {
+                ZoneError::None | ZoneError::Uncovered { .. } => "zones".to_string(),
+                ZoneError::Outside { zone, .. } | ZoneError::Crosses { zone, .. } => {
+                    format!("zones[{zone}].region")
+                }
+                ZoneError::BadDirection { zone } => format!("zones[{zone}].direction"),
+                ZoneError::Overlap { b, .. } => format!("zones[{b}].region"),
+            };
+            InputError::new(field, z.to_string())
+        }
+        PartError::Mesh(m) => {
+            let field = match m {
+                MeshError::RegionOutside(i) => format!("zones[{i}].region"),
+                _ => "ply.edge_length".into(),
+            };
+            InputError::new(field, m.to_string())
+        }
+        PartError::Drape(d) => {
+            let field = match d {
+                DrapeError::SeedOffMold { .. } => "draping.seed_mold",
+                DrapeError::WarpAlongNormal => "draping.warp_direction",
+                DrapeError::BadCell | DrapeError::TooLarge { .. } => "draping.cell",
+                _ => "draping",
+            };
+            InputError::new(field, d.to_string())
+        }
+        PartError::Model(m) => InputError::new("ply", m.to_string()),
+    }
+}

@@ -1,0 +1,224 @@
+//! JOB files: the shipped example parts are the generator's output and load; bad zones, meshes
+//! and draping are rejected naming the field; the CLI maps them to exit code 2.
+
+use std::process::Command;
+
+use layup::catalog::example_parts;
+use layup::geometry::to_stl_binary;
+use layup::input::{JobDoc, mold_from_bytes};
+
+fn layup() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_layup"))
+}
+
+#[test]
+fn shipped_example_parts_are_the_generated_ones_and_load() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    for p in example_parts() {
+        let stl = std::fs::read(format!("{dir}/{}.stl", p.name)).unwrap();
+        assert!(
+            stl == to_stl_binary(&p.mold, &format!("layup-planner example {}", p.name)),
+            "{}.stl is stale: run `layup example-parts`",
+            p.name
+        );
+        let text = std::fs::read_to_string(format!("{dir}/{}.json", p.name)).unwrap();
+        let shipped: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            shipped,
+            serde_json::to_value(&p.job).unwrap(),
+            "{}.json is stale",
+            p.name
+        );
+        // The STL read back is the mold the job is built on.
+        let mold = mold_from_bytes(&stl, "x.stl", None, None, &Default::default()).unwrap();
+        let job = JobDoc::from_json(&text).unwrap().build(mold).unwrap();
+        let n_zones = job.part.zone_count();
+        assert_eq!(
+            n_zones,
+            match p.name {
+                "part_a" => 9,
+                "part_b" => 6,
+                _ => 8,
+            }
+        );
+        assert!(job.part.assignment.vertices.iter().all(|v| !v.is_empty()));
+        // Draped targets lie on the mold.
+        for t in &job.part.draping.targets {
+            assert!(job.part.mold_query.distance(t) < 1e-9);
+        }
+    }
+}
+
+fn base_job() -> serde_json::Value {
+    job_of("part_b")
+}
+
+fn job_of(name: &str) -> serde_json::Value {
+    let text = std::fs::read_to_string(format!(
+        "{}/examples/parts/{name}.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn build(job: &serde_json::Value) -> Result<(), layup::input::InputError> {
+    let name = job["mold"]["file"]
+        .as_str()
+        .unwrap()
+        .trim_end_matches(".stl")
+        .to_string();
+    let stl = std::fs::read(format!(
+        "{}/examples/parts/{name}.stl",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let mold = mold_from_bytes(&stl, "part_b.stl", None, None, &Default::default()).unwrap();
+    JobDoc::from_json(&job.to_string())?.build(mold).map(|_| ())
+}
+
+#[test]
+fn bad_zones_are_rejected_naming_the_zone() {
+    let mut j = base_job();
+    j["zones"][2]["region"] =
+        serde_json::json!([[0.3, 0.0], [0.55, 0.0], [0.55, 0.36], [0.3, 0.36]]);
+    let e = build(&j).unwrap_err();
+    assert!(
+        e.field == "zones[2].region" && e.reason.contains("overlap"),
+        "{e}"
+    );
+
+    let mut j = base_job();
+    j["zones"][0]["region"] =
+        serde_json::json!([[-0.1, 0.0], [0.1667, 0.0], [0.1667, 0.36], [-0.1, 0.36]]);
+    let e = build(&j).unwrap_err();
+    assert!(
+        e.field == "zones[0].region" && e.reason.contains("outside"),
+        "{e}"
+    );
+
+    let mut j = base_job();
+    j["zones"].as_array_mut().unwrap().remove(3);
+    let e = build(&j).unwrap_err();
+    assert!(e.field == "zones" && e.reason.contains("no zone"), "{e}");
+
+    let mut j = base_job();
+    j["zones"][1]["direction"] = serde_json::json!([0.0, 0.0]);
+    assert_eq!(build(&j).unwrap_err().field, "zones[1].direction");
+
+    let mut j = base_job();
+    j["zones"][1]["region"] = serde_json::json!([[0.2, 0.0], [0.3, 0.1], [0.2, 0.1], [0.3, 0.0]]);
+    assert_eq!(build(&j).unwrap_err().field, "zones[1].region");
+}
+
+#[test]
+fn bad_draping_robots_and_limits_are_rejected_naming_the_field() {
+    let mut j = base_job();
+    j["draping"]["seed_mold"] = serde_json::json!([-0.5, 0.0, 3.0]);
+    assert_eq!(build(&j).unwrap_err().field, "draping.seed_mold");
+
+    // The dome shears by ~9°: a 5° locking angle cannot drape it.
+    let mut j = job_of("part_c");
+    j["draping"]["locking_angle_deg"] = serde_json::json!(5.0);
+    let e = build(&j).unwrap_err();
+    assert!(e.field == "draping" && e.reason.contains("locking"), "{e}");
+
+    let mut j = base_job();
+    j["robots"][1]["model"] = serde_json::json!("abb-irb");
+    assert_eq!(build(&j).unwrap_err().field, "robots[1].model");
+
+    let mut j = base_job();
+    j["limits"]["max_droop_m"] = serde_json::json!(-1.0);
+    assert_eq!(build(&j).unwrap_err().field, "limits.max_droop_m");
+
+    let mut j = base_job();
+    j["limits"]["max_drop_m"] = serde_json::json!(1.0);
+    let e = build(&j).unwrap_err();
+    assert!(
+        e.field.starts_with("limits") && e.reason.contains("unknown field"),
+        "{e}"
+    );
+
+    let mut j = base_job();
+    j["ply"]["edge_length"] = serde_json::json!(0.0);
+    assert_eq!(build(&j).unwrap_err().field, "ply.edge_length");
+}
+
+#[test]
+fn cli_validate_and_robot_commands() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let out = layup()
+        .args(["validate", &format!("{dir}/part_b.json")])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["zones"].as_array().unwrap().len(), 6);
+
+    // A job whose mold file is missing: exit 2 naming mold.file.
+    let tmp = std::env::temp_dir().join(format!("layup-job-{}.json", std::process::id()));
+    let mut j = base_job();
+    j["mold"]["file"] = serde_json::json!("nowhere.stl");
+    std::fs::write(&tmp, j.to_string()).unwrap();
+    let out = layup()
+        .args(["validate", tmp.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("mold.file"));
+    std::fs::remove_file(&tmp).ok();
+
+    let out = layup()
+        .args([
+            "robot", "fk", "ur10", "0", "-1.2", "1.3", "-1.6", "-1.57", "0",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((v["manipulability"].as_f64().unwrap() - 0.305968).abs() < 1e-5);
+    let p = &v["position"];
+    let rv = &v["rotation_vector"];
+    // Round trip through `ik`.
+    let args: Vec<String> = [&p[0], &p[1], &p[2], &rv[0], &rv[1], &rv[2]]
+        .iter()
+        .map(|x| x.as_f64().unwrap().to_string())
+        .collect();
+    let mut cmd = layup();
+    cmd.args(["robot", "ik", "ur10", "--pose"]).args(&args);
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let w: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(w["reachable"], true);
+    assert!(w["position_error_m"].as_f64().unwrap() < 1e-6);
+
+    let out = layup()
+        .args(["robot", "fk", "puma560", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = layup()
+        .args([
+            "robot",
+            "ik",
+            "kuka-iiwa7",
+            "--pose",
+            "5",
+            "0",
+            "0",
+            "0",
+            "0",
+            "0",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}
