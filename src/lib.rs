@@ -18,5 +18,6 @@ pub mod constraints;
 pub mod geometry;
 pub mod input;
 pub mod part;
+pub mod planner;
 pub mod robot;
 pub mod shell;

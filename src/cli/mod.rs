@@ -3,7 +3,9 @@
 
 mod bench;
 mod example_parts;
+mod export;
 mod job_file;
+mod plan;
 mod robot;
 mod simulate;
 mod validate;
@@ -25,6 +27,10 @@ struct Cli {
 enum Command {
     /// One thin-shell static solve of a scenario (SPEC §8); JSON report on stdout.
     Simulate(simulate::Args),
+    /// Plan the grasps of a job (SPEC §5); PLAN.json out.
+    Plan(plan::Args),
+    /// Write a stage's predicted sheet from a PLAN.json as OBJ.
+    Export(export::Args),
     /// Load and prepare a JOB file (mesh, zones, draping) without planning; JSON summary.
     Validate(validate::Args),
     /// Write the generated example parts (STL molds and JOB files).
@@ -82,6 +88,8 @@ pub fn run() -> i32 {
         Command::Bench(a) => bench::run(a),
         Command::Robot(a) => robot::run(a),
         Command::Validate(a) => validate::run(a),
+        Command::Plan(a) => plan::run(a),
+        Command::Export(a) => export::run(a),
         Command::ExampleParts(a) => example_parts::run(a),
     };
     match result {

@@ -18,6 +18,7 @@ pub struct SolvedState<'a> {
     pub grasps: &'a [Grasp],
     /// Equilibrium positions (m).
     pub positions: &'a [Point3],
+    /// Energies of the whole sheet (J), as the solver reports them.
     pub energies: Energies,
 }
 
@@ -39,14 +40,15 @@ pub fn evaluate(
     let free = |v: usize| !sup.draped[v] && !sup.held[v];
     let mut r = ConstraintReport::default();
 
-    // 1. Elastic energy.
+    // 1. Elastic energy of the undraped sheet P (the paper's P_{α¹,α²}): elements touching a
+    // vertex that is not on the mold (the draped part's energy of lying on a curved mold is not
+    // a deformation the grasp causes).
+    let undraped: Vec<bool> = sup.draped.iter().map(|d| !d).collect();
+    let (em, eb) = part.model.elastic_energy_of(x, &undraped);
     r.set(
         K::ElasticEnergy,
-        ConstraintValue::judge(
-            K::ElasticEnergy,
-            state.energies.elastic_j(),
-            limits.max_elastic_energy_j,
-        ),
+        ConstraintValue::judge(K::ElasticEnergy, em + eb, limits.max_elastic_energy_j)
+            .with_detail(format!("membrane {em:.4} J, bending {eb:.4} J")),
     );
 
     // 2. Sheet–mold: free triangles away from the drape line.
@@ -106,7 +108,7 @@ pub fn evaluate(
 
     // 5. Later zones stay off the mold.
     let d5 = (0..n)
-        .filter(|&v| zone[v] > i)
+        .filter(|&v| zone[v] > i && from_drape[v] >= band)
         .map(|v| part.mold_query.distance(&x[v]))
         .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.min(d))));
     r.set(

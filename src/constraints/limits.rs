@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Limits {
-    /// 1. Largest elastic energy E_membrane + E_bending (J). Default 1.0 J.
+    /// 1. Largest elastic energy E_membrane + E_bending of the undraped sheet (J). Default 2.0 J.
     pub max_elastic_energy_j: f64,
     /// 2. Smallest gap between the undraped sheet and the mold (m). Default: the ply thickness h.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -20,7 +20,8 @@ pub struct Limits {
     pub self_margin_m: Option<f64>,
     /// 4. Largest distance of a vertex of the zone being draped from its target (m). Default 0.15 m.
     pub max_draping_distance_m: f64,
-    /// 5. Smallest distance of a vertex of a later zone from the mold (m). Default 0.01 m.
+    /// 5. Smallest distance of a vertex of a later zone from the mold (m), not counting the
+    ///    band `contact_exclusion_m` next to the drape line. Default 0.01 m.
     pub min_undraped_distance_m: f64,
     /// 6. Droop weight c1 of d1 (free extremities below the grasps). Default 1.
     pub droop_c1: f64,
@@ -38,7 +39,7 @@ pub struct Limits {
 impl Default for Limits {
     fn default() -> Self {
         Self {
-            max_elastic_energy_j: 1.0,
+            max_elastic_energy_j: 2.0,
             contact_margin_m: None,
             contact_exclusion_m: None,
             self_margin_m: None,

@@ -13,6 +13,7 @@ use crate::geometry::{
     MoldLimits, Point2, Point3, Zone, ZoneError, read_mold,
 };
 use crate::part::{Part, PartError, PartOptions};
+use crate::planner::SearchParams;
 use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -190,7 +191,7 @@ pub struct Job {
     pub part: Part,
     pub robots: Vec<RobotSetup>,
     pub limits: Limits,
-    pub search: SearchDoc,
+    pub search: SearchParams,
     /// m/s².
     pub gravity: Vector3<f64>,
 }
@@ -481,10 +482,54 @@ impl JobDoc {
             part,
             robots,
             limits: self.limits.clone(),
-            search: self.search.clone(),
+            search: search_params(&self.search)?,
             gravity,
         })
     }
+}
+
+/// Planner settings from the JOB's `search` section, naming a bad field.
+pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
+    let mut p = SearchParams::default();
+    let positive =
+        |name: &str, v: Option<f64>, lo: f64, hi: f64| -> Result<Option<f64>, InputError> {
+            match v {
+                Some(x) if !(x.is_finite() && x >= lo && x <= hi) => Err(InputError::new(
+                    format!("search.{name}"),
+                    format!("must be in [{lo}, {hi}], got {x}"),
+                )),
+                other => Ok(other),
+            }
+        };
+    if let Some(f) = positive("fraction", doc.fraction, 0.005, 0.25)? {
+        p.fraction = f;
+    }
+    if let Some(v) = positive("tcp_speed", doc.tcp_speed, 1e-3, 10.0)? {
+        p.tcp_speed_m_s = v;
+    }
+    if let Some(v) = positive("regrasp_time", doc.regrasp_time, 0.0, 3600.0)? {
+        p.regrasp_time_s = v;
+    }
+    if let Some(v) = positive("drape_force", doc.drape_force, 0.0, 1e4)? {
+        p.drape_force_n = v;
+    }
+    if let Some(v) = positive("impedance", doc.impedance, 1.0, 1e9)? {
+        p.impedance_n_m = v;
+    }
+    if let Some(l) = &doc.lift_fractions {
+        if l.is_empty()
+            || l.len() > 50
+            || l.iter().any(|x| !(x.is_finite() && *x > 0.0 && *x < 1.0))
+        {
+            return Err(InputError::new(
+                "search.lift_fractions",
+                "must be 1 to 50 numbers in (0, 1)",
+            ));
+        }
+        p.lift_fractions = Some(l.clone());
+    }
+    p.exhaustive = doc.exhaustive.unwrap_or(false);
+    Ok(p)
 }
 
 /// Maps a part failure to the job field at fault.

@@ -102,6 +102,58 @@ impl Part {
             .collect()
     }
 
+    /// Position of zone `i`'s upstream boundary along its draping direction: min over the zone's
+    /// vertices of r·v_i (m).
+    pub fn drape_line_position(&self, i: usize) -> f64 {
+        let d = self.zones[i].direction;
+        let rest = &self.model.mesh().rest;
+        self.assignment.vertices[i]
+            .iter()
+            .map(|&v| rest[v].dot(&d))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Vertices of zone `i` on its upstream boundary (within half a mean edge of the drape line).
+    pub fn leading_edge(&self, i: usize) -> Vec<usize> {
+        let d = self.zones[i].direction;
+        let line = self.drape_line_position(i);
+        let tol = 0.5 * self.model.mean_edge_m();
+        let rest = &self.model.mesh().rest;
+        self.assignment.vertices[i]
+            .iter()
+            .copied()
+            .filter(|&v| rest[v].dot(&d) - line <= tol)
+            .collect()
+    }
+
+    /// The draped target of any ply point (u, v): linear in the rest triangle that contains it
+    /// (the nearest triangle for points just outside), then onto the mold (m).
+    pub fn target_of(&self, uv: &crate::geometry::Point2) -> Point3 {
+        let mesh = self.model.mesh();
+        let mut best = (f64::INFINITY, [0.0; 3], 0usize);
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            let [a, b, c] = tri.map(|i| mesh.rest[i]);
+            let det = (b - a).perp(&(c - a));
+            let l1 = (b - uv).perp(&(c - uv)) / det;
+            let l2 = (c - uv).perp(&(a - uv)) / det;
+            let l3 = 1.0 - l1 - l2;
+            // How far outside the triangle (0 inside).
+            let out = (-l1).max(-l2).max(-l3).max(0.0);
+            if out < best.0 {
+                best = (out, [l1, l2, l3], t);
+                if out == 0.0 {
+                    break;
+                }
+            }
+        }
+        let tri = mesh.triangles[best.2];
+        let l = best.1;
+        let x = self.draping.targets[tri[0]] * l[0]
+            + self.draping.targets[tri[1]] * l[1]
+            + self.draping.targets[tri[2]] * l[2];
+        self.mold_query.closest(&x).point
+    }
+
     /// Whether each vertex is draped at stage `i` (0-based): it belongs to a zone before `i`.
     pub fn draped_mask(&self, stage: usize) -> Vec<bool> {
         self.assignment

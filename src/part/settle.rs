@@ -1,7 +1,8 @@
 //! Solving a stage state with tack contact: prepreg is tacky, so sheet that comes down onto the
 //! mold next to the draped region sticks there. After each equilibrium, the free vertices that
 //! touch or pass through the mold (signed distance below the thickness) and connect to the draped
-//! region through such vertices are fixed on their draped targets, and the state is solved again
+//! region through such vertices are fixed where they touch (the closest mold point), and the state
+//! is solved again
 //! from the previous shape. Only the zone being draped is tacked: a later zone touching the mold,
 //! or touching anywhere else, is a real collision and is left to constraints 2 and 5.
 
@@ -105,7 +106,7 @@ pub fn settle(
             break;
         }
         new.sort_unstable();
-        add_tacked(part, &mut supports, &new);
+        add_tacked(part, &mut supports, &new, &report.positions);
         tacked.extend_from_slice(&new);
         let previous = report.positions.clone();
         report = solve_with(
@@ -129,11 +130,21 @@ pub fn settle(
     }
 }
 
-fn add_tacked(part: &Part, supports: &mut StageSupports, new: &[usize]) {
+/// Fixes `new` where they touch: on the mold point closest to their current position (prepreg
+/// sticks where it lands, not necessarily on its draped target).
+fn add_tacked(
+    part: &Part,
+    supports: &mut StageSupports,
+    new: &[usize],
+    x: &[crate::geometry::Point3],
+) {
     for &v in new {
         supports.draped[v] = true;
     }
-    let targets: Vec<_> = new.iter().map(|&v| part.draping.targets[v]).collect();
+    let targets: Vec<_> = new
+        .iter()
+        .map(|&v| part.mold_query.closest(&x[v]).point)
+        .collect();
     if supports.first_grasp_set == 0 {
         supports.sets.insert(0, FixedSet::at(new.to_vec(), targets));
         supports.first_grasp_set = 1;

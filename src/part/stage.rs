@@ -1,5 +1,7 @@
 //! The supports of a state S(α¹, α², i) (SPEC §2): zones before stage i pressed on their draped
-//! targets, each gripper's jaw patch moved rigidly with its TCP pose; the rest hangs.
+//! targets, each gripper's jaw patch moved rigidly with its TCP pose; the rest hangs. At the first
+//! stage nothing is draped yet: the ply's leading edge (the upstream boundary of zone 0 against
+//! its draping direction) is laid on its target first, as a technician starts a layup.
 
 use super::{Grasp, Part, jaw_vertices};
 use crate::robot::Jaw;
@@ -59,7 +61,12 @@ pub fn stage_supports(
     }
     let mesh = part.model.mesh();
     let n = mesh.rest.len();
-    let draped = part.draped_mask(stage);
+    let mut draped = part.draped_mask(stage);
+    if stage == 0 {
+        for v in part.leading_edge(0) {
+            draped[v] = true;
+        }
+    }
     let mut sets = Vec::new();
     let draped_vertices: Vec<usize> = (0..n).filter(|&v| draped[v]).collect();
     if !draped_vertices.is_empty() {

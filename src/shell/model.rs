@@ -275,6 +275,28 @@ impl ShellModel {
         }
     }
 
+    /// Membrane and bending energy (J) of the elements (triangles, bending edges) with at least one
+    /// vertex where `free[v]` — the elastic energy of the undraped sheet (SPEC §4 constraint 1),
+    /// without the energy the draped part stores by lying on a curved mold. Full membrane
+    /// stiffness, no clamp corrections.
+    pub fn elastic_energy_of(&self, x: &[Point3], free: &[bool]) -> (f64, f64) {
+        let c = &self.stiffness;
+        let membrane = self
+            .membrane
+            .iter()
+            .filter(|e| e.v.iter().any(|&v| free[v]))
+            .map(|e| e.energy(x, c))
+            .sum();
+        let b = self.material.bending_rigidity_nm();
+        let bending = self
+            .bending
+            .iter()
+            .filter(|s| s.v.iter().any(|&v| free[v]))
+            .map(|s| 0.5 * b * s.apply(x).norm_squared())
+            .sum();
+        (membrane, bending)
+    }
+
     /// Energies and the gradient ∂E/∂x (N) at `x`.
     pub fn gradient(
         &self,

@@ -1,0 +1,134 @@
+//! `layup plan JOB.json [--out PLAN.json] [--exhaustive]`: offline planning with a progress bar
+//! on a terminal (plain progress lines otherwise); PLAN.json to `--out` or stdout. Exit 0 with a
+//! plan, 1 when no feasible plan exists (the account of why is printed as JSON), 2 on bad input.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::AtomicBool;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::job_file::load_job;
+use super::{Failure, print_stdout};
+use crate::planner::{PlanError, Progress, plan};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// JOB JSON file.
+    job: PathBuf,
+    /// Write PLAN.json here instead of stdout.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Drop the bounding heuristic (every edge, every grasp pair, no symmetry) to check it.
+    #[arg(long)]
+    exhaustive: bool,
+    /// Override the discretisation fraction (default from the job, else 0.04).
+    #[arg(long)]
+    fraction: Option<f64>,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn write(out: &Option<PathBuf>, text: &str) -> Result<(), Failure> {
+    match out {
+        Some(p) => std::fs::write(p, text.as_bytes())
+            .map_err(|e| Failure::other(format!("{}: {e}", p.display()))),
+        None => print_stdout(text),
+    }
+}
+
+pub fn run(args: Args) -> Result<(), Failure> {
+    let (_, mut job) = load_job(&args.job)?;
+    if args.exhaustive {
+        job.search.exhaustive = true;
+    }
+    if let Some(f) = args.fraction {
+        if !(f.is_finite() && (0.005..=0.25).contains(&f)) {
+            return Err(Failure::input(format!(
+                "--fraction: must be in [0.005, 0.25], got {f}"
+            )));
+        }
+        job.search.fraction = f;
+    }
+    let tty = std::io::stderr().is_terminal() && !args.quiet;
+    let bar = Mutex::new(None::<ProgressBar>);
+    let last_line = Mutex::new((usize::MAX, 0usize));
+    let quiet = args.quiet;
+    let progress = |p: &Progress| {
+        if quiet {
+            return;
+        }
+        if tty {
+            let mut b = bar.lock().expect("progress lock");
+            if p.done == 0 {
+                if let Some(old) = b.take() {
+                    old.finish();
+                }
+                let pb = ProgressBar::new(p.total as u64);
+                pb.set_style(
+                    ProgressStyle::with_template(
+                        "stage {msg} [{bar:30}] {pos}/{len} states, {elapsed}",
+                    )
+                    .expect("template")
+                    .progress_chars("=> "),
+                );
+                pb.set_message(format!("{}/{}", p.stage + 1, p.stages));
+                *b = Some(pb);
+            } else if let Some(pb) = b.as_ref() {
+                pb.set_position(p.done as u64);
+            }
+        } else {
+            // Plain lines: at the start and end of each stage and every 10 %.
+            let mut l = last_line.lock().expect("progress lock");
+            let decile = (10 * p.done).checked_div(p.total).unwrap_or(10);
+            if p.done == 0 || p.done == p.total || (l.0 == p.stage && decile > l.1) {
+                eprintln!(
+                    "stage {}/{}: {}/{} states",
+                    p.stage + 1,
+                    p.stages,
+                    p.done,
+                    p.total
+                );
+                *l = (p.stage, decile);
+            }
+        }
+    };
+    let cancel = AtomicBool::new(false);
+    let result = plan(&job, &progress, &cancel);
+    if let Some(pb) = bar.lock().expect("progress lock").take() {
+        pb.finish();
+    }
+    match result {
+        Ok(p) => {
+            if !quiet {
+                eprintln!(
+                    "plan: {} stages, T = {:.2} s, {} states ({} feasible, {} FEM solves) in {:.1} s",
+                    p.stages.len(),
+                    p.total_time_s,
+                    p.counts.states_evaluated,
+                    p.counts.states_feasible,
+                    p.counts.fem_solves,
+                    p.planning_seconds
+                );
+            }
+            write(&args.out, &serde_json::to_string(&p).expect("json"))
+        }
+        Err(PlanError::Cancelled) => Err(Failure::other("planning cancelled")),
+        Err(PlanError::NoPlan(np)) => {
+            let stages: Vec<String> = np.blocking.iter().map(|b| b.stage.to_string()).collect();
+            write(
+                &args.out,
+                &serde_json::to_string_pretty(
+                    &serde_json::json!({"feasible": false, "no_plan": np}),
+                )
+                .expect("json"),
+            )?;
+            Err(Failure::other(format!(
+                "no feasible plan: stage(s) {} have no feasible state",
+                stages.join(", ")
+            )))
+        }
+    }
+}

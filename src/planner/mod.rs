@@ -1,0 +1,17 @@
+//! The grasp planner (SPEC §5, paper §IV): discretise and bound the grasps of every stage,
+//! evaluate the states (cheap checks, FEM, constraints), build the layered time graph with the
+//! impedance layer, and take the shortest path. Pure: progress and cancellation are callbacks.
+
+mod candidates;
+mod evaluate_stage;
+mod graph;
+mod params;
+mod plan;
+mod search;
+
+pub use candidates::{Candidate, StageFrame, stage_candidates};
+pub use evaluate_stage::{EvaluatedState, StateOutcome};
+pub use graph::{GraphNode, brute_force_shortest, layered_shortest_path, transition_time_s};
+pub use params::SearchParams;
+pub use plan::{Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, StageCounts};
+pub use search::{PlanError, Progress, plan};

@@ -1,0 +1,52 @@
+//! Planner settings with their defaults (SPEC §5); `input::job` builds them from the JOB's
+//! `search` section.
+
+use crate::robot::IkParams;
+
+/// Search settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SearchParams {
+    /// Discretisation step as a fraction of the ply size (its bounding-box longest side).
+    /// Default 0.04 (the paper uses 3–5 %).
+    pub fraction: f64,
+    /// TCP speed during transitions (m/s). Default 0.25.
+    pub tcp_speed_m_s: f64,
+    /// Release + re-grasp time when a grasp point changes (s). Default 3.
+    pub regrasp_time_s: f64,
+    /// Draping force (N). Default 10.
+    pub drape_force_n: f64,
+    /// Impedance stiffness of the arms (N/m). Default 1000: δ = F/K = 1 cm.
+    pub impedance_n_m: f64,
+    /// Grasp heights above the drape line as fractions of the free sheet length. Default: from
+    /// 0.2 to 0.6 at the discretisation step, at most 5 values.
+    pub lift_fractions: Option<Vec<f64>>,
+    /// Chord from the drape line to the grasp as a fraction of the free length (near-taut).
+    /// Default 0.995.
+    pub chord_ratio: f64,
+    /// Drop the bounding heuristic: every outline edge, every pair of grasp points, no symmetry.
+    pub exhaustive: bool,
+    pub ik: IkParams,
+}
+
+impl Default for SearchParams {
+    fn default() -> Self {
+        Self {
+            fraction: 0.04,
+            tcp_speed_m_s: 0.25,
+            regrasp_time_s: 3.0,
+            drape_force_n: 10.0,
+            impedance_n_m: 1000.0,
+            lift_fractions: None,
+            chord_ratio: 0.995,
+            exhaustive: false,
+            ik: IkParams::default(),
+        }
+    }
+}
+
+impl SearchParams {
+    /// δ = F_drape / K_impedance (m).
+    pub fn compliance_m(&self) -> f64 {
+        self.drape_force_n / self.impedance_n_m
+    }
+}

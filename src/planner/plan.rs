@@ -1,0 +1,126 @@
+//! The planner's result: the plan Ω with its archive, or why no plan exists (SPEC §5, §8).
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::constraints::ConstraintReport;
+
+/// One robot's grasp at a stage.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlannedGrasp {
+    pub robot: usize,
+    /// Φ as arc length along the outline from its first point, counter-clockwise (m).
+    pub boundary_s_m: f64,
+    /// Φ as the ply point (u, v) (m).
+    pub boundary_point: [f64; 2],
+    /// Ψ: TCP position in the cell frame (m).
+    pub position: [f64; 3],
+    /// Ψ: TCP rotation, row-major 3×3.
+    pub rotation: [[f64; 3]; 3],
+    /// Ψ: TCP rotation vector (axis × angle, rad).
+    pub rotation_vector: [f64; 3],
+    /// Joint angles (rad).
+    pub joints: Vec<f64>,
+    /// Simulated force of the gripper on the sheet (N) — the reference for force monitoring.
+    pub reaction_force_n: [f64; 3],
+    /// Simulated moment of the gripper on the sheet about the TCP (N·m).
+    pub reaction_moment_nm: [f64; 3],
+}
+
+/// One stage ω_i of the plan.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanStage {
+    /// 0-based stage = zone index.
+    pub stage: usize,
+    pub grasps: Vec<PlannedGrasp>,
+    pub constraints: ConstraintReport,
+    /// Time to reach this stage's grasps from the previous stage's impedance layer (s); 0 for the
+    /// first stage.
+    pub transition_time_s: f64,
+    /// Elastic energy (J) of the archived shape.
+    pub elastic_energy_j: f64,
+    /// The archived predicted sheet: positions per vertex (m), same order as `mesh.rest`.
+    pub vertices: Vec<[f64; 3]>,
+    /// Vertices tacked onto the mold next to the drape line in the prediction.
+    pub tacked_vertices: usize,
+}
+
+/// Per-stage search counts.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageCounts {
+    pub stage: usize,
+    pub candidates: usize,
+    /// Rejected by the cheap checks before any FEM solve.
+    pub pruned: usize,
+    /// FEM solves (including tack re-solves).
+    pub fem_solves: usize,
+    pub not_converged: usize,
+    pub feasible: usize,
+    pub newton_iterations: usize,
+    /// How many states each constraint rejected (a state can fail several).
+    pub rejected_by: BTreeMap<String, usize>,
+    pub edges: Vec<usize>,
+    pub symmetric: bool,
+    pub seconds: f64,
+}
+
+/// Whole-search counts.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PlanCounts {
+    pub states_evaluated: usize,
+    pub states_pruned: usize,
+    pub states_feasible: usize,
+    pub fem_solves: usize,
+    pub mean_newton_iterations: f64,
+    pub per_stage: Vec<StageCounts>,
+}
+
+/// The sheet mesh the archived shapes refer to.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanMesh {
+    /// Rest positions (u, v) (m).
+    pub rest: Vec<[f64; 2]>,
+    pub triangles: Vec<[usize; 3]>,
+}
+
+/// A grasp plan Ω.
+#[derive(Clone, Debug, Serialize)]
+pub struct Plan {
+    pub name: String,
+    pub stages: Vec<PlanStage>,
+    /// T: sum of the transition times (s).
+    pub total_time_s: f64,
+    /// Plan generation time (s).
+    pub planning_seconds: f64,
+    pub counts: PlanCounts,
+    pub mesh: PlanMesh,
+    pub exhaustive: bool,
+    pub fraction: f64,
+}
+
+/// The closest-to-feasible state of a blocking stage.
+#[derive(Clone, Debug, Serialize)]
+pub struct ClosestState {
+    pub grasps: Vec<PlannedGrasp>,
+    pub violated: Vec<String>,
+    pub constraints: ConstraintReport,
+}
+
+/// A stage without a feasible state.
+#[derive(Clone, Debug, Serialize)]
+pub struct Blocking {
+    pub stage: usize,
+    pub candidates: usize,
+    pub rejected_by: BTreeMap<String, usize>,
+    pub closest: Option<ClosestState>,
+}
+
+/// Why no plan exists.
+#[derive(Clone, Debug, Serialize)]
+pub struct NoPlan {
+    pub name: String,
+    pub blocking: Vec<Blocking>,
+    pub planning_seconds: f64,
+    pub counts: PlanCounts,
+}

@@ -1,0 +1,186 @@
+//! The planner: the layered shortest path equals brute-force enumeration; a small job plans the
+//! same with and without the bounding heuristic, identically twice, plausibly; an infeasible job
+//! names the blocking stage and the constraints.
+
+mod common;
+
+use std::sync::atomic::AtomicBool;
+
+use common::{flat_part, ur10_pair};
+use layup::constraints::Limits;
+use layup::input::Job;
+use layup::planner::{
+    GraphNode, PlanError, SearchParams, brute_force_shortest, layered_shortest_path, plan,
+    transition_time_s,
+};
+use nalgebra::Vector3;
+
+fn lcg(s: &mut u64) -> f64 {
+    *s = s
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (*s >> 11) as f64 / (1u64 << 53) as f64
+}
+
+#[test]
+fn layered_shortest_path_equals_brute_force_on_random_graphs() {
+    let mut seed = 42u64;
+    for trial in 0..200 {
+        let layers = 1 + (lcg(&mut seed) * 5.0) as usize;
+        let sizes: Vec<usize> = (0..layers)
+            .map(|_| 1 + (lcg(&mut seed) * 4.0) as usize)
+            .collect();
+        let mut w = std::collections::HashMap::new();
+        for l in 0..layers.saturating_sub(1) {
+            for i in 0..sizes[l] {
+                for j in 0..sizes[l + 1] {
+                    w.insert((l, i, j), lcg(&mut seed) * 10.0);
+                }
+            }
+        }
+        let cost = |l: usize, i: usize, j: usize| w[&(l, i, j)];
+        let (a, pa) = layered_shortest_path(&sizes, &cost).unwrap();
+        let (b, pb) = brute_force_shortest(&sizes, &cost).unwrap();
+        assert!((a - b).abs() < 1e-12, "trial {trial}: {a} vs {b}");
+        // Random real weights: the optimum is unique, so the paths agree too.
+        assert_eq!(pa, pb, "trial {trial}");
+        let along: f64 = (1..layers).map(|l| cost(l - 1, pa[l - 1], pa[l])).sum();
+        assert!((along - a).abs() < 1e-12);
+    }
+    assert!(layered_shortest_path(&[2, 0, 1], &|_, _, _| 1.0).is_none());
+}
+
+#[test]
+fn transition_time_is_the_slowest_robot_edge_move_plus_regrasp_plus_straight_move() {
+    let n = |s: [f64; 2], p: [[f64; 3]; 2], after: [[f64; 3]; 2]| GraphNode {
+        s_m: s.to_vec(),
+        tcp: p.iter().map(|q| Vector3::from(*q)).collect(),
+        tcp_after: after.iter().map(|q| Vector3::from(*q)).collect(),
+        edge_dir: vec![Vector3::y(), Vector3::y()],
+    };
+    let a = n(
+        [0.1, 0.5],
+        [[0.0; 3], [0.0, 0.4, 0.0]],
+        [[0.0, 0.0, -0.01], [0.0, 0.4, -0.01]],
+    );
+    // Robot 0 keeps its grasp point and moves 0.3 m up from its impedance position: 0.31/0.25 s.
+    // Robot 1 slides 0.1 m along the edge (0.4 s), re-grasps (3 s), then moves straight
+    // from (0, 0.5, −0.01) to (0, 0.5, 0.3): 0.31/0.25 s.
+    let b = n(
+        [0.1, 0.6],
+        [[0.0, 0.0, 0.3], [0.0, 0.5, 0.3]],
+        [[0.0; 3], [0.0; 3]],
+    );
+    let t = transition_time_s(&a, &b, 0.25, 3.0, 10.0);
+    assert!((t - (0.1 / 0.25 + 3.0 + 0.31 / 0.25)).abs() < 1e-12, "{t}");
+}
+
+fn small_job(exhaustive: bool) -> Job {
+    let part = flat_part(0.05);
+    let search = SearchParams {
+        fraction: 0.15,
+        lift_fractions: Some(vec![0.3, 0.5]),
+        exhaustive,
+        ..SearchParams::default()
+    };
+    Job {
+        name: "small".into(),
+        part,
+        robots: ur10_pair(),
+        limits: Limits::default(),
+        search,
+        gravity: Vector3::new(0.0, 0.0, -9.81),
+    }
+}
+
+fn run(job: &Job) -> Result<layup::planner::Plan, PlanError> {
+    plan(job, &|_| {}, &AtomicBool::new(false))
+}
+
+#[test]
+fn small_job_bounded_equals_exhaustive_and_is_deterministic_and_plausible() {
+    let job = small_job(false);
+    let a = match run(&job) {
+        Ok(p) => p,
+        Err(PlanError::NoPlan(np)) => {
+            panic!("no plan: {}", serde_json::to_string_pretty(&np).unwrap())
+        }
+        Err(e) => panic!("{e:?}"),
+    };
+    assert_eq!(a.stages.len(), 3);
+    // Same job twice: the same plan (timings aside).
+    let b = run(&job).ok().unwrap();
+    let strip = |p: &layup::planner::Plan| {
+        let mut v = serde_json::to_value(p).unwrap();
+        v["planning_seconds"] = serde_json::json!(0);
+        for s in v["counts"]["per_stage"].as_array_mut().unwrap() {
+            s["seconds"] = serde_json::json!(0);
+        }
+        v
+    };
+    assert_eq!(strip(&a), strip(&b));
+    // Plausible: every grasp on the far edge u = 0.6 (farthest from the zones being draped), the
+    // grippers moving downstream with the draping front stage by stage.
+    for s in &a.stages {
+        for g in &s.grasps {
+            assert!(
+                (g.boundary_point[0] - 0.6).abs() < 1e-9,
+                "stage {} grasp at {:?}",
+                s.stage,
+                g.boundary_point
+            );
+        }
+        assert!(s.constraints.feasible());
+    }
+    // The grippers stay ahead of the draping front and close in on it stage by stage: the
+    // drape line of stage i is at x = 0.2·i on the table.
+    let ahead: Vec<f64> = a
+        .stages
+        .iter()
+        .map(|s| {
+            s.grasps
+                .iter()
+                .map(|g| g.position[0] - 0.2 * s.stage as f64)
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    assert!(ahead.iter().all(|&d| d > 0.0), "{ahead:?}");
+    assert!(
+        ahead.windows(2).all(|w| w[1] < w[0]),
+        "grippers should follow the draping front: {ahead:?}"
+    );
+    // T is the sum of the stage transition times.
+    let sum: f64 = a.stages.iter().map(|s| s.transition_time_s).sum();
+    assert!((sum - a.total_time_s).abs() < 1e-9);
+    // The exhaustive search (every edge, every pair, no symmetry) finds the same optimum.
+    let ex = run(&small_job(true)).ok().unwrap();
+    assert!(ex.counts.states_evaluated > a.counts.states_evaluated);
+    assert!(
+        (ex.total_time_s - a.total_time_s).abs() < 1e-9,
+        "exhaustive {} vs bounded {}",
+        ex.total_time_s,
+        a.total_time_s
+    );
+}
+
+#[test]
+fn an_infeasible_job_names_the_blocking_stage_and_constraints() {
+    let mut job = small_job(false);
+    // Zone 2 cannot be held within 1 mm of its target while hanging from the grippers.
+    job.limits.max_draping_distance_m = 0.001;
+    match run(&job) {
+        Err(PlanError::NoPlan(np)) => {
+            assert!(!np.blocking.is_empty());
+            for b in &np.blocking {
+                assert!(
+                    b.rejected_by.get("draping_distance").copied().unwrap_or(0) > 0,
+                    "{:?}",
+                    b.rejected_by
+                );
+                let c = b.closest.as_ref().expect("closest state");
+                assert!(c.violated.iter().any(|v| v == "draping_distance"));
+            }
+        }
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    }
+}
