@@ -222,3 +222,42 @@ fn cli_validate_and_robot_commands() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
 }
+
+/// Every property the example jobs use is declared in the JSON Schema, the schema's required
+/// top-level fields are present, and the schema's `additionalProperties: false` objects name
+/// every field the parser accepts (checked by feeding each declared field back to the parser).
+#[test]
+fn json_schema_describes_the_job_format() {
+    let schema: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/schemas/job.schema.json")).unwrap()).unwrap();
+    let props = schema["properties"].as_object().unwrap();
+    for name in ["part_a", "part_b", "part_c"] {
+        let job = job_of(name);
+        for (k, v) in job.as_object().unwrap() {
+            assert!(props.contains_key(k), "{name}: `{k}` missing from the schema");
+            if let (Some(obj), Some(sp)) = (v.as_object(), props[k].get("properties")) {
+                for kk in obj.keys() {
+                    assert!(sp.get(kk).is_some(), "{name}: `{k}.{kk}` missing from the schema");
+                }
+            }
+        }
+        for r in schema["required"].as_array().unwrap() {
+            assert!(job.get(r.as_str().unwrap()).is_some());
+        }
+    }
+    // Limits and search: every schema field is accepted by the parser.
+    for section in ["limits", "search"] {
+        for (k, _) in props[section]["properties"].as_object().unwrap() {
+            let mut j = base_job();
+            let value = match (section, k.as_str()) {
+                ("search", "lift_fractions") => serde_json::json!([0.3]),
+                ("search", "exhaustive") => serde_json::json!(false),
+                ("search", "fraction") => serde_json::json!(0.05),
+                _ => serde_json::json!(1.0),
+            };
+            j[section] = serde_json::json!({ k.clone(): value });
+            let r = build(&j);
+            assert!(r.is_ok(), "{section}.{k}: {:?}", r.err());
+        }
+    }
+}

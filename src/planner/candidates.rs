@@ -257,20 +257,20 @@ fn grasp_pose(
     let a = (c * c - b * b).max(0.0).sqrt();
     let chord = w * a + Vector3::z() * b;
     let position = l_world + chord;
-    let y = -chord / chord.norm();
-    // The edge tangent, turned in the horizontal plane as v is turned onto w.
-    let ang = w.y.atan2(w.x) - v.y.atan2(v.x);
-    let (sn, cs) = ang.sin_cos();
-    let t = Vector3::new(
-        cs * at.tangent.x - sn * at.tangent.y,
-        sn * at.tangent.x + cs * at.tangent.y,
-        0.0,
-    );
-    let x = t - y * t.dot(&y);
-    if x.norm() < 1e-9 {
+    // The jaw follows the draped edge: x along the image of the edge tangent on the mold (its
+    // slope included, so a jaw on a wall is tilted like the wall), y back along the chord.
+    let e = 0.5 * params.jaw_span_m;
+    let x3 = part.target_of(&(at.point + at.tangent * e)) - part.target_of(&(at.point - at.tangent * e));
+    if x3.norm() < 1e-9 {
         return None;
     }
-    let x = x.normalize();
+    let x = x3.normalize();
+    let y = -chord / chord.norm();
+    let y = y - x * y.dot(&x);
+    if y.norm() < 1e-9 {
+        return None;
+    }
+    let y = y.normalize();
     let z = x.cross(&y);
     Some((
         Pose::from_matrix(position, Matrix3::from_columns(&[x, y, z])),

@@ -65,29 +65,34 @@ pub(crate) fn evaluate_candidates(
 ) -> Option<Vec<EvaluatedState>> {
     let done = AtomicUsize::new(0);
     let jaws: Vec<_> = robots.iter().map(|r| r.jaw).collect();
-    let settle_params = SettleParams {
-        gravity: *gravity,
-        ..SettleParams::default()
-    };
+    let settle_params = SettleParams { gravity: *gravity, ..SettleParams::default() };
+    if candidates.is_empty() {
+        return Some(Vec::new());
+    }
+    // The middle candidate is solved first from the flat sheet; every other state of the stage is
+    // warm-started from its shape (each depends only on it, so the result does not depend on
+    // thread timing). Where it did not converge, every state starts cold.
+    let reference = candidates.len() / 2;
+    if cancel.load(Ordering::Relaxed) {
+        return None;
+    }
+    let mut ws = Workspace::new(&part.model);
+    let first = evaluate_one(part, robots, &jaws, limits, stage, candidates[reference].clone(), params, &settle_params, &mut ws, None);
+    on_done(done.fetch_add(1, Ordering::Relaxed) + 1);
+    let initial = first.positions.clone();
     let results: Vec<Option<EvaluatedState>> = candidates
         .into_par_iter()
+        .enumerate()
         .map_init(
             || Workspace::new(&part.model),
-            |ws, cand| {
+            |ws, (i, cand)| {
+                if i == reference {
+                    return Some(first.clone());
+                }
                 if cancel.load(Ordering::Relaxed) {
                     return None;
                 }
-                let state = evaluate_one(
-                    part,
-                    robots,
-                    &jaws,
-                    limits,
-                    stage,
-                    cand,
-                    params,
-                    &settle_params,
-                    ws,
-                );
+                let state = evaluate_one(part, robots, &jaws, limits, stage, cand, params, &settle_params, ws, initial.as_deref());
                 on_done(done.fetch_add(1, Ordering::Relaxed) + 1);
                 Some(state)
             },
@@ -107,6 +112,7 @@ fn evaluate_one(
     params: &SearchParams,
     settle_params: &SettleParams,
     ws: &mut Workspace,
+    initial: Option<&[Point3]>,
 ) -> EvaluatedState {
     let mut state = EvaluatedState {
         candidate: cand,
@@ -149,7 +155,7 @@ fn evaluate_one(
             return state;
         }
     };
-    let settled = settle(part, ws, supports, None, settle_params);
+    let settled = settle(part, ws, supports, initial, settle_params);
     state.fem_solves = settled.solves;
     state.newton_iterations = settled.iterations;
     state.tacked = settled.tacked.len();

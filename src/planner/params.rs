@@ -23,6 +23,9 @@ pub struct SearchParams {
     /// Chord from the drape line to the grasp as a fraction of the free length (near-taut).
     /// Default 0.995.
     pub chord_ratio: f64,
+    /// Span along the edge over which the jaw's orientation follows the draped edge (m). Default
+    /// 0.06 (the default jaw width).
+    pub jaw_span_m: f64,
     /// Drop the bounding heuristic: every outline edge, every pair of grasp points, no symmetry.
     pub exhaustive: bool,
     pub ik: IkParams,
@@ -38,6 +41,7 @@ impl Default for SearchParams {
             impedance_n_m: 1000.0,
             lift_fractions: None,
             chord_ratio: 0.995,
+            jaw_span_m: 0.06,
             exhaustive: false,
             ik: IkParams::default(),
         }
