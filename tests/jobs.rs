@@ -228,16 +228,28 @@ fn cli_validate_and_robot_commands() {
 /// every field the parser accepts (checked by feeding each declared field back to the parser).
 #[test]
 fn json_schema_describes_the_job_format() {
-    let schema: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/schemas/job.schema.json")).unwrap()).unwrap();
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/schemas/job.schema.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
     let props = schema["properties"].as_object().unwrap();
     for name in ["part_a", "part_b", "part_c"] {
         let job = job_of(name);
         for (k, v) in job.as_object().unwrap() {
-            assert!(props.contains_key(k), "{name}: `{k}` missing from the schema");
+            assert!(
+                props.contains_key(k),
+                "{name}: `{k}` missing from the schema"
+            );
             if let (Some(obj), Some(sp)) = (v.as_object(), props[k].get("properties")) {
                 for kk in obj.keys() {
-                    assert!(sp.get(kk).is_some(), "{name}: `{k}.{kk}` missing from the schema");
+                    assert!(
+                        sp.get(kk).is_some(),
+                        "{name}: `{k}.{kk}` missing from the schema"
+                    );
                 }
             }
         }

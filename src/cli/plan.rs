@@ -54,7 +54,6 @@ pub fn run(args: Args) -> Result<(), Failure> {
     }
     let tty = std::io::stderr().is_terminal() && !args.quiet;
     let bar = Mutex::new(None::<ProgressBar>);
-    let last_line = Mutex::new((usize::MAX, 0usize));
     let quiet = args.quiet;
     let progress = |p: &Progress| {
         if quiet {
@@ -62,37 +61,28 @@ pub fn run(args: Args) -> Result<(), Failure> {
         }
         if tty {
             let mut b = bar.lock().expect("progress lock");
-            if p.done == 0 {
-                if let Some(old) = b.take() {
-                    old.finish();
-                }
+            let pb = b.get_or_insert_with(|| {
                 let pb = ProgressBar::new(p.total as u64);
                 pb.set_style(
                     ProgressStyle::with_template(
-                        "stage {msg} [{bar:30}] {pos}/{len} states, {elapsed}",
+                        "{msg} [{bar:30}] {pos} solved (of at most {len} states), {elapsed}",
                     )
                     .expect("template")
                     .progress_chars("=> "),
                 );
-                pb.set_message(format!("{}/{}", p.stage + 1, p.stages));
-                *b = Some(pb);
-            } else if let Some(pb) = b.as_ref() {
-                pb.set_position(p.done as u64);
-            }
-        } else {
-            // Plain lines: at the start and end of each stage and every 10 %.
-            let mut l = last_line.lock().expect("progress lock");
-            let decile = (10 * p.done).checked_div(p.total).unwrap_or(10);
-            if p.done == 0 || p.done == p.total || (l.0 == p.stage && decile > l.1) {
-                eprintln!(
-                    "stage {}/{}: {}/{} states",
-                    p.stage + 1,
-                    p.stages,
-                    p.done,
-                    p.total
-                );
-                *l = (p.stage, decile);
-            }
+                pb
+            });
+            pb.set_message(format!("stage {}/{}", p.stage + 1, p.stages));
+            pb.set_position(p.done as u64);
+        } else if p.done <= 20 || p.done % 10 == 0 {
+            // Plain lines for logs: every state at first, then every tenth.
+            eprintln!(
+                "solved {} states (of at most {}); last at stage {}/{}",
+                p.done,
+                p.total,
+                p.stage + 1,
+                p.stages
+            );
         }
     };
     let cancel = AtomicBool::new(false);
@@ -104,10 +94,12 @@ pub fn run(args: Args) -> Result<(), Failure> {
         Ok(p) => {
             if !quiet {
                 eprintln!(
-                    "plan: {} stages, T = {:.2} s, {} states ({} feasible, {} FEM solves) in {:.1} s",
+                    "plan: {} stages, T = {:.2} s; {} candidate states, {} pruned, {} solved ({} feasible), {} FEM solves, in {:.1} s",
                     p.stages.len(),
                     p.total_time_s,
                     p.counts.states_evaluated,
+                    p.counts.states_pruned,
+                    p.counts.states_solved,
                     p.counts.states_feasible,
                     p.counts.fem_solves,
                     p.planning_seconds

@@ -37,6 +37,8 @@ pub struct Candidate {
     pub after_impedance: Vec<Point3>,
     /// Index of the height fraction used.
     pub lift_index: usize,
+    /// Where each grasp's chord starts: the draped point of the drape line behind it (m).
+    pub chord_start: Vec<Point3>,
 }
 
 /// The ply size used for the discretisation: the longest side of the outline's bounding box (m).
@@ -160,12 +162,14 @@ pub fn stage_candidates(
             for (li, &f) in fractions.iter().enumerate() {
                 let mut grasps = Vec::with_capacity(k);
                 let mut after = Vec::with_capacity(k);
+                let mut starts = Vec::with_capacity(k);
                 let mut ok = true;
                 for j in 0..k {
                     let at = part.boundary.at(combo[order[j]]);
                     match grasp_pose(part, &at, v, line, f, params) {
-                        Some((pose, toward_line)) => {
+                        Some((pose, toward_line, start)) => {
                             after.push(pose.translation + toward_line * params.compliance_m());
+                            starts.push(start);
                             grasps.push(Grasp { at, pose });
                         }
                         None => ok = false,
@@ -176,6 +180,7 @@ pub fn stage_candidates(
                         grasps,
                         after_impedance: after,
                         lift_index: li,
+                        chord_start: starts,
                     });
                 }
             }
@@ -229,8 +234,8 @@ fn permute(p: &mut Vec<usize>, i: usize, f: &mut impl FnMut(&[usize])) {
     }
 }
 
-/// The TCP pose for grasp point `at` at height fraction `f`, and the unit direction from the TCP
-/// towards the drape line. `None` when the point has no free length to hang from.
+/// The TCP pose for grasp point `at` at height fraction `f`, the unit direction from the TCP
+/// towards the drape line and the drape-line point the chord starts from. `None` when the point has no free length to hang from.
 fn grasp_pose(
     part: &Part,
     at: &BoundaryPoint,
@@ -238,7 +243,7 @@ fn grasp_pose(
     line: f64,
     f: f64,
     params: &SearchParams,
-) -> Option<(Pose, Vector3<f64>)> {
+) -> Option<(Pose, Vector3<f64>, Point3)> {
     let free = at.point.dot(&v) - line;
     if free <= 1e-3 {
         return None;
@@ -260,7 +265,8 @@ fn grasp_pose(
     // The jaw follows the draped edge: x along the image of the edge tangent on the mold (its
     // slope included, so a jaw on a wall is tilted like the wall), y back along the chord.
     let e = 0.5 * params.jaw_span_m;
-    let x3 = part.target_of(&(at.point + at.tangent * e)) - part.target_of(&(at.point - at.tangent * e));
+    let x3 =
+        part.target_of(&(at.point + at.tangent * e)) - part.target_of(&(at.point - at.tangent * e));
     if x3.norm() < 1e-9 {
         return None;
     }
@@ -274,6 +280,7 @@ fn grasp_pose(
     let z = x.cross(&y);
     Some((
         Pose::from_matrix(position, Matrix3::from_columns(&[x, y, z])),
-        y,
+        -chord / chord.norm(),
+        l_world,
     ))
 }

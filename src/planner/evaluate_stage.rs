@@ -1,23 +1,24 @@
-//! Evaluating the candidate states of one stage: cheap checks first (jaws, IK, manipulability),
-//! then the FEM (with tack contact), then constraints 1–7. States run in parallel on the rayon
-//! pool, each worker with its own solver workspace over the job's one symbolic factorisation.
-
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-
-use rayon::prelude::*;
+//! Evaluating candidate states: cheap checks first (jaws, IK, manipulability: no FEM for hopeless
+//! states), then — only for states the search asks about — the FEM with tack contact and
+//! constraints 1–7. Each worker thread has its own solver workspace over the job's one symbolic
+//! factorisation.
 
 use super::{Candidate, SearchParams};
-use crate::constraints::{ConstraintReport, Limits, SolvedState, evaluate, reachability};
+use crate::constraints::{
+    ConstraintKind, ConstraintReport, Limits, SolvedState, evaluate, reachability,
+};
 use crate::geometry::Point3;
 use crate::part::{Part, SettleParams, settle, stage_supports};
-use crate::robot::RobotSetup;
+use crate::robot::{Jaw, RobotSetup};
 use crate::shell::{Energies, Reaction, Workspace};
 
-/// How a state ended.
+/// How far a state has been judged.
 #[derive(Clone, Debug, PartialEq)]
 pub enum StateOutcome {
     /// Rejected before the FEM (jaw setup or reachability/manipulability).
     Pruned(String),
+    /// Passed the cheap checks; not solved yet.
+    Pending,
     /// The FEM did not reach equilibrium: not a valid shape, rejected.
     NotConverged(String),
     /// Solved and judged; see the report.
@@ -27,6 +28,7 @@ pub enum StateOutcome {
 /// A candidate with everything known about it.
 #[derive(Clone, Debug)]
 pub struct EvaluatedState {
+    pub stage: usize,
     pub candidate: Candidate,
     pub outcome: StateOutcome,
     pub report: ConstraintReport,
@@ -47,76 +49,27 @@ impl EvaluatedState {
     pub fn feasible(&self) -> bool {
         self.outcome == StateOutcome::Evaluated && self.report.feasible()
     }
+
+    /// Still a possible node of the plan (feasible, or not solved yet).
+    pub fn open(&self) -> bool {
+        self.outcome == StateOutcome::Pending || self.feasible()
+    }
 }
 
-/// Evaluates `candidates` of `stage`; `on_done` is called after each state, `cancel` checked
-/// before each. Results are in candidate order (deterministic whatever the thread timing).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn evaluate_candidates(
+/// The cheap checks of a candidate: reachability and manipulability of every robot, and a valid
+/// jaw setup. The state is `Pending` when they pass.
+pub(crate) fn cheap_check(
     part: &Part,
     robots: &[RobotSetup],
     limits: &Limits,
-    gravity: &nalgebra::Vector3<f64>,
     stage: usize,
-    candidates: Vec<Candidate>,
+    candidate: Candidate,
     params: &SearchParams,
-    cancel: &AtomicBool,
-    on_done: &(dyn Fn(usize) + Sync),
-) -> Option<Vec<EvaluatedState>> {
-    let done = AtomicUsize::new(0);
-    let jaws: Vec<_> = robots.iter().map(|r| r.jaw).collect();
-    let settle_params = SettleParams { gravity: *gravity, ..SettleParams::default() };
-    if candidates.is_empty() {
-        return Some(Vec::new());
-    }
-    // The middle candidate is solved first from the flat sheet; every other state of the stage is
-    // warm-started from its shape (each depends only on it, so the result does not depend on
-    // thread timing). Where it did not converge, every state starts cold.
-    let reference = candidates.len() / 2;
-    if cancel.load(Ordering::Relaxed) {
-        return None;
-    }
-    let mut ws = Workspace::new(&part.model);
-    let first = evaluate_one(part, robots, &jaws, limits, stage, candidates[reference].clone(), params, &settle_params, &mut ws, None);
-    on_done(done.fetch_add(1, Ordering::Relaxed) + 1);
-    let initial = first.positions.clone();
-    let results: Vec<Option<EvaluatedState>> = candidates
-        .into_par_iter()
-        .enumerate()
-        .map_init(
-            || Workspace::new(&part.model),
-            |ws, (i, cand)| {
-                if i == reference {
-                    return Some(first.clone());
-                }
-                if cancel.load(Ordering::Relaxed) {
-                    return None;
-                }
-                let state = evaluate_one(part, robots, &jaws, limits, stage, cand, params, &settle_params, ws, initial.as_deref());
-                on_done(done.fetch_add(1, Ordering::Relaxed) + 1);
-                Some(state)
-            },
-        )
-        .collect();
-    results.into_iter().collect()
-}
-
-#[allow(clippy::too_many_arguments)]
-fn evaluate_one(
-    part: &Part,
-    robots: &[RobotSetup],
-    jaws: &[crate::robot::Jaw],
-    limits: &Limits,
-    stage: usize,
-    cand: Candidate,
-    params: &SearchParams,
-    settle_params: &SettleParams,
-    ws: &mut Workspace,
-    initial: Option<&[Point3]>,
 ) -> EvaluatedState {
     let mut state = EvaluatedState {
-        candidate: cand,
-        outcome: StateOutcome::Evaluated,
+        stage,
+        candidate,
+        outcome: StateOutcome::Pending,
         report: ConstraintReport::default(),
         joints: Vec::new(),
         positions: None,
@@ -127,17 +80,15 @@ fn evaluate_one(
         tacked: 0,
     };
     let grasps = &state.candidate.grasps;
-    // Cheap: reachability and manipulability.
     let reach = reachability(robots, grasps, limits, &params.ik, None);
     state.joints = reach
         .solutions
         .iter()
         .map(|s| s.as_ref().map(|s| s.q.clone()))
         .collect();
-    state.report.set(
-        crate::constraints::ConstraintKind::Manipulability,
-        reach.manipulability.clone(),
-    );
+    state
+        .report
+        .set(ConstraintKind::Manipulability, reach.manipulability.clone());
     if !reach.manipulability.satisfied {
         state.outcome = StateOutcome::Pruned(
             reach
@@ -148,33 +99,97 @@ fn evaluate_one(
         );
         return state;
     }
-    let supports = match stage_supports(part, stage, grasps, jaws) {
+    let jaws: Vec<Jaw> = robots.iter().map(|r| r.jaw).collect();
+    if let Err(e) = stage_supports(part, stage, grasps, &jaws) {
+        state.outcome = StateOutcome::Pruned(e.to_string());
+        return state;
+    }
+    // Bounds: the near-taut sheet runs close to the chord from the drape line to each grasp. Where
+    // the mold rises more than halfway from the drape line towards the chord (or within
+    // `chord_clearance_m` of it), the sheet would go through or onto the mold: judged a mold
+    // collision without FEM.
+    let clearance = params.chord_clearance_m;
+    for (k, (g, from)) in grasps.iter().zip(&state.candidate.chord_start).enumerate() {
+        let to = g.pose.translation;
+        let base = part.mold_query.closest(from).signed_distance_m;
+        for i in 1..20 {
+            let t = i as f64 / 20.0;
+            let p = from + (to - from) * t;
+            let gap = part.mold_query.closest(&p).signed_distance_m;
+            let chord_height = (p - from).norm() + base;
+            if gap < clearance.min(0.5 * chord_height) {
+                let margin = limits
+                    .contact_margin_m
+                    .unwrap_or(part.model.material().thickness_m());
+                let mut v = crate::constraints::ConstraintValue::judge(
+                    ConstraintKind::MoldCollision,
+                    gap.max(0.0),
+                    margin,
+                )
+                .with_detail(format!(
+                    "grasp {k}: the chord from the drape line passes {gap:.4} m from the mold"
+                ));
+                v.satisfied = false;
+                state.report.set(ConstraintKind::MoldCollision, v);
+                state.outcome = StateOutcome::Pruned(format!("grasp {k}: chord through the mold"));
+                return state;
+            }
+        }
+    }
+    state
+}
+
+/// Solves a `Pending` state (warm-started from `initial` when given) and judges constraints 1–7.
+pub(crate) fn solve_state(
+    part: &Part,
+    robots: &[RobotSetup],
+    limits: &Limits,
+    gravity: &nalgebra::Vector3<f64>,
+    state: &mut EvaluatedState,
+    ws: &mut Workspace,
+    initial: Option<&[Point3]>,
+    newton_iterations: usize,
+) {
+    let jaws: Vec<Jaw> = robots.iter().map(|r| r.jaw).collect();
+    let stage = state.stage;
+    let grasps = state.candidate.grasps.clone();
+    let supports = match stage_supports(part, stage, &grasps, &jaws) {
         Ok(s) => s,
         Err(e) => {
             state.outcome = StateOutcome::Pruned(e.to_string());
-            return state;
+            return;
         }
     };
-    let settled = settle(part, ws, supports, initial, settle_params);
+    let mut settle_params = SettleParams {
+        gravity: *gravity,
+        ..SettleParams::default()
+    };
+    settle_params.newton.max_iterations = newton_iterations;
+    let settled = settle(part, ws, supports, initial, &settle_params);
     state.fem_solves = settled.solves;
     state.newton_iterations = settled.iterations;
     state.tacked = settled.tacked.len();
     if !settled.report.converged() {
         state.outcome = StateOutcome::NotConverged(settled.report.status.as_str().to_string());
-        return state;
+        return;
     }
     let sup = &settled.supports;
     let solved = SolvedState {
         part,
         stage,
         supports: sup,
-        grasps,
+        grasps: &grasps,
         positions: &settled.report.positions,
         energies: settled.report.energies,
     };
-    state.report = evaluate(&solved, limits, &reach.manipulability);
+    let manip = state
+        .report
+        .get(ConstraintKind::Manipulability)
+        .cloned()
+        .expect("cheap checks ran first");
+    state.report = evaluate(&solved, limits, &manip);
     state.reactions = settled.report.reactions[sup.first_grasp_set..].to_vec();
     state.energies = settled.report.energies;
     state.positions = Some(settled.report.positions);
-    state
+    state.outcome = StateOutcome::Evaluated;
 }

@@ -9,6 +9,7 @@ mod params;
 mod plan;
 mod search;
 
+pub use candidates::ply_size_m;
 pub use candidates::{Candidate, StageFrame, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};
 pub use graph::{GraphNode, brute_force_shortest, layered_shortest_path, transition_time_s};

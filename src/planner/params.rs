@@ -26,6 +26,12 @@ pub struct SearchParams {
     /// Span along the edge over which the jaw's orientation follows the draped edge (m). Default
     /// 0.06 (the default jaw width).
     pub jaw_span_m: f64,
+    /// Smallest clearance (m) between the mold and the straight chord from the drape line to a
+    /// grasp; closer candidates are rejected before the FEM. Default 0.01.
+    pub chord_clearance_m: f64,
+    /// Newton iterations allowed per FEM solve of a state; a state that does not converge is
+    /// rejected. Default 250.
+    pub max_newton_iterations: usize,
     /// Drop the bounding heuristic: every outline edge, every pair of grasp points, no symmetry.
     pub exhaustive: bool,
     pub ik: IkParams,
@@ -42,6 +48,8 @@ impl Default for SearchParams {
             lift_fractions: None,
             chord_ratio: 0.995,
             jaw_span_m: 0.06,
+            chord_clearance_m: 0.01,
+            max_newton_iterations: 250,
             exhaustive: false,
             ik: IkParams::default(),
         }

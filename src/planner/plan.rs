@@ -53,23 +53,29 @@ pub struct StageCounts {
     pub candidates: usize,
     /// Rejected by the cheap checks before any FEM solve.
     pub pruned: usize,
+    /// States solved by the FEM (the lazy search solves only those it needs).
+    pub solved: usize,
     /// FEM solves (including tack re-solves).
     pub fem_solves: usize,
     pub not_converged: usize,
+    /// Solved states found feasible.
     pub feasible: usize,
     pub newton_iterations: usize,
     /// How many states each constraint rejected (a state can fail several).
     pub rejected_by: BTreeMap<String, usize>,
     pub edges: Vec<usize>,
     pub symmetric: bool,
-    pub seconds: f64,
 }
 
 /// Whole-search counts.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct PlanCounts {
+    /// Candidate states generated (every one gets the cheap checks).
     pub states_evaluated: usize,
+    /// Rejected by the cheap checks.
     pub states_pruned: usize,
+    /// Solved by the FEM.
+    pub states_solved: usize,
     pub states_feasible: usize,
     pub fem_solves: usize,
     pub mean_newton_iterations: f64,

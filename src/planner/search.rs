@@ -1,26 +1,35 @@
-//! `plan`: stage by stage, candidates → evaluation → feasible nodes; then the layered shortest
-//! path and the archive of the chosen states.
+//! `plan`: candidates and cheap checks for every stage, then a lazy shortest-path search: the
+//! shortest path over all states that are still possible is computed from the transition times
+//! alone (they need no FEM); only the states on it that are not solved yet are solved (in
+//! parallel); infeasible ones are dropped and the path recomputed, until every state on the path
+//! is feasible. Every node of the final path is verified and every cheaper path ran through a
+//! state shown infeasible, so the result is the optimum over all feasible states — what evaluating
+//! every state first would give — at a fraction of the FEM solves.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use super::candidates::stage_candidates;
-use super::evaluate_stage::{EvaluatedState, StateOutcome, evaluate_candidates};
+use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
 use super::plan::{
     Blocking, ClosestState, NoPlan, Plan, PlanCounts, PlanMesh, PlanStage, PlannedGrasp,
     StageCounts,
 };
 use crate::input::Job;
+use crate::shell::Workspace;
 
 /// Progress of a running search.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Progress {
-    /// 0-based stage being evaluated.
+    /// Stage of the state just solved (0-based).
     pub stage: usize,
     pub stages: usize,
-    /// States of this stage done so far and in all.
+    /// States solved so far, and the number of candidate states in all (an upper bound: the lazy
+    /// search usually finishes long before).
     pub done: usize,
     pub total: usize,
 }
@@ -79,7 +88,17 @@ fn node(s: &EvaluatedState) -> GraphNode {
     }
 }
 
-/// Plans `job`. `progress` is called after every state; `cancel` is checked between states.
+/// Squared distance between the TCP sets of two states (m²): "nearest state" for warm starts.
+fn pose_distance(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
+    a.candidate
+        .grasps
+        .iter()
+        .zip(&b.candidate.grasps)
+        .map(|(x, y)| (x.pose.translation - y.pose.translation).norm_squared())
+        .sum()
+}
+
+/// Plans `job`. `progress` is called after every solved state; `cancel` is checked between states.
 pub fn plan(
     job: &Job,
     progress: &(dyn Fn(&Progress) + Sync),
@@ -89,131 +108,27 @@ pub fn plan(
     let part = &job.part;
     let params = &job.search;
     let n = part.zone_count();
-    let mut layers: Vec<Vec<EvaluatedState>> = Vec::with_capacity(n);
-    let mut counts = PlanCounts::default();
-    let mut blocking = Vec::new();
+
+    // Candidates and cheap checks of every stage.
+    let mut states: Vec<Vec<EvaluatedState>> = Vec::with_capacity(n);
+    let mut frames = Vec::with_capacity(n);
     for stage in 0..n {
-        let t0 = Instant::now();
         let (frame, candidates) = stage_candidates(part, &job.robots, stage, params);
-        let total = candidates.len();
-        progress(&Progress {
-            stage,
-            stages: n,
-            done: 0,
-            total,
-        });
-        let on_done = |done: usize| {
-            progress(&Progress {
-                stage,
-                stages: n,
-                done,
-                total,
-            })
-        };
-        let states = evaluate_candidates(
-            part,
-            &job.robots,
-            &job.limits,
-            &job.gravity,
-            stage,
-            candidates,
-            params,
-            cancel,
-            &on_done,
-        )
-        .ok_or(PlanError::Cancelled)?;
-        let mut sc = StageCounts {
-            stage,
-            candidates: total,
-            edges: frame.edges.clone(),
-            symmetric: frame.symmetric,
-            ..Default::default()
-        };
-        let mut rejected: BTreeMap<String, usize> = BTreeMap::new();
-        for s in &states {
-            sc.fem_solves += s.fem_solves;
-            sc.newton_iterations += s.newton_iterations;
-            match &s.outcome {
-                StateOutcome::Pruned(_) => {
-                    sc.pruned += 1;
-                    for k in s.report.violated() {
-                        *rejected.entry(k.name().into()).or_default() += 1;
-                    }
-                    if s.report.violated().is_empty() {
-                        *rejected.entry("jaw".into()).or_default() += 1;
-                    }
-                }
-                StateOutcome::NotConverged(_) => {
-                    sc.not_converged += 1;
-                    *rejected.entry("fem_not_converged".into()).or_default() += 1;
-                }
-                StateOutcome::Evaluated => {
-                    for k in s.report.violated() {
-                        *rejected.entry(k.name().into()).or_default() += 1;
-                    }
-                }
-            }
-        }
-        let feasible: Vec<EvaluatedState> =
-            states.iter().filter(|s| s.feasible()).cloned().collect();
-        sc.feasible = feasible.len();
-        sc.rejected_by = rejected.clone();
-        sc.seconds = t0.elapsed().as_secs_f64();
-        counts.states_evaluated += total;
-        counts.states_pruned += sc.pruned;
-        counts.states_feasible += sc.feasible;
-        counts.fem_solves += sc.fem_solves;
-        counts.per_stage.push(sc);
-        if feasible.is_empty() {
-            let closest = states
-                .iter()
-                .filter(|s| s.outcome == StateOutcome::Evaluated)
-                .min_by(|a, b| {
-                    a.report
-                        .total_violation()
-                        .total_cmp(&b.report.total_violation())
-                })
-                .or_else(|| states.first())
-                .map(|s| ClosestState {
-                    grasps: planned_grasps(s),
-                    violated: s
-                        .report
-                        .violated()
-                        .iter()
-                        .map(|k| k.name().to_string())
-                        .collect(),
-                    constraints: s.report.clone(),
-                });
-            blocking.push(Blocking {
-                stage,
-                candidates: total,
-                rejected_by: rejected,
-                closest,
-            });
-        }
-        layers.push(feasible);
+        let checked: Vec<EvaluatedState> = candidates
+            .into_par_iter()
+            .map(|c| cheap_check(part, &job.robots, &job.limits, stage, c, params))
+            .collect();
+        states.push(checked);
+        frames.push(frame);
     }
-    let iterations: usize = counts.per_stage.iter().map(|s| s.newton_iterations).sum();
-    counts.mean_newton_iterations = if counts.fem_solves > 0 {
-        iterations as f64 / counts.fem_solves as f64
-    } else {
-        0.0
-    };
-    if !blocking.is_empty() {
-        return Err(PlanError::NoPlan(Box::new(NoPlan {
-            name: job.name.clone(),
-            blocking,
-            planning_seconds: start.elapsed().as_secs_f64(),
-            counts,
-        })));
-    }
-    let nodes: Vec<Vec<GraphNode>> = layers
+    let total: usize = states.iter().map(Vec::len).sum();
+    let done = AtomicUsize::new(0);
+    let nodes: Vec<Vec<GraphNode>> = states
         .iter()
         .map(|l| l.iter().map(node).collect())
         .collect();
-    let sizes: Vec<usize> = nodes.iter().map(Vec::len).collect();
     let perimeter = part.boundary.perimeter_m();
-    let cost = |l: usize, i: usize, j: usize| {
+    let cost_full = |l: usize, i: usize, j: usize| {
         transition_time_s(
             &nodes[l][i],
             &nodes[l + 1][j],
@@ -222,23 +137,171 @@ pub fn plan(
             perimeter,
         )
     };
-    let (total, path) =
-        layered_shortest_path(&sizes, &cost).expect("every layer has a feasible node");
+
+    let solve_batch = |states: &mut Vec<Vec<EvaluatedState>>,
+                       batch: Vec<(usize, usize)>|
+     -> Result<(), PlanError> {
+        // Warm start: the nearest already solved state of the same stage (chosen before the batch
+        // runs, so the result does not depend on thread timing).
+        let jobs: Vec<(
+            usize,
+            usize,
+            EvaluatedState,
+            Option<Vec<crate::geometry::Point3>>,
+        )> = batch
+            .iter()
+            .map(|&(l, i)| {
+                let me = &states[l][i];
+                let warm = states[l]
+                    .iter()
+                    .filter(|s| s.positions.is_some())
+                    .min_by(|a, b| pose_distance(a, me).total_cmp(&pose_distance(b, me)))
+                    .and_then(|s| s.positions.clone());
+                (l, i, me.clone(), warm)
+            })
+            .collect();
+        let solved: Vec<Option<(usize, usize, EvaluatedState)>> = jobs
+            .into_par_iter()
+            .map_init(
+                || Workspace::new(&part.model),
+                |ws, (l, i, mut st, warm)| {
+                    if cancel.load(Ordering::Relaxed) {
+                        return None;
+                    }
+                    solve_state(
+                        part,
+                        &job.robots,
+                        &job.limits,
+                        &job.gravity,
+                        &mut st,
+                        ws,
+                        warm.as_deref(),
+                        params.max_newton_iterations,
+                    );
+                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    progress(&Progress {
+                        stage: l,
+                        stages: n,
+                        done: d,
+                        total,
+                    });
+                    Some((l, i, st))
+                },
+            )
+            .collect();
+        for s in solved {
+            let (l, i, st) = s.ok_or(PlanError::Cancelled)?;
+            states[l][i] = st;
+        }
+        Ok(())
+    };
+
+    progress(&Progress {
+        stage: 0,
+        stages: n,
+        done: 0,
+        total,
+    });
+    let path = loop {
+        let open: Vec<Vec<usize>> = states
+            .iter()
+            .map(|l| (0..l.len()).filter(|&i| l[i].open()).collect())
+            .collect();
+        if open.iter().any(Vec::is_empty) {
+            break None;
+        }
+        let sizes: Vec<usize> = open.iter().map(Vec::len).collect();
+        let cost = |l: usize, i: usize, j: usize| cost_full(l, open[l][i], open[l + 1][j]);
+        let (_, p) = layered_shortest_path(&sizes, &cost).expect("non-empty layers");
+        let path: Vec<usize> = p.iter().enumerate().map(|(l, &k)| open[l][k]).collect();
+        let pending: Vec<(usize, usize)> = path
+            .iter()
+            .enumerate()
+            .filter(|&(l, &i)| states[l][i].outcome == StateOutcome::Pending)
+            .map(|(l, &i)| (l, i))
+            .collect();
+        if pending.is_empty() {
+            break Some(path);
+        }
+        solve_batch(&mut states, pending)?;
+    };
+
+    let Some(path) = path else {
+        // Some stage ran out of states. Find every stage that has no feasible state: solve the
+        // remaining states of the stages not yet shown feasible, nearest-first, until one holds.
+        loop {
+            let batch: Vec<(usize, usize)> = (0..n)
+                .filter(|&l| !states[l].iter().any(|s| s.feasible()))
+                .filter_map(|l| {
+                    states[l]
+                        .iter()
+                        .position(|s| s.outcome == StateOutcome::Pending)
+                        .map(|i| (l, i))
+                })
+                .collect();
+            if batch.is_empty() {
+                break;
+            }
+            solve_batch(&mut states, batch)?;
+        }
+        let counts = count(&states, &frames, start);
+        let blocking = (0..n)
+            .filter(|&l| !states[l].iter().any(|s| s.feasible()))
+            .map(|l| {
+                let closest = states[l]
+                    .iter()
+                    .filter(|s| s.outcome == StateOutcome::Evaluated)
+                    .min_by(|a, b| {
+                        a.report
+                            .total_violation()
+                            .total_cmp(&b.report.total_violation())
+                    })
+                    .or_else(|| states[l].first())
+                    .map(|s| ClosestState {
+                        grasps: planned_grasps(s),
+                        violated: s
+                            .report
+                            .violated()
+                            .iter()
+                            .map(|k| k.name().to_string())
+                            .collect(),
+                        constraints: s.report.clone(),
+                    });
+                Blocking {
+                    stage: l,
+                    candidates: states[l].len(),
+                    rejected_by: counts.per_stage[l].rejected_by.clone(),
+                    closest,
+                }
+            })
+            .collect();
+        return Err(PlanError::NoPlan(Box::new(NoPlan {
+            name: job.name.clone(),
+            blocking,
+            planning_seconds: start.elapsed().as_secs_f64(),
+            counts,
+        })));
+    };
+
+    let counts = count(&states, &frames, start);
     let mesh = part.model.mesh();
+    let mut total_time = 0.0;
     let stages = path
         .iter()
         .enumerate()
         .map(|(stage, &i)| {
-            let s = &layers[stage][i];
+            let s = &states[stage][i];
+            let t = if stage == 0 {
+                0.0
+            } else {
+                cost_full(stage - 1, path[stage - 1], i)
+            };
+            total_time += t;
             PlanStage {
                 stage,
                 grasps: planned_grasps(s),
                 constraints: s.report.clone(),
-                transition_time_s: if stage == 0 {
-                    0.0
-                } else {
-                    cost(stage - 1, path[stage - 1], i)
-                },
+                transition_time_s: t,
                 elastic_energy_j: s.energies.elastic_j(),
                 vertices: s
                     .positions
@@ -252,7 +315,7 @@ pub fn plan(
     Ok(Plan {
         name: job.name.clone(),
         stages,
-        total_time_s: total,
+        total_time_s: total_time,
         planning_seconds: start.elapsed().as_secs_f64(),
         counts,
         mesh: PlanMesh {
@@ -262,4 +325,69 @@ pub fn plan(
         exhaustive: params.exhaustive,
         fraction: params.fraction,
     })
+}
+
+fn count(
+    states: &[Vec<EvaluatedState>],
+    frames: &[super::StageFrame],
+    start: Instant,
+) -> PlanCounts {
+    let _ = start;
+    let mut counts = PlanCounts::default();
+    let mut iterations = 0;
+    for (l, layer) in states.iter().enumerate() {
+        let mut sc = StageCounts {
+            stage: l,
+            candidates: layer.len(),
+            edges: frames[l].edges.clone(),
+            symmetric: frames[l].symmetric,
+            ..Default::default()
+        };
+        let mut rejected: BTreeMap<String, usize> = BTreeMap::new();
+        for s in layer {
+            sc.fem_solves += s.fem_solves;
+            sc.newton_iterations += s.newton_iterations;
+            match &s.outcome {
+                StateOutcome::Pruned(_) => {
+                    sc.pruned += 1;
+                    let v = s.report.violated();
+                    if v.is_empty() {
+                        *rejected.entry("jaw".into()).or_default() += 1;
+                    }
+                    for k in v {
+                        *rejected.entry(k.name().into()).or_default() += 1;
+                    }
+                }
+                StateOutcome::Pending => {}
+                StateOutcome::NotConverged(_) => {
+                    sc.solved += 1;
+                    sc.not_converged += 1;
+                    *rejected.entry("fem_not_converged".into()).or_default() += 1;
+                }
+                StateOutcome::Evaluated => {
+                    sc.solved += 1;
+                    if s.report.feasible() {
+                        sc.feasible += 1;
+                    }
+                    for k in s.report.violated() {
+                        *rejected.entry(k.name().into()).or_default() += 1;
+                    }
+                }
+            }
+        }
+        sc.rejected_by = rejected;
+        iterations += sc.newton_iterations;
+        counts.states_evaluated += sc.candidates;
+        counts.states_pruned += sc.pruned;
+        counts.states_solved += sc.solved;
+        counts.states_feasible += sc.feasible;
+        counts.fem_solves += sc.fem_solves;
+        counts.per_stage.push(sc);
+    }
+    counts.mean_newton_iterations = if counts.fem_solves > 0 {
+        iterations as f64 / counts.fem_solves as f64
+    } else {
+        0.0
+    };
+    counts
 }

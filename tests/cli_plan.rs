@@ -1,0 +1,118 @@
+//! `layup plan` and `layup export` black-box on the small table job.
+
+use std::process::Command;
+
+fn layup() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_layup"))
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("layup-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn plan_then_export_a_stage() {
+    let job = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/table_job.json");
+    let out = tmp("plan.json");
+    let r = layup()
+        .args(["plan", job, "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // Not a terminal: plain progress lines and a summary on stderr.
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("solved") && err.contains("plan: 3 stages"),
+        "{err}"
+    );
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let stages = plan["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 3);
+    let n = plan["mesh"]["rest"].as_array().unwrap().len();
+    for s in stages {
+        assert_eq!(s["grasps"].as_array().unwrap().len(), 2);
+        assert_eq!(s["constraints"].as_object().unwrap().len(), 8);
+        for (_, c) in s["constraints"].as_object().unwrap() {
+            assert_eq!(c["satisfied"], true);
+        }
+        assert_eq!(s["vertices"].as_array().unwrap().len(), n);
+        assert_eq!(s["grasps"][0]["joints"].as_array().unwrap().len(), 6);
+    }
+    let total: f64 = stages
+        .iter()
+        .map(|s| s["transition_time_s"].as_f64().unwrap())
+        .sum();
+    assert!((total - plan["total_time_s"].as_f64().unwrap()).abs() < 1e-9);
+
+    let obj = tmp("stage1.obj");
+    let r = layup()
+        .args([
+            "export",
+            out.to_str().unwrap(),
+            "--stage",
+            "1",
+            "--obj",
+            obj.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(&obj).unwrap();
+    assert_eq!(text.lines().filter(|l| l.starts_with("v ")).count(), n);
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with("f ")).count(),
+        plan["mesh"]["triangles"].as_array().unwrap().len()
+    );
+
+    let r = layup()
+        .args([
+            "export",
+            out.to_str().unwrap(),
+            "--stage",
+            "7",
+            "--obj",
+            obj.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--stage"));
+    std::fs::remove_file(&out).ok();
+    std::fs::remove_file(&obj).ok();
+}
+
+#[test]
+fn an_infeasible_job_exits_1_with_the_account() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let mut job: serde_json::Value = serde_json::from_str(&text).unwrap();
+    job["limits"] = serde_json::json!({"min_manipulability": 5.0});
+    let path = tmp("infeasible.json");
+    std::fs::write(&path, job.to_string()).unwrap();
+    let r = layup()
+        .args(["plan", path.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["feasible"], false);
+    let b = &v["no_plan"]["blocking"];
+    assert_eq!(b.as_array().unwrap().len(), 3);
+    assert!(b[0]["rejected_by"]["manipulability"].as_u64().unwrap() > 0);
+    assert!(String::from_utf8_lossy(&r.stderr).contains("no feasible plan"));
+    // Bad search settings are bad input.
+    job["limits"] = serde_json::json!({});
+    job["search"]["fraction"] = serde_json::json!(2.0);
+    std::fs::write(&path, job.to_string()).unwrap();
+    let r = layup()
+        .args(["plan", path.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("search.fraction"));
+    std::fs::remove_file(&path).ok();
+}
