@@ -140,6 +140,7 @@ pub(crate) fn cheap_check(
 }
 
 /// Solves a `Pending` state (warm-started from `initial` when given) and judges constraints 1–7.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn solve_state(
     part: &Part,
     robots: &[RobotSetup],
