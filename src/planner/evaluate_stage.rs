@@ -105,9 +105,9 @@ pub(crate) fn cheap_check(
         return state;
     }
     // Bounds: the near-taut sheet runs close to the chord from the drape line to each grasp. Where
-    // the mold rises more than halfway from the drape line towards the chord (or within
-    // `chord_clearance_m` of it), the sheet would go through or onto the mold: judged a mold
-    // collision without FEM.
+    // the mold comes closer to the chord than a tenth of the distance along it (about 6° of
+    // climb over the mold; `chord_clearance_m` farther out), the sheet would go through or onto
+    // the mold: judged a mold collision without FEM.
     let clearance = params.chord_clearance_m;
     for (k, (g, from)) in grasps.iter().zip(&state.candidate.chord_start).enumerate() {
         let to = g.pose.translation;
@@ -117,7 +117,7 @@ pub(crate) fn cheap_check(
             let p = from + (to - from) * t;
             let gap = part.mold_query.closest(&p).signed_distance_m;
             let chord_height = (p - from).norm() + base;
-            if gap < clearance.min(0.5 * chord_height) {
+            if gap < clearance.min(0.1 * chord_height) {
                 let margin = limits
                     .contact_margin_m
                     .unwrap_or(part.model.material().thickness_m());
