@@ -86,7 +86,7 @@ fn each_constraint_holds_in_one_solved_state_and_fails_in_another() {
     let low = judge(
         &part,
         1,
-        &far_edge_tilted(&part, 0.02, -0.1, 0.075, 0.0, 0.0),
+        &far_edge_tilted(&part, 0.02, -0.05, 0.075, 0.0, 0.0),
         &lim,
     );
     assert!(
@@ -138,24 +138,22 @@ fn each_constraint_holds_in_one_solved_state_and_fails_in_another() {
         shifted.get(K::Alignment)
     );
 
-    // Droop (6): jaws close together at the middle of the far edge let its corners hang; with a
-    // limit between the two droop factors, nominal holds and this fails.
-    let close = judge(
-        &part,
-        1,
-        &far_edge_tilted(&part, 0.19, -0.075, 0.0301, 0.0, -30.0),
-        &lim,
-    );
-    let (f_nominal, f_close) = (
-        nominal.get(K::Droop).unwrap().value.unwrap(),
-        close.get(K::Droop).unwrap().value.unwrap(),
-    );
+    // Droop (6): the grippers pulled 12 cm back towards the drape line leave the sheet slack,
+    // so the free edges of the later zones sag further below the grippers; with a limit between
+    // the two droop factors, the nominal state holds and the slack one fails.
+    let slack_grasps = far_edge_tilted(&part, 0.19, -0.195, 0.075, 0.0, -30.0);
+    let f_nominal = nominal.get(K::Droop).unwrap().value.unwrap();
+    let f_slack = judge(&part, 1, &slack_grasps, &lim)
+        .get(K::Droop)
+        .unwrap()
+        .value
+        .unwrap();
     assert!(
-        f_close > f_nominal + 0.005,
-        "droop {f_close} vs nominal {f_nominal}"
+        f_slack > f_nominal + 0.01,
+        "droop {f_slack} vs nominal {f_nominal}"
     );
     let droop_lim = Limits {
-        max_droop_m: 0.5 * (f_nominal + f_close),
+        max_droop_m: 0.5 * (f_nominal + f_slack),
         ..Limits::default()
     };
     assert!(
@@ -165,15 +163,10 @@ fn each_constraint_holds_in_one_solved_state_and_fails_in_another() {
             .satisfied
     );
     assert!(
-        !judge(
-            &part,
-            1,
-            &far_edge_tilted(&part, 0.19, -0.075, 0.0301, 0.0, -30.0),
-            &droop_lim
-        )
-        .get(K::Droop)
-        .unwrap()
-        .satisfied
+        !judge(&part, 1, &slack_grasps, &droop_lim)
+            .get(K::Droop)
+            .unwrap()
+            .satisfied
     );
 
     // Far out of the UR10s' reach (8): IK fails for both.

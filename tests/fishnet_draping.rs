@@ -19,6 +19,19 @@ fn params(seed: Point3, warp: Point3, cell: f64) -> FishnetParams {
     }
 }
 
+/// The ply meshed at `edge_m` (m).
+fn ply_mesh(outline: &Polygon, edge_m: f64) -> layup::geometry::PlyMesh {
+    mesh_ply(
+        outline,
+        &[],
+        &MeshOptions {
+            edge_length_m: edge_m,
+            ..MeshOptions::default()
+        },
+    )
+    .unwrap()
+}
+
 fn check_edge_lengths(net: &Fishnet, c: f64) -> usize {
     let mut n = 0;
     for ((i, j), p) in net.nodes() {
@@ -200,15 +213,7 @@ fn a_ply_larger_than_the_mold_or_too_curved_is_rejected() {
     let mold = height_field(|_, _| 0.0, (-0.2, 0.2), (-0.2, 0.2), 4, 4).unwrap();
     let q = MoldQuery::new(&mold);
     let outline = Polygon::rectangle(-0.3, -0.1, 0.1, 0.1).unwrap();
-    let mesh = mesh_ply(
-        &outline,
-        &[],
-        &MeshOptions {
-            edge_length_m: 0.05,
-            ..MeshOptions::default()
-        },
-    )
-    .unwrap();
+    let mesh = ply_mesh(&outline, 0.05);
     let src = DrapingSource::Fishnet(params(Point3::zeros(), Point3::x(), 0.02));
     match drape_ply(&mesh, &q, &src) {
         Err(DrapeError::OffMold { u, .. }) => assert!(u < -0.19, "u = {u}"),
@@ -226,15 +231,7 @@ fn a_ply_larger_than_the_mold_or_too_curved_is_rejected() {
     .unwrap();
     let q = MoldQuery::new(&mold);
     let outline = Polygon::rectangle(-0.12, -0.12, 0.12, 0.12).unwrap();
-    let mesh = mesh_ply(
-        &outline,
-        &[],
-        &MeshOptions {
-            edge_length_m: 0.03,
-            ..MeshOptions::default()
-        },
-    )
-    .unwrap();
+    let mesh = ply_mesh(&outline, 0.03);
     let mut p = params(Point3::new(0.0, 0.0, 0.22), Point3::x(), 0.02);
     p.locking_angle_rad = 20f64.to_radians();
     match drape_ply(&mesh, &q, &DrapingSource::Fishnet(p)) {
@@ -264,15 +261,7 @@ fn supplied_samples_interpolate_onto_the_mold() {
         }
     }
     let outline = Polygon::rectangle(-0.35, -0.25, 0.35, 0.25).unwrap();
-    let mesh = mesh_ply(
-        &outline,
-        &[],
-        &MeshOptions {
-            edge_length_m: 0.05,
-            ..MeshOptions::default()
-        },
-    )
-    .unwrap();
+    let mesh = ply_mesh(&outline, 0.05);
     let dm = drape_ply(
         &mesh,
         &q,
@@ -288,15 +277,7 @@ fn supplied_samples_interpolate_onto_the_mold() {
     assert!(dm.max_edge_strain(&mesh) < 1e-9);
     // A ply reaching outside the samples is refused.
     let big = Polygon::rectangle(-0.45, -0.25, 0.35, 0.25).unwrap();
-    let mesh = mesh_ply(
-        &big,
-        &[],
-        &MeshOptions {
-            edge_length_m: 0.05,
-            ..MeshOptions::default()
-        },
-    )
-    .unwrap();
+    let mesh = ply_mesh(&big, 0.05);
     assert!(matches!(
         drape_ply(&mesh, &q, &DrapingSource::Samples { uv, xyz }),
         Err(DrapeError::OffMold { .. })

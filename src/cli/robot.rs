@@ -66,6 +66,19 @@ fn finite(name: &str, values: &[f64]) -> Result<(), Failure> {
     }
 }
 
+/// Joint angles given for `arm`: one per joint, all finite.
+fn joint_args(arm: &ArmModel, field: &str, q: &[f64]) -> Result<(), Failure> {
+    if q.len() != arm.dof() {
+        return Err(Failure::input(format!(
+            "{field}: {} has {} joints, got {} angles",
+            arm.name,
+            arm.dof(),
+            q.len()
+        )));
+    }
+    finite(field, q)
+}
+
 fn pose_json(p: &Pose) -> serde_json::Value {
     let r = p.rotation_vector();
     json!({
@@ -79,15 +92,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     match args.command {
         RobotCommand::Fk { model: name, q } => {
             let arm = model(&name)?;
-            if q.len() != arm.dof() {
-                return Err(Failure::input(format!(
-                    "q: {} has {} joints, got {} angles",
-                    arm.name,
-                    arm.dof(),
-                    q.len()
-                )));
-            }
-            finite("q", &q)?;
+            joint_args(&arm, "q", &q)?;
             let p = forward(&arm, &q);
             let mut out = pose_json(&p);
             out["model"] = json!(arm.name);
@@ -133,15 +138,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
             };
             let mut params = IkParams::default();
             if let Some(n) = near {
-                if n.len() != arm.dof() {
-                    return Err(Failure::input(format!(
-                        "near: {} has {} joints, got {} angles",
-                        arm.name,
-                        arm.dof(),
-                        n.len()
-                    )));
-                }
-                finite("near", &n)?;
+                joint_args(&arm, "near", &n)?;
                 params.start = Some(n.clone());
                 params.preference = IkPreference::Nearest(n);
             }

@@ -6,11 +6,12 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::error::{InputError, parse_json};
+pub use super::scenario::PlyDoc;
 use super::scenario::{MaterialDoc, finite, polygon};
 use crate::constraints::Limits;
 use crate::geometry::{
-    DrapeError, DrapingSource, FishnetParams, LengthUnit, MeshError, MeshFormat, MeshOptions, Mold,
-    MoldLimits, Point2, Point3, Zone, ZoneError, read_mold,
+    DrapeError, DrapingSource, FishnetParams, LengthUnit, MeshError, MeshFormat, Mold, MoldLimits,
+    Point2, Point3, Zone, ZoneError, read_mold,
 };
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
@@ -63,18 +64,6 @@ pub enum MoldDoc {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         unit: Option<String>,
     },
-}
-
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct PlyDoc {
-    /// Outline polygon in (u, v), m.
-    pub outline: Vec<[f64; 2]>,
-    /// Target mesh edge length, m.
-    pub edge_length: f64,
-    /// Smallest triangle angle the mesher aims for, degrees (default 25).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub min_angle_deg: Option<f64>,
 }
 
 /// The draping map: fishnet from a seed, or supplied samples.
@@ -279,21 +268,8 @@ impl JobDoc {
 
     /// Validates the document into a job on the resolved mold.
     pub fn build(&self, mold: Mold) -> Result<Job, InputError> {
-        let outline = polygon("ply.outline", &self.ply.outline)?;
-        let h = self.ply.edge_length;
-        if !(h.is_finite() && h > 0.0) {
-            return Err(InputError::new(
-                "ply.edge_length",
-                format!("must be a positive length in metres, got {h}"),
-            ));
-        }
-        let min_angle = self.ply.min_angle_deg.unwrap_or(25.0);
-        if !(min_angle.is_finite() && (0.0..=33.0).contains(&min_angle)) {
-            return Err(InputError::new(
-                "ply.min_angle_deg",
-                format!("must be in [0, 33] degrees, got {min_angle}"),
-            ));
-        }
+        let (outline, mesh_options) = self.ply.checked()?;
+        let h = mesh_options.edge_length_m;
         let material = self.material.to_material("material")?;
         if self.zones.is_empty() {
             return Err(InputError::new(
@@ -421,11 +397,7 @@ impl JobDoc {
             }
         };
         let options = PartOptions {
-            mesh: MeshOptions {
-                edge_length_m: h,
-                min_angle_deg: min_angle,
-                ..MeshOptions::default()
-            },
+            mesh: mesh_options,
             ..PartOptions::default()
         };
         let part =

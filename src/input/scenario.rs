@@ -26,7 +26,7 @@ fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlyDoc {
     /// Outline polygon in (u, v), m.
@@ -34,8 +34,37 @@ pub struct PlyDoc {
     /// Target mesh edge length, m.
     pub edge_length: f64,
     /// Smallest triangle angle the mesher aims for, degrees (default 25).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_angle_deg: Option<f64>,
+}
+
+impl PlyDoc {
+    /// The validated outline and mesh options (edge length, smallest angle).
+    pub fn checked(&self) -> Result<(Polygon, MeshOptions), InputError> {
+        let outline = polygon("ply.outline", &self.outline)?;
+        let h = self.edge_length;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(InputError::new(
+                "ply.edge_length",
+                format!("must be a positive length in metres, got {h}"),
+            ));
+        }
+        let min_angle = self.min_angle_deg.unwrap_or(25.0);
+        if !(min_angle.is_finite() && (0.0..=33.0).contains(&min_angle)) {
+            return Err(InputError::new(
+                "ply.min_angle_deg",
+                format!("must be in [0, 33] degrees, got {min_angle}"),
+            ));
+        }
+        Ok((
+            outline,
+            MeshOptions {
+                edge_length_m: h,
+                min_angle_deg: min_angle,
+                ..MeshOptions::default()
+            },
+        ))
+    }
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -177,21 +206,7 @@ impl Scenario {
     }
 
     pub fn from_doc(doc: &ScenarioDoc) -> Result<Self, InputError> {
-        let outline = polygon("ply.outline", &doc.ply.outline)?;
-        let h = doc.ply.edge_length;
-        if !(h.is_finite() && h > 0.0) {
-            return Err(InputError::new(
-                "ply.edge_length",
-                format!("must be a positive length in metres, got {h}"),
-            ));
-        }
-        let min_angle = doc.ply.min_angle_deg.unwrap_or(25.0);
-        if !(min_angle.is_finite() && (0.0..=33.0).contains(&min_angle)) {
-            return Err(InputError::new(
-                "ply.min_angle_deg",
-                format!("must be in [0, 33] degrees, got {min_angle}"),
-            ));
-        }
+        let (outline, ply_options) = doc.ply.checked()?;
         let mut regions = Vec::new();
         for (i, c) in doc.clamps.iter().enumerate() {
             regions.push(polygon(&format!("clamps[{i}].region"), &c.region)?);
@@ -202,11 +217,7 @@ impl Scenario {
                 finite(&format!("clamps[{i}].rotation[{k}]"), *v)?;
             }
         }
-        let options = MeshOptions {
-            edge_length_m: h,
-            min_angle_deg: min_angle,
-            ..Default::default()
-        };
+        let options = ply_options;
         let mesh = mesh_ply(&outline, &regions, &options).map_err(|e| {
             let field = match e {
                 crate::geometry::MeshError::RegionOutside(i) => format!("clamps[{i}].region"),
