@@ -116,3 +116,25 @@ fn an_infeasible_job_exits_1_with_the_account() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("search.fraction"));
     std::fs::remove_file(&path).ok();
 }
+
+#[test]
+fn the_mold_triangle_limit_is_a_setting() {
+    let job = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts/part_b.json");
+    let r = layup()
+        .args(["validate", job])
+        .env("LAYUP_MAX_MOLD_TRIANGLES", "1000")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("mold.file") && err.contains("limit of 1000"),
+        "{err}"
+    );
+    let r = layup()
+        .args(["validate", job])
+        .env("LAYUP_MAX_MOLD_TRIANGLES", "many")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+}

@@ -184,3 +184,21 @@ fn an_infeasible_job_names_the_blocking_stage_and_constraints() {
         other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
     }
 }
+
+#[test]
+fn progress_is_reported_and_cancellation_stops_the_search() {
+    let job = small_job(false);
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let p = plan(
+        &job,
+        &|p| {
+            assert!(p.done <= p.total && p.stage < p.stages);
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        },
+        &AtomicBool::new(false),
+    );
+    assert!(p.is_ok());
+    assert!(calls.load(std::sync::atomic::Ordering::Relaxed) >= 2);
+    let cancelled = plan(&job, &|_| {}, &AtomicBool::new(true));
+    assert!(matches!(cancelled, Err(PlanError::Cancelled)));
+}

@@ -6,13 +6,31 @@ use super::Failure;
 use crate::geometry::MoldLimits;
 use crate::input::{Job, JobDoc, MoldDoc, mold_from_bytes, mold_inline};
 
+/// Mold limits, with the triangle-count limit from `LAYUP_MAX_MOLD_TRIANGLES` when set.
+pub fn mold_limits() -> Result<MoldLimits, Failure> {
+    let mut limits = MoldLimits::default();
+    if let Ok(v) = std::env::var("LAYUP_MAX_MOLD_TRIANGLES") {
+        limits.max_triangles = v
+            .trim()
+            .parse::<usize>()
+            .ok()
+            .filter(|&n| n > 0)
+            .ok_or_else(|| {
+                Failure::input(format!(
+                    "LAYUP_MAX_MOLD_TRIANGLES: must be a positive integer, got `{v}`"
+                ))
+            })?;
+    }
+    Ok(limits)
+}
+
 /// Reads and validates the job at `path`. Bad input → exit code 2 with the field named.
 pub fn load_job(path: &Path) -> Result<(JobDoc, Job), Failure> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| Failure::input(format!("{}: {e}", path.display())))?;
     let doc =
         JobDoc::from_json(&text).map_err(|e| Failure::input(format!("{}: {e}", path.display())))?;
-    let limits = MoldLimits::default();
+    let limits = mold_limits()?;
     let mold = match &doc.mold {
         MoldDoc::File { file, format, unit } => {
             let full = path.parent().unwrap_or(Path::new(".")).join(file);
