@@ -516,7 +516,14 @@ fn part_error(e: PartError) -> InputError {
                 ZoneError::BadDirection { zone } => format!("zones[{zone}].direction"),
                 ZoneError::Overlap { b, .. } => format!("zones[{b}].region"),
             };
-            InputError::new(field, z.to_string())
+            {
+                let msg = z.to_string();
+                let reason = msg
+                    .strip_prefix(&format!("{field}: "))
+                    .unwrap_or(&msg)
+                    .to_string();
+                InputError::new(field, reason)
+            }
         }
         PartError::Mesh(m) => {
             let field = match m {
