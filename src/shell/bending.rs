@@ -162,7 +162,10 @@ pub fn poisson_boundary_entries(mesh: &PlyMesh, topo: &EdgeTopology) -> PoissonB
     let mut out: HashMap<(usize, usize), f64> = HashMap::new();
     let mut pairs = Vec::new();
     let mut visited: std::collections::HashSet<usize> = std::collections::HashSet::new();
-    let starts: Vec<usize> = next.keys().copied().collect();
+    // Sorted: the walk order fixes the summation order of the entries, and a HashMap's key order
+    // changes from run to run (it made solves differ in the last bits between runs).
+    let mut starts: Vec<usize> = next.keys().copied().collect();
+    starts.sort_unstable();
     for start in starts {
         if visited.contains(&start) {
             continue;
@@ -193,10 +196,10 @@ pub fn poisson_boundary_entries(mesh: &PlyMesh, topo: &EdgeTopology) -> PoissonB
             }
         }
     }
-    (
-        out.into_iter().map(|((a, b), v)| (a, b, v)).collect(),
-        pairs,
-    )
+    let mut entries: Vec<(usize, usize, f64)> =
+        out.into_iter().map(|((a, b), v)| (a, b, v)).collect();
+    entries.sort_unstable_by_key(|e| (e.0, e.1));
+    (entries, pairs)
 }
 
 /// Scalar Hessian entries (a ≤ b, 1/m²) and the consecutive boundary-triangle pairs.
