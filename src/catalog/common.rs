@@ -1,6 +1,8 @@
 //! Pieces the example parts share: prepreg material, strip zones, robot setups.
 
-use crate::input::job::{PoseDoc, RobotDoc, ZoneDoc};
+use crate::input::job::{
+    DrapingDoc, JobDoc, MoldDoc, PlyDoc, PoseDoc, RobotDoc, SearchDoc, ZoneDoc,
+};
 use crate::input::scenario::{MaterialDoc, MembraneDoc};
 
 /// Smoothstep 3t² − 2t³ of t clamped to [0, 1].
@@ -54,5 +56,54 @@ pub fn robot(model: &str, x: f64, y: f64, yaw: f64) -> RobotDoc {
             rotation: [std::f64::consts::PI, 0.0, 0.0],
         }),
         jaw: None,
+    }
+}
+
+/// What differs between the example jobs: a rectangular `length` × `width` ply (m) in `zones`
+/// strips along u, fishnet-draped along +x from the middle of its u = `seed_u` line onto
+/// `seed_mold`.
+pub struct StripJob {
+    pub name: &'static str,
+    pub mold_file: &'static str,
+    pub length_m: f64,
+    pub width_m: f64,
+    pub edge_length_m: f64,
+    pub zones: usize,
+    pub seed_u_m: f64,
+    pub seed_mold: [f64; 3],
+    pub cell_m: f64,
+    pub material: MaterialDoc,
+    pub robots: Vec<RobotDoc>,
+}
+
+/// The JOB document of a [`StripJob`], every other setting at its default.
+pub fn strip_job(s: StripJob) -> JobDoc {
+    let (l, w) = (s.length_m, s.width_m);
+    JobDoc {
+        name: Some(s.name.into()),
+        mold: MoldDoc::File {
+            file: s.mold_file.into(),
+            format: None,
+            unit: None,
+        },
+        ply: PlyDoc {
+            outline: vec![[0.0, 0.0], [l, 0.0], [l, w], [0.0, w]],
+            edge_length: s.edge_length_m,
+            min_angle_deg: None,
+        },
+        material: s.material,
+        draping: DrapingDoc::Fishnet {
+            seed_ply: [s.seed_u_m, 0.5 * w],
+            seed_mold: s.seed_mold,
+            warp_direction: [1.0, 0.0, 0.0],
+            warp_angle: 0.0,
+            cell: Some(s.cell_m),
+            locking_angle_deg: None,
+        },
+        zones: strip_zones(l, w, s.zones),
+        robots: s.robots,
+        limits: Default::default(),
+        search: SearchDoc::default(),
+        gravity: [0.0, 0.0, -9.81],
     }
 }

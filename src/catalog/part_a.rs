@@ -2,9 +2,8 @@
 //! 1.2 m × 0.5 m ply is draped from the low end up the ramp in 9 zones.
 
 use super::ExamplePart;
-use super::common::{prepreg, robot, smoothstep, strip_zones};
+use super::common::{StripJob, prepreg, robot, smoothstep, strip_job};
 use crate::geometry::surface::height_field;
-use crate::input::job::{DrapingDoc, JobDoc, MoldDoc, PlyDoc, SearchDoc};
 
 /// Tool surface height (m) at (x, y) (m).
 pub fn height(x: f64, y: f64) -> f64 {
@@ -16,37 +15,22 @@ pub fn height(x: f64, y: f64) -> f64 {
 pub fn part() -> ExamplePart {
     let mold =
         height_field(height, (-0.8, 0.8), (-0.4, 0.4), 64, 32).expect("valid generated mold");
-    let (l, w) = (1.2, 0.5);
-    let job = JobDoc {
-        name: Some("part-a: ramp tool, 9 zones".into()),
-        mold: MoldDoc::File {
-            file: "part_a.stl".into(),
-            format: None,
-            unit: None,
-        },
-        ply: PlyDoc {
-            outline: vec![[0.0, 0.0], [l, 0.0], [l, w], [0.0, w]],
-            edge_length: 0.018,
-            min_angle_deg: None,
-        },
+    let job = strip_job(StripJob {
+        name: "part-a: ramp tool, 9 zones",
+        mold_file: "part_a.stl",
+        length_m: 1.2,
+        width_m: 0.5,
+        edge_length_m: 0.018,
+        zones: 9,
+        seed_u_m: 0.0,
+        seed_mold: [-0.6, 0.0, height(-0.6, 0.0)],
+        cell_m: 0.02,
         material: prepreg(),
-        draping: DrapingDoc::Fishnet {
-            seed_ply: [0.0, 0.5 * w],
-            seed_mold: [-0.6, 0.0, height(-0.6, 0.0)],
-            warp_direction: [1.0, 0.0, 0.0],
-            warp_angle: 0.0,
-            cell: Some(0.02),
-            locking_angle_deg: None,
-        },
-        zones: strip_zones(l, w, 9),
         robots: vec![
             robot("ur10", 1.05, -0.6, 0.0),
             robot("ur10", 1.05, 0.6, 0.0),
         ],
-        limits: Default::default(),
-        search: SearchDoc::default(),
-        gravity: [0.0, 0.0, -9.81],
-    };
+    });
     ExamplePart {
         name: "part_a",
         mold,

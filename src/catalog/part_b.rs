@@ -3,9 +3,8 @@
 //! the stringer in 6 zones.
 
 use super::ExamplePart;
-use super::common::{prepreg, robot, smoothstep, strip_zones};
+use super::common::{StripJob, prepreg, robot, smoothstep, strip_job};
 use crate::geometry::surface::height_field;
-use crate::input::job::{DrapingDoc, JobDoc, MoldDoc, PlyDoc, SearchDoc};
 use crate::input::scenario::MembraneDoc;
 
 /// Tool surface height (m) at (x, y) (m): the hat profile across y.
@@ -16,7 +15,6 @@ pub fn height(_x: f64, y: f64) -> f64 {
 pub fn part() -> ExamplePart {
     let mold =
         height_field(height, (-0.6, 0.6), (-0.3, 0.3), 48, 60).expect("valid generated mold");
-    let (l, w) = (1.0, 0.36);
     let mut material = prepreg();
     // A mildly orthotropic prepreg: stiffer along the stringer.
     material.membrane = MembraneDoc::Orthotropic {
@@ -26,36 +24,22 @@ pub fn part() -> ExamplePart {
         g12: 1.2e9,
         angle: 0.0,
     };
-    let job = JobDoc {
-        name: Some("part-b: hat-section stringer, 6 zones".into()),
-        mold: MoldDoc::File {
-            file: "part_b.stl".into(),
-            format: None,
-            unit: None,
-        },
-        ply: PlyDoc {
-            outline: vec![[0.0, 0.0], [l, 0.0], [l, w], [0.0, w]],
-            edge_length: 0.02,
-            min_angle_deg: None,
-        },
+    let job = strip_job(StripJob {
+        name: "part-b: hat-section stringer, 6 zones",
+        mold_file: "part_b.stl",
+        length_m: 1.0,
+        width_m: 0.36,
+        edge_length_m: 0.02,
+        zones: 6,
+        seed_u_m: 0.0,
+        seed_mold: [-0.5, 0.0, height(-0.5, 0.0)],
+        cell_m: 0.015,
         material,
-        draping: DrapingDoc::Fishnet {
-            seed_ply: [0.0, 0.5 * w],
-            seed_mold: [-0.5, 0.0, height(-0.5, 0.0)],
-            warp_direction: [1.0, 0.0, 0.0],
-            warp_angle: 0.0,
-            cell: Some(0.015),
-            locking_angle_deg: None,
-        },
-        zones: strip_zones(l, w, 6),
         robots: vec![
             robot("kuka-iiwa7", 0.7, -0.45, 0.0),
             robot("kuka-iiwa7", 0.7, 0.45, 0.0),
         ],
-        limits: Default::default(),
-        search: SearchDoc::default(),
-        gravity: [0.0, 0.0, -9.81],
-    };
+    });
     ExamplePart {
         name: "part_b",
         mold,

@@ -104,8 +104,7 @@ pub fn read_mold(
     Ok(Mold::new(vertices, triangles, limits)?)
 }
 
-fn too_many(format: &'static str, count: usize, limit: usize) -> MeshFileError {
-    let _ = format;
+fn too_many(count: usize, limit: usize) -> MeshFileError {
     MeshFileError::Mold(MoldError::TooManyTriangles { count, limit })
 }
 
@@ -133,7 +132,7 @@ fn read_stl(bytes: &[u8], max_triangles: usize) -> Result<Soup, MeshFileError> {
 
 fn read_stl_binary(bytes: &[u8], n: usize, max_triangles: usize) -> Result<Soup, MeshFileError> {
     if n > max_triangles {
-        return Err(too_many("STL", n, max_triangles));
+        return Err(too_many(n, max_triangles));
     }
     let f =
         |o: usize| f32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]) as f64;
@@ -179,7 +178,7 @@ fn read_stl_ascii(bytes: &[u8], max_triangles: usize) -> Result<Soup, MeshFileEr
                 let b = vertices.len() - 3;
                 triangles.push([b, b + 1, b + 2]);
                 if triangles.len() > max_triangles {
-                    return Err(too_many("STL", triangles.len(), max_triangles));
+                    return Err(too_many(triangles.len(), max_triangles));
                 }
                 pending = 0;
             }
@@ -278,7 +277,7 @@ fn read_obj(bytes: &[u8], max_triangles: usize) -> Result<Soup, MeshFileError> {
                     triangles.push([idx[0], idx[k], idx[k + 1]]);
                 }
                 if triangles.len() > max_triangles {
-                    return Err(too_many("OBJ", triangles.len(), max_triangles));
+                    return Err(too_many(triangles.len(), max_triangles));
                 }
             }
             _ => {}
@@ -468,7 +467,7 @@ fn read_ply(bytes: &[u8], max_triangles: usize) -> Result<Soup, MeshFileError> {
         let is_vertex = e.name == "vertex";
         let is_face = e.name == "face";
         if is_face && e.count > max_triangles {
-            return Err(too_many("PLY", e.count, max_triangles));
+            return Err(too_many(e.count, max_triangles));
         }
         let xyz: Vec<Option<usize>> = ["x", "y", "z"]
             .iter()
@@ -516,7 +515,7 @@ fn read_ply(bytes: &[u8], max_triangles: usize) -> Result<Soup, MeshFileError> {
                                 triangles.push([idx[0], idx[k], idx[k + 1]]);
                             }
                             if triangles.len() > max_triangles {
-                                return Err(too_many("PLY", triangles.len(), max_triangles));
+                                return Err(too_many(triangles.len(), max_triangles));
                             }
                         }
                     }

@@ -244,7 +244,7 @@ pub fn plan(
             }
             solve_batch(&mut states, batch)?;
         }
-        let counts = count(&states, &frames, start);
+        let counts = count(&states, &frames);
         let blocking = (0..n)
             .filter(|&l| !states[l].iter().any(|s| s.feasible()))
             .map(|l| {
@@ -283,7 +283,7 @@ pub fn plan(
         })));
     };
 
-    let counts = count(&states, &frames, start);
+    let counts = count(&states, &frames);
     let mesh = part.model.mesh();
     let mut total_time = 0.0;
     let stages = path
@@ -327,12 +327,8 @@ pub fn plan(
     })
 }
 
-fn count(
-    states: &[Vec<EvaluatedState>],
-    frames: &[super::StageFrame],
-    start: Instant,
-) -> PlanCounts {
-    let _ = start;
+/// Search counts per stage and in all, from the states as they ended.
+fn count(states: &[Vec<EvaluatedState>], frames: &[super::StageFrame]) -> PlanCounts {
     let mut counts = PlanCounts::default();
     let mut iterations = 0;
     for (l, layer) in states.iter().enumerate() {
