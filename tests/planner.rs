@@ -4,6 +4,7 @@
 
 mod common;
 
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use common::{flat_part, ur10_pair};
@@ -94,7 +95,7 @@ fn small_job(exhaustive: bool) -> Job {
 }
 
 fn run(job: &Job) -> Result<layup::planner::Plan, PlanError> {
-    plan(job, &|_| {}, &AtomicBool::new(false))
+    plan(job, &|_| {}, &Arc::new(AtomicBool::new(false)))
 }
 
 #[test]
@@ -195,10 +196,10 @@ fn progress_is_reported_and_cancellation_stops_the_search() {
             assert!(p.done <= p.total && p.stage < p.stages);
             calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         },
-        &AtomicBool::new(false),
+        &Arc::new(AtomicBool::new(false)),
     );
     assert!(p.is_ok());
     assert!(calls.load(std::sync::atomic::Ordering::Relaxed) >= 2);
-    let cancelled = plan(&job, &|_| {}, &AtomicBool::new(true));
+    let cancelled = plan(&job, &|_| {}, &Arc::new(AtomicBool::new(true)));
     assert!(matches!(cancelled, Err(PlanError::Cancelled)));
 }

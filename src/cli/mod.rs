@@ -7,6 +7,7 @@ mod export;
 mod job_file;
 mod plan;
 mod robot;
+mod serve;
 mod simulate;
 mod validate;
 
@@ -37,6 +38,8 @@ enum Command {
     ExampleParts(example_parts::Args),
     /// Robot arm kinematics: `fk` (flange pose, manipulability) and `ik` (SPEC §8).
     Robot(robot::Args),
+    /// Run the planning service: REST + gRPC + planning workers on a durable SQLite queue.
+    Serve(serve::Args),
     /// Speed measurements of the FEM (figures for BENCHMARKS.md).
     Bench(bench::Args),
 }
@@ -86,6 +89,7 @@ pub fn run() -> i32 {
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Serve(a) => serve::run(a),
         Command::Robot(a) => robot::run(a),
         Command::Validate(a) => validate::run(a),
         Command::Plan(a) => plan::run(a),

@@ -4,8 +4,8 @@
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -85,7 +85,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
             );
         }
     };
-    let cancel = AtomicBool::new(false);
+    let cancel = Arc::new(AtomicBool::new(false));
     let result = plan(&job, &progress, &cancel);
     if let Some(pb) = bar.lock().expect("progress lock").take() {
         pb.finish();

@@ -7,6 +7,7 @@
 //! every state first would give — at a fraction of the FEM solves.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -32,6 +33,11 @@ pub struct Progress {
     /// search usually finishes long before).
     pub done: usize,
     pub total: usize,
+    /// Candidate states per stage (after discretisation, before any check).
+    pub candidates: Vec<usize>,
+    /// Wall time of the state solve just finished (FEM with tack re-solves), s; 0 in the first
+    /// report.
+    pub last_solve_s: f64,
 }
 
 /// Why `plan` returned no plan.
@@ -98,11 +104,12 @@ fn pose_distance(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
         .sum()
 }
 
-/// Plans `job`. `progress` is called after every solved state; `cancel` is checked between states.
+/// Plans `job`. `progress` is called after every solved state; `cancel` is checked between states
+/// and at every Newton iteration of the solves in flight.
 pub fn plan(
     job: &Job,
     progress: &(dyn Fn(&Progress) + Sync),
-    cancel: &AtomicBool,
+    cancel: &Arc<AtomicBool>,
 ) -> Result<Plan, PlanError> {
     let start = Instant::now();
     let part = &job.part;
@@ -122,6 +129,7 @@ pub fn plan(
         frames.push(frame);
     }
     let total: usize = states.iter().map(Vec::len).sum();
+    let per_stage: Vec<usize> = states.iter().map(Vec::len).collect();
     let done = AtomicUsize::new(0);
     let nodes: Vec<Vec<GraphNode>> = states
         .iter()
@@ -163,11 +171,16 @@ pub fn plan(
         let solved: Vec<Option<(usize, usize, EvaluatedState)>> = jobs
             .into_par_iter()
             .map_init(
-                || Workspace::new(&part.model),
+                || {
+                    let mut ws = Workspace::new(&part.model);
+                    ws.interrupt = Some(Arc::clone(cancel));
+                    ws
+                },
                 |ws, (l, i, mut st, warm)| {
                     if cancel.load(Ordering::Relaxed) {
                         return None;
                     }
+                    let t0 = Instant::now();
                     solve_state(
                         part,
                         &job.robots,
@@ -178,12 +191,18 @@ pub fn plan(
                         warm.as_deref(),
                         params.max_newton_iterations,
                     );
+                    // A solve cut short by cancellation is not a result.
+                    if cancel.load(Ordering::Relaxed) {
+                        return None;
+                    }
                     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                     progress(&Progress {
                         stage: l,
                         stages: n,
                         done: d,
                         total,
+                        candidates: per_stage.clone(),
+                        last_solve_s: t0.elapsed().as_secs_f64(),
                     });
                     Some((l, i, st))
                 },
@@ -201,6 +220,8 @@ pub fn plan(
         stages: n,
         done: 0,
         total,
+        candidates: per_stage.clone(),
+        last_solve_s: 0.0,
     });
     let path = loop {
         let open: Vec<Vec<usize>> = states

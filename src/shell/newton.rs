@@ -7,6 +7,8 @@
 //! targets: the first Newton step then carries the prescribed increment δ and its coupling H_fc·δ,
 //! which moves the free sheet along with a moved gripper (a tangent predictor).
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -62,6 +64,9 @@ pub struct Workspace {
     trial: Vec<Point3>,
     /// Numeric factorisations performed so far (for benchmarks).
     pub factorisations: usize,
+    /// When set and true, a running solve stops at its next Newton iteration with
+    /// [`SolveStatus::Interrupted`] (cooperative cancellation of long solves).
+    pub interrupt: Option<Arc<AtomicBool>>,
 }
 
 impl Workspace {
@@ -77,6 +82,7 @@ impl Workspace {
             rhs: vec![0.0; 3 * n],
             trial: vec![Point3::zeros(); n],
             factorisations: 0,
+            interrupt: None,
         }
     }
 }
@@ -463,6 +469,13 @@ fn newton(
     let mut nu = 2.0f64;
     let mut mu_scale = 0.0f64;
     for it in 0..max_iterations {
+        if ws
+            .interrupt
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+        {
+            return (SolveStatus::Interrupted, it);
+        }
         let mut moving = false;
         let mut dmax = 0.0f64;
         for v in 0..n {

@@ -44,6 +44,8 @@ pub enum SolveStatus {
     FactorisationFailed,
     /// Positions became non-finite.
     Diverged,
+    /// Stopped by the workspace's interrupt flag (cancellation); not an equilibrium.
+    Interrupted,
 }
 
 impl SolveStatus {
@@ -54,6 +56,7 @@ impl SolveStatus {
             Self::LineSearchFailed => "line_search_failed",
             Self::FactorisationFailed => "factorisation_failed",
             Self::Diverged => "diverged",
+            Self::Interrupted => "interrupted",
         }
     }
 }

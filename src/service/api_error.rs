@@ -1,0 +1,145 @@
+//! `ApiError`: every refusal of the REST API as JSON `{error, field?, detail}` with its status;
+//! the same errors map to gRPC status codes. 500s never carry internals (they are logged).
+
+use axum::Json;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+
+use super::auth::AuthError;
+use super::job_input::JobInputError;
+use super::store::StoreError;
+
+/// The JSON body of an error response.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// A stable machine-readable code (`invalid_json`, `invalid_job`, `not_found`, …).
+    pub error: String,
+    /// The JSON path of the field at fault, when one is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// What is wrong, for people.
+    pub detail: String,
+}
+
+/// A refused or failed request.
+#[derive(Debug)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub error: &'static str,
+    pub field: Option<String>,
+    pub detail: String,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, error: &'static str, detail: impl Into<String>) -> Self {
+        Self {
+            status,
+            error,
+            field: None,
+            detail: detail.into(),
+        }
+    }
+
+    pub fn field(mut self, field: impl Into<String>) -> Self {
+        self.field = Some(field.into());
+        self
+    }
+
+    pub fn not_found(what: &str, id: &str) -> Self {
+        Self::new(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no {what} `{id}`"),
+        )
+    }
+
+    pub fn bad_request(field: &str, detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::BAD_REQUEST, "invalid_request", detail).field(field)
+    }
+
+    pub fn internal(e: impl std::fmt::Display) -> Self {
+        tracing::error!("internal error: {e}");
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            "internal error (logged on the server)",
+        )
+    }
+
+    /// The gRPC status of the same refusal.
+    pub fn to_status(&self) -> tonic::Status {
+        let msg = match &self.field {
+            Some(f) => format!("{f}: {}", self.detail),
+            None => self.detail.clone(),
+        };
+        match self.status {
+            StatusCode::BAD_REQUEST
+            | StatusCode::UNPROCESSABLE_ENTITY
+            | StatusCode::PAYLOAD_TOO_LARGE => tonic::Status::invalid_argument(msg),
+            StatusCode::NOT_FOUND => tonic::Status::not_found(msg),
+            StatusCode::CONFLICT => tonic::Status::failed_precondition(msg),
+            StatusCode::UNAUTHORIZED => tonic::Status::unauthenticated(msg),
+            StatusCode::FORBIDDEN => tonic::Status::permission_denied(msg),
+            StatusCode::SERVICE_UNAVAILABLE => tonic::Status::unavailable(msg),
+            _ => tonic::Status::internal(msg),
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let body = ErrorBody {
+            error: self.error.to_string(),
+            field: self.field,
+            detail: self.detail,
+        };
+        let mut r = (self.status, Json(body)).into_response();
+        if self.status == StatusCode::UNAUTHORIZED {
+            r.headers_mut().insert(
+                axum::http::header::WWW_AUTHENTICATE,
+                axum::http::HeaderValue::from_static("Bearer"),
+            );
+        }
+        r
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> Self {
+        match e {
+            StoreError::IdempotencyConflict(k) => Self::new(
+                StatusCode::CONFLICT,
+                "idempotency_conflict",
+                format!("Idempotency-Key `{k}` was already used for a different job body"),
+            )
+            .field("Idempotency-Key"),
+            e => Self::internal(e),
+        }
+    }
+}
+
+impl From<AuthError> for ApiError {
+    fn from(e: AuthError) -> Self {
+        match e {
+            AuthError::Unauthenticated(_) => {
+                Self::new(StatusCode::UNAUTHORIZED, "unauthenticated", e.message())
+            }
+            AuthError::Forbidden(_) => Self::new(StatusCode::FORBIDDEN, "forbidden", e.message()),
+        }
+    }
+}
+
+impl From<JobInputError> for ApiError {
+    fn from(e: JobInputError) -> Self {
+        match e {
+            JobInputError::Syntax(d) => {
+                Self::new(StatusCode::BAD_REQUEST, "invalid_json", d).field("(body)")
+            }
+            JobInputError::Invalid(i) => {
+                Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_job", i.reason).field(i.field)
+            }
+            JobInputError::Store(s) => s.into(),
+        }
+    }
+}

@@ -1,0 +1,302 @@
+//! Service configuration: defaults, then a TOML file, then `LAYUP_*` environment variables, then
+//! command-line flags (each later source wins). Validated once into a [`Config`].
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use serde::Deserialize;
+
+use super::auth::{Role, TokenConfig};
+
+/// TLS certificate chain and private key (PEM files), used by both listeners.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TlsConfig {
+    pub cert: PathBuf,
+    pub key: PathBuf,
+}
+
+/// Everything `layup serve` can be told. Durations are seconds, sizes bytes.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// REST listener (default 127.0.0.1:8080; port 0 picks a free port).
+    pub http: SocketAddr,
+    /// gRPC listener (default 127.0.0.1:50051).
+    pub grpc: SocketAddr,
+    /// Database URL (default `sqlite://layup.db`, created when missing).
+    pub db: String,
+    /// Planning workers: jobs planned at once (default: the number of cores).
+    pub workers: usize,
+    /// Largest accepted request body, bytes (default 64 MiB).
+    pub body_limit_bytes: usize,
+    /// Largest mold mesh, triangles (default 2,000,000).
+    pub max_mold_triangles: usize,
+    /// A worker's lease on a running job, s (default 30): a job whose worker died is claimed
+    /// again this long after its last heartbeat.
+    pub lease_s: f64,
+    /// Heartbeat (lease renewal, progress write, cancellation check) period, s (default 1).
+    pub heartbeat_s: f64,
+    /// How often an idle worker looks for work, s (default 0.5; a submit wakes it at once).
+    pub poll_s: f64,
+    /// Attempts per job before it fails (default 3).
+    pub max_attempts: u32,
+    /// Retry backoff: base · 2^(attempt−1), capped, s (defaults 2 and 300).
+    pub backoff_base_s: f64,
+    pub backoff_max_s: f64,
+    /// Bearer tokens and their roles. With none, both listeners bind loopback only.
+    pub tokens: Vec<TokenConfig>,
+    /// TLS for both listeners (optional).
+    pub tls: Option<TlsConfig>,
+    /// Directory that `mold.file` paths in submitted jobs are resolved in (default: none, and
+    /// jobs must reference an uploaded mold or give it inline).
+    pub mold_dir: Option<PathBuf>,
+    /// Log filter (tracing `EnvFilter` syntax, default `info`).
+    pub log: String,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            http: "127.0.0.1:8080".parse().expect("address"),
+            grpc: "127.0.0.1:50051".parse().expect("address"),
+            db: "sqlite://layup.db".into(),
+            workers: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(2),
+            body_limit_bytes: 64 << 20,
+            max_mold_triangles: 2_000_000,
+            lease_s: 30.0,
+            heartbeat_s: 1.0,
+            poll_s: 0.5,
+            max_attempts: 3,
+            backoff_base_s: 2.0,
+            backoff_max_s: 300.0,
+            tokens: Vec::new(),
+            tls: None,
+            mold_dir: None,
+            log: "info".into(),
+        }
+    }
+}
+
+/// A configuration problem, naming the setting and where it came from.
+#[derive(Debug, thiserror::Error)]
+#[error("{source_name}: {setting}: {reason}")]
+pub struct ConfigError {
+    pub source_name: String,
+    pub setting: String,
+    pub reason: String,
+}
+
+fn err(source: &str, setting: &str, reason: impl Into<String>) -> ConfigError {
+    ConfigError {
+        source_name: source.into(),
+        setting: setting.into(),
+        reason: reason.into(),
+    }
+}
+
+/// Command-line overrides (the `layup serve` flags).
+#[derive(Clone, Debug, Default)]
+pub struct Overrides {
+    pub config: Option<PathBuf>,
+    pub http: Option<SocketAddr>,
+    pub grpc: Option<SocketAddr>,
+    pub db: Option<String>,
+    pub workers: Option<usize>,
+    pub mold_dir: Option<PathBuf>,
+}
+
+impl Config {
+    /// Defaults ← TOML file (`--config` or `LAYUP_CONFIG`) ← environment ← flags.
+    pub fn load(
+        flags: &Overrides,
+        env: &dyn Fn(&str) -> Option<String>,
+    ) -> Result<Config, ConfigError> {
+        let file = flags
+            .config
+            .clone()
+            .or_else(|| env("LAYUP_CONFIG").map(PathBuf::from));
+        let mut c = match file {
+            Some(path) => {
+                let name = path.display().to_string();
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| err(&name, "(file)", e.to_string()))?;
+                Self::from_toml(&text).map_err(|(setting, reason)| err(&name, &setting, reason))?
+            }
+            None => Config::default(),
+        };
+        c.apply_env(env)?;
+        if let Some(v) = flags.http {
+            c.http = v;
+        }
+        if let Some(v) = flags.grpc {
+            c.grpc = v;
+        }
+        if let Some(v) = &flags.db {
+            c.db = v.clone();
+        }
+        if let Some(v) = flags.workers {
+            c.workers = v;
+        }
+        if let Some(v) = &flags.mold_dir {
+            c.mold_dir = Some(v.clone());
+        }
+        c.validate().map_err(|(s, r)| err("configuration", &s, r))?;
+        Ok(c)
+    }
+
+    /// Parses a TOML configuration; the error names the setting.
+    pub fn from_toml(text: &str) -> Result<Config, (String, String)> {
+        let de = toml::Deserializer::parse(text).map_err(|e| ("(syntax)".into(), e.to_string()))?;
+        serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            (path, e.into_inner().message().to_string())
+        })
+    }
+
+    fn apply_env(&mut self, env: &dyn Fn(&str) -> Option<String>) -> Result<(), ConfigError> {
+        fn parse<T: std::str::FromStr>(name: &str, v: &str) -> Result<T, ConfigError>
+        where
+            T::Err: std::fmt::Display,
+        {
+            v.trim()
+                .parse()
+                .map_err(|e: T::Err| err("environment", name, format!("`{v}`: {e}")))
+        }
+        macro_rules! take {
+            ($name:literal, $field:expr) => {
+                if let Some(v) = env($name) {
+                    $field = parse($name, &v)?;
+                }
+            };
+        }
+        take!("LAYUP_HTTP", self.http);
+        take!("LAYUP_GRPC", self.grpc);
+        take!("LAYUP_WORKERS", self.workers);
+        take!("LAYUP_BODY_LIMIT_BYTES", self.body_limit_bytes);
+        take!("LAYUP_MAX_MOLD_TRIANGLES", self.max_mold_triangles);
+        take!("LAYUP_LEASE_S", self.lease_s);
+        take!("LAYUP_HEARTBEAT_S", self.heartbeat_s);
+        take!("LAYUP_POLL_S", self.poll_s);
+        take!("LAYUP_MAX_ATTEMPTS", self.max_attempts);
+        take!("LAYUP_BACKOFF_BASE_S", self.backoff_base_s);
+        take!("LAYUP_BACKOFF_MAX_S", self.backoff_max_s);
+        if let Some(v) = env("LAYUP_DB") {
+            self.db = v;
+        }
+        if let Some(v) = env("LAYUP_LOG") {
+            self.log = v;
+        }
+        if let Some(v) = env("LAYUP_MOLD_DIR") {
+            self.mold_dir = Some(PathBuf::from(v));
+        }
+        if let Some(v) = env("LAYUP_TOKENS") {
+            self.tokens = parse_tokens(&v).map_err(|r| err("environment", "LAYUP_TOKENS", r))?;
+        }
+        match (env("LAYUP_TLS_CERT"), env("LAYUP_TLS_KEY")) {
+            (Some(cert), Some(key)) => {
+                self.tls = Some(TlsConfig {
+                    cert: cert.into(),
+                    key: key.into(),
+                })
+            }
+            (None, None) => {}
+            _ => {
+                return Err(err(
+                    "environment",
+                    "LAYUP_TLS_CERT",
+                    "LAYUP_TLS_CERT and LAYUP_TLS_KEY go together",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    name.to_string(),
+                    format!("must be a positive number, got {v}"),
+                ))
+            }
+        };
+        positive("lease_s", self.lease_s)?;
+        positive("heartbeat_s", self.heartbeat_s)?;
+        positive("poll_s", self.poll_s)?;
+        positive("backoff_base_s", self.backoff_base_s)?;
+        positive("backoff_max_s", self.backoff_max_s)?;
+        if self.heartbeat_s >= self.lease_s {
+            return Err((
+                "heartbeat_s".into(),
+                format!(
+                    "must be shorter than lease_s ({} s), got {} s",
+                    self.lease_s, self.heartbeat_s
+                ),
+            ));
+        }
+        if self.workers == 0 || self.workers > 256 {
+            return Err((
+                "workers".into(),
+                format!("must be 1..=256, got {}", self.workers),
+            ));
+        }
+        if self.max_attempts == 0 {
+            return Err(("max_attempts".into(), "must be at least 1".into()));
+        }
+        if self.body_limit_bytes < 1024 {
+            return Err(("body_limit_bytes".into(), "must be at least 1024".into()));
+        }
+        if self.max_mold_triangles == 0 {
+            return Err(("max_mold_triangles".into(), "must be positive".into()));
+        }
+        for (i, t) in self.tokens.iter().enumerate() {
+            if t.token.len() < 16 {
+                return Err((
+                    format!("tokens[{i}].token"),
+                    "must be at least 16 characters".into(),
+                ));
+            }
+            if t.roles.is_empty() {
+                return Err((
+                    format!("tokens[{i}].roles"),
+                    "give at least one role".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `LAYUP_TOKENS`: `token=role+role,token=role` (roles: submit, cell, read).
+pub fn parse_tokens(v: &str) -> Result<Vec<TokenConfig>, String> {
+    v.split(',')
+        .filter(|s| !s.trim().is_empty())
+        .enumerate()
+        .map(|(i, item)| {
+            let (token, roles) = item.trim().split_once('=').ok_or_else(|| {
+                format!(
+                    "entry {i}: expected `token=role+role`, got `{}`",
+                    item.trim()
+                )
+            })?;
+            let roles = roles
+                .split('+')
+                .map(|r| {
+                    Role::parse(r.trim()).ok_or_else(|| {
+                        format!("entry {i}: unknown role `{r}` (submit, cell, read)")
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(TokenConfig {
+                token: token.trim().to_string(),
+                roles,
+                name: None,
+            })
+        })
+        .collect()
+}

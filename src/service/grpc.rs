@@ -1,0 +1,389 @@
+//! gRPC (tonic) `layup.v1.Planner`: submit/get/cancel jobs, fetch the plan, stream its stages,
+//! watch a job's progress, and the bidirectional `Monitor` stream. Thin: auth, convert, call the
+//! same operations as REST (`service::jobs`).
+
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
+
+use super::api_error::ApiError;
+use super::app::App;
+use super::auth::{Access, Role};
+use super::jobs::{self, SubmitOptions};
+use super::plan_doc::PlanDoc;
+use super::proto::planner_server::Planner;
+use super::proto::{self, DecisionCase, JobStatus};
+use super::views::JobView;
+use crate::constraints::ConstraintKind;
+use crate::monitor::{ArchivedConstraint, Case, decide_from_measured};
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
+
+/// The `Planner` service.
+pub struct PlannerService {
+    app: Arc<App>,
+}
+
+impl PlannerService {
+    pub fn new(app: Arc<App>) -> Self {
+        Self { app }
+    }
+
+    fn authorize<T>(&self, req: &Request<T>, need: Access) -> Result<(), Status> {
+        let h = req
+            .metadata()
+            .get("authorization")
+            .and_then(|v| v.to_str().ok());
+        self.app
+            .auth
+            .check(h, need)
+            .map_err(|e| ApiError::from(e).to_status())
+    }
+}
+
+fn status_of(s: &str) -> JobStatus {
+    match s {
+        "queued" => JobStatus::Queued,
+        "running" => JobStatus::Running,
+        "succeeded" => JobStatus::Succeeded,
+        "failed" => JobStatus::Failed,
+        "cancelled" => JobStatus::Cancelled,
+        _ => JobStatus::Unspecified,
+    }
+}
+
+/// The gRPC `Job` of a job view.
+pub fn job_message(v: &JobView) -> proto::Job {
+    proto::Job {
+        id: v.id.clone(),
+        name: v.name.clone(),
+        status: status_of(&v.status) as i32,
+        progress: v.progress.as_ref().map(|p| proto::Progress {
+            states_done: p.states_done as u32,
+            states_total: p.states_total as u32,
+            stages: p.stages as u32,
+            per_stage: p
+                .per_stage
+                .iter()
+                .map(|s| proto::StageProgress {
+                    stage: s.stage as u32,
+                    solved: s.solved as u32,
+                    candidates: s.candidates as u32,
+                })
+                .collect(),
+        }),
+        attempts: v.attempts as u32,
+        max_attempts: v.max_attempts as u32,
+        priority: v.priority as i32,
+        error: v
+            .error
+            .as_ref()
+            .map(|e| e.message.clone())
+            .unwrap_or_default(),
+        error_kind: v.error.as_ref().map(|e| e.kind.clone()).unwrap_or_default(),
+        batch_id: v.batch_id.clone().unwrap_or_default(),
+        created_at_ms: v.created_at_ms,
+        started_at_ms: v.started_at_ms.unwrap_or(0),
+        finished_at_ms: v.finished_at_ms.unwrap_or(0),
+        cancel_requested: v.cancel_requested,
+    }
+}
+
+fn st(e: ApiError) -> Status {
+    e.to_status()
+}
+
+fn need_id(id: &str) -> Result<(), Status> {
+    if id.is_empty() {
+        Err(Status::invalid_argument("job_id: required"))
+    } else {
+        Ok(())
+    }
+}
+
+async fn plan_doc(app: &App, id: &str) -> Result<PlanDoc, Status> {
+    need_id(id)?;
+    let text = jobs::plan_text(app, id).await.map_err(st)?;
+    PlanDoc::parse(&text).map_err(|e| st(ApiError::internal(e)))
+}
+
+#[tonic::async_trait]
+impl Planner for PlannerService {
+    async fn submit_job(
+        &self,
+        req: Request<proto::SubmitJobRequest>,
+    ) -> Result<Response<proto::Job>, Status> {
+        self.authorize(&req, Access::Role(Role::Submit))?;
+        let r = req.into_inner();
+        let opts = SubmitOptions {
+            idempotency_key: (!r.idempotency_key.is_empty()).then_some(r.idempotency_key),
+            priority: r.priority as i64,
+            exhaustive: false,
+        };
+        let (v, _) = jobs::submit(&self.app, &r.job_json, &opts)
+            .await
+            .map_err(|mut e| {
+                if e.field.as_deref() == Some("(body)") {
+                    e.field = Some("job_json".into());
+                }
+                st(e)
+            })?;
+        Ok(Response::new(job_message(&v)))
+    }
+
+    async fn get_job(
+        &self,
+        req: Request<proto::GetJobRequest>,
+    ) -> Result<Response<proto::Job>, Status> {
+        self.authorize(&req, Access::Read)?;
+        let id = req.into_inner().job_id;
+        need_id(&id)?;
+        let v = jobs::get(&self.app, &id).await.map_err(st)?;
+        Ok(Response::new(job_message(&v)))
+    }
+
+    async fn cancel_job(
+        &self,
+        req: Request<proto::CancelJobRequest>,
+    ) -> Result<Response<proto::Job>, Status> {
+        self.authorize(&req, Access::Role(Role::Submit))?;
+        let id = req.into_inner().job_id;
+        need_id(&id)?;
+        let v = jobs::cancel(&self.app, &id).await.map_err(st)?;
+        Ok(Response::new(job_message(&v)))
+    }
+
+    async fn get_plan(
+        &self,
+        req: Request<proto::GetPlanRequest>,
+    ) -> Result<Response<proto::Plan>, Status> {
+        self.authorize(&req, Access::Read)?;
+        let id = req.into_inner().job_id;
+        let doc = plan_doc(&self.app, &id).await?;
+        Ok(Response::new(doc.to_proto(&id)))
+    }
+
+    type StreamStagesStream = BoxStream<proto::StageCommand>;
+
+    async fn stream_stages(
+        &self,
+        req: Request<proto::StreamStagesRequest>,
+    ) -> Result<Response<Self::StreamStagesStream>, Status> {
+        self.authorize(&req, Access::Read)?;
+        let r = req.into_inner();
+        let doc = plan_doc(&self.app, &r.job_id).await?;
+        let n = doc.stages.len();
+        if r.from_stage as usize >= n {
+            return Err(Status::invalid_argument(format!(
+                "from_stage: the plan has stages 0..{n}, got {}",
+                r.from_stage
+            )));
+        }
+        let cmds: Vec<Result<proto::StageCommand, Status>> = doc.stages[r.from_stage as usize..]
+            .iter()
+            .map(|s| {
+                Ok(proto::StageCommand {
+                    job_id: r.job_id.clone(),
+                    stages: n as u32,
+                    stage: Some(s.to_proto()),
+                    predicted_sheet: r.include_sheet.then(|| s.sheet(&doc.mesh)),
+                })
+            })
+            .collect();
+        Ok(Response::new(Box::pin(tokio_stream::iter(cmds))))
+    }
+
+    type WatchJobStream = BoxStream<proto::JobEvent>;
+
+    async fn watch_job(
+        &self,
+        req: Request<proto::WatchJobRequest>,
+    ) -> Result<Response<Self::WatchJobStream>, Status> {
+        self.authorize(&req, Access::Read)?;
+        let id = req.into_inner().job_id;
+        need_id(&id)?;
+        // Subscribe before the first read so no change falls in between.
+        let mut changes = self.app.changes.subscribe();
+        let first = jobs::get(&self.app, &id).await.map_err(st)?;
+        let (tx, rx) = mpsc::channel(32);
+        let app = Arc::clone(&self.app);
+        tokio::spawn(async move {
+            let mut last = job_message(&first);
+            let terminal = |j: &proto::Job| {
+                matches!(
+                    JobStatus::try_from(j.status),
+                    Ok(JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled)
+                )
+            };
+            let done = terminal(&last);
+            if tx
+                .send(Ok(proto::JobEvent {
+                    job: Some(last.clone()),
+                    terminal: done,
+                }))
+                .await
+                .is_err()
+                || done
+            {
+                return;
+            }
+            loop {
+                // A change of this job, or a periodic re-read (changes made by another process
+                // sharing the database arrive this way).
+                let wait = tokio::time::timeout(Duration::from_millis(500), async {
+                    loop {
+                        match changes.recv().await {
+                            Ok(j) if j == id => return true,
+                            Ok(_) => {}
+                            Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
+                                return true;
+                            }
+                            Err(tokio::sync::broadcast::error::RecvError::Closed) => {
+                                return false;
+                            }
+                        }
+                    }
+                })
+                .await;
+                if wait == Ok(false) {
+                    return;
+                }
+                let now = match jobs::get(&app, &id).await {
+                    Ok(v) => job_message(&v),
+                    Err(e) => {
+                        let _ = tx.send(Err(st(e))).await;
+                        return;
+                    }
+                };
+                if now != last {
+                    let done = terminal(&now);
+                    last = now.clone();
+                    if tx
+                        .send(Ok(proto::JobEvent {
+                            job: Some(now),
+                            terminal: done,
+                        }))
+                        .await
+                        .is_err()
+                        || done
+                    {
+                        return;
+                    }
+                } else if tx.is_closed() {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    type MonitorStream = BoxStream<proto::Decision>;
+
+    async fn monitor(
+        &self,
+        req: Request<Streaming<proto::Observation>>,
+    ) -> Result<Response<Self::MonitorStream>, Status> {
+        self.authorize(&req, Access::Role(Role::Cell))?;
+        let mut input = req.into_inner();
+        let app = Arc::clone(&self.app);
+        let (tx, rx) = mpsc::channel(16);
+        tokio::spawn(async move {
+            let mut plans: Option<(String, PlanDoc)> = None;
+            while let Some(msg) = input.next().await {
+                let obs = match msg {
+                    Ok(o) => o,
+                    Err(_) => return,
+                };
+                let t0 = Instant::now();
+                let d = decide(&app, &mut plans, &obs).await;
+                let out = d.map(|mut d| {
+                    d.latency_s = t0.elapsed().as_secs_f64();
+                    d
+                });
+                let fatal = out.is_err();
+                if tx.send(out).await.is_err() || fatal {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+/// One observation → one decision (the monitoring-error path; point clouds need the
+/// intervention controller).
+async fn decide(
+    app: &App,
+    cache: &mut Option<(String, PlanDoc)>,
+    obs: &proto::Observation,
+) -> Result<proto::Decision, Status> {
+    if cache.as_ref().is_none_or(|(id, _)| *id != obs.job_id) {
+        let doc = plan_doc(app, &obs.job_id).await?;
+        *cache = Some((obs.job_id.clone(), doc));
+    }
+    let (_, doc) = cache.as_ref().expect("cached above");
+    let Some(stage) = doc.stages.get(obs.stage as usize) else {
+        return Err(Status::invalid_argument(format!(
+            "stage: the plan has stages 0..{}, got {}",
+            doc.stages.len(),
+            obs.stage
+        )));
+    };
+    if obs.measured.is_empty() {
+        return Err(Status::unimplemented(
+            "measured: this server judges monitoring-error reports (measured constraint values); \
+             point-cloud monitoring is not available yet",
+        ));
+    }
+    let archived: Vec<ArchivedConstraint> = stage
+        .constraint_list()
+        .into_iter()
+        .filter_map(|(name, c)| {
+            ConstraintKind::ALL
+                .into_iter()
+                .find(|k| k.name() == name)
+                .map(|kind| ArchivedConstraint {
+                    kind,
+                    value: c.value,
+                    limit: c.limit,
+                })
+        })
+        .collect();
+    let measured: Vec<(String, f64)> = obs
+        .measured
+        .iter()
+        .map(|m| (m.name.clone(), m.value))
+        .collect();
+    let d = decide_from_measured(&archived, &measured)
+        .map_err(|e| Status::invalid_argument(e.to_string()))?;
+    Ok(proto::Decision {
+        job_id: obs.job_id.clone(),
+        stage: obs.stage,
+        sequence: obs.sequence,
+        case: match d.case {
+            Case::Continue => DecisionCase::Continue,
+            Case::Correct => DecisionCase::Correct,
+            Case::Halt => DecisionCase::Halt,
+        } as i32,
+        corrected_poses: Vec::new(),
+        errors: d
+            .errors
+            .iter()
+            .map(|e| proto::ConstraintError {
+                name: e.kind.name().to_string(),
+                observed: e.observed,
+                archived: e.archived,
+                error: e.error,
+                tolerance: e.tolerance,
+                within_tolerance: e.within_tolerance,
+            })
+            .collect(),
+        reason: d.reason,
+        latency_s: 0.0,
+    })
+}

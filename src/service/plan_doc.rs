@@ -1,0 +1,188 @@
+//! Reading a stored PLAN.json back (for stage data, OBJ downloads and the gRPC messages): the
+//! fields of [`crate::planner::Plan`] as the planner wrote them.
+
+use serde::Deserialize;
+
+use super::proto;
+use crate::constraints::ConstraintKind;
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct GraspDoc {
+    pub robot: usize,
+    pub boundary_s_m: f64,
+    pub boundary_point: [f64; 2],
+    pub position: [f64; 3],
+    pub rotation: [[f64; 3]; 3],
+    pub rotation_vector: [f64; 3],
+    pub joints: Vec<f64>,
+    pub reaction_force_n: [f64; 3],
+    pub reaction_moment_nm: [f64; 3],
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct ConstraintDoc {
+    pub value: Option<f64>,
+    pub limit: f64,
+    pub satisfied: bool,
+    #[serde(default)]
+    pub detail: Option<String>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct StageDoc {
+    pub stage: usize,
+    pub grasps: Vec<GraspDoc>,
+    /// By constraint name, in SPEC order.
+    pub constraints: serde_json::Map<String, serde_json::Value>,
+    pub transition_time_s: f64,
+    pub elastic_energy_j: f64,
+    pub vertices: Vec<[f64; 3]>,
+    pub tacked_vertices: usize,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct CountsDoc {
+    pub states_evaluated: u64,
+    pub states_pruned: u64,
+    pub states_solved: u64,
+    pub states_feasible: u64,
+    pub fem_solves: u64,
+    pub mean_newton_iterations: f64,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct MeshDoc {
+    pub rest: Vec<[f64; 2]>,
+    pub triangles: Vec<[usize; 3]>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct PlanDoc {
+    pub name: String,
+    pub stages: Vec<StageDoc>,
+    pub total_time_s: f64,
+    pub planning_seconds: f64,
+    pub counts: CountsDoc,
+    pub mesh: MeshDoc,
+    pub exhaustive: bool,
+    pub fraction: f64,
+}
+
+impl PlanDoc {
+    pub fn parse(text: &str) -> Result<PlanDoc, String> {
+        serde_json::from_str(text).map_err(|e| format!("stored plan unreadable: {e}"))
+    }
+}
+
+fn v3(p: &[f64; 3]) -> proto::Vec3 {
+    proto::Vec3 {
+        x: p[0],
+        y: p[1],
+        z: p[2],
+    }
+}
+
+impl GraspDoc {
+    pub fn tcp_pose(&self) -> proto::Pose {
+        proto::Pose {
+            position: Some(v3(&self.position)),
+            rotation: self.rotation.iter().flatten().copied().collect(),
+            rotation_vector: Some(v3(&self.rotation_vector)),
+        }
+    }
+
+    fn to_proto(&self) -> proto::Grasp {
+        proto::Grasp {
+            robot: self.robot as u32,
+            boundary_s_m: self.boundary_s_m,
+            boundary_u_m: self.boundary_point[0],
+            boundary_v_m: self.boundary_point[1],
+            tcp: Some(self.tcp_pose()),
+            joints_rad: self.joints.clone(),
+            reaction_force_n: Some(v3(&self.reaction_force_n)),
+            reaction_moment_nm: Some(v3(&self.reaction_moment_nm)),
+        }
+    }
+}
+
+fn unit_of(name: &str) -> &'static str {
+    ConstraintKind::ALL
+        .into_iter()
+        .find(|k| k.name() == name)
+        .map_or("", |k| k.unit())
+}
+
+impl StageDoc {
+    /// The constraints in stored (SPEC) order.
+    pub fn constraint_list(&self) -> Vec<(String, ConstraintDoc)> {
+        self.constraints
+            .iter()
+            .filter_map(|(k, v)| {
+                serde_json::from_value::<ConstraintDoc>(v.clone())
+                    .ok()
+                    .map(|c| (k.clone(), c))
+            })
+            .collect()
+    }
+
+    pub fn to_proto(&self) -> proto::Stage {
+        proto::Stage {
+            stage: self.stage as u32,
+            grasps: self.grasps.iter().map(GraspDoc::to_proto).collect(),
+            constraints: self
+                .constraint_list()
+                .into_iter()
+                .map(|(name, c)| proto::Constraint {
+                    unit: unit_of(&name).to_string(),
+                    name,
+                    value: c.value,
+                    limit: c.limit,
+                    satisfied: c.satisfied,
+                    detail: c.detail.unwrap_or_default(),
+                })
+                .collect(),
+            transition_time_s: self.transition_time_s,
+            elastic_energy_j: self.elastic_energy_j,
+            tacked_vertices: self.tacked_vertices as u32,
+        }
+    }
+
+    pub fn sheet(&self, mesh: &MeshDoc) -> proto::Sheet {
+        proto::Sheet {
+            vertices: self.vertices.iter().flatten().copied().collect(),
+            triangles: mesh.triangles.iter().flatten().map(|&i| i as u32).collect(),
+        }
+    }
+
+    /// The predicted sheet as Wavefront OBJ.
+    pub fn obj(&self, mesh: &MeshDoc) -> String {
+        let v: Vec<crate::geometry::Point3> = self
+            .vertices
+            .iter()
+            .map(|p| crate::geometry::Point3::new(p[0], p[1], p[2]))
+            .collect();
+        crate::geometry::obj::to_obj(&v, &mesh.triangles)
+    }
+}
+
+impl PlanDoc {
+    pub fn to_proto(&self, job_id: &str) -> proto::Plan {
+        proto::Plan {
+            job_id: job_id.to_string(),
+            name: self.name.clone(),
+            stages: self.stages.iter().map(StageDoc::to_proto).collect(),
+            total_time_s: self.total_time_s,
+            planning_seconds: self.planning_seconds,
+            counts: Some(proto::Counts {
+                states_evaluated: self.counts.states_evaluated,
+                states_pruned: self.counts.states_pruned,
+                states_solved: self.counts.states_solved,
+                states_feasible: self.counts.states_feasible,
+                fem_solves: self.counts.fem_solves,
+                mean_newton_iterations: self.counts.mean_newton_iterations,
+            }),
+            exhaustive: self.exhaustive,
+            fraction: self.fraction,
+        }
+    }
+}

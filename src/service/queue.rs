@@ -1,0 +1,313 @@
+//! The durable job queue on the `jobs` table: claim by one atomic `UPDATE … RETURNING` with a
+//! lease, heartbeats that renew it, completion and failure fenced on the lease owner, retries
+//! with capped exponential backoff, cooperative cancellation. A job whose worker died (the
+//! process was killed) is claimed again once its lease has expired.
+
+use super::store::{JOB_COLUMNS, JobRow, Store, StoreError, now_ms};
+
+/// A job a worker now holds.
+#[derive(Clone, Debug)]
+pub struct Claimed {
+    pub id: String,
+    pub spec: String,
+    pub exhaustive: bool,
+    /// This attempt (1-based).
+    pub attempt: i64,
+    pub max_attempts: i64,
+}
+
+/// What a heartbeat found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Heartbeat {
+    /// The lease is renewed.
+    Held { cancel_requested: bool },
+    /// Another worker holds the job now, or it was finished elsewhere: stop, write nothing.
+    Lost,
+}
+
+/// How a failure is recorded.
+#[derive(Clone, Debug)]
+pub struct Failure {
+    pub kind: String,
+    pub message: String,
+    /// JSON detail (e.g. the no-plan report).
+    pub detail: Option<String>,
+    /// Try again later (when attempts remain) rather than fail for good.
+    pub retryable: bool,
+}
+
+/// Backoff before attempt `attempt + 1`: base · 2^(attempt−1), at most `max_s` (s).
+pub fn backoff_s(attempt: i64, base_s: f64, max_s: f64) -> f64 {
+    let exp = (attempt.max(1) - 1).min(30) as i32;
+    (base_s * 2f64.powi(exp)).min(max_s)
+}
+
+impl Store {
+    /// Ends running jobs whose lease expired with no attempts left (failed) or with a
+    /// cancellation pending (cancelled). Returns how many.
+    pub async fn sweep_expired(&self) -> Result<u64, StoreError> {
+        let now = now_ms();
+        let a = sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', finished_at = ?1, updated_at = ?1, \
+             lease_owner = NULL, lease_expires_at = NULL \
+             WHERE status = 'running' AND lease_expires_at < ?1 AND cancel_requested = 1",
+        )
+        .bind(now)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        let b = sqlx::query(
+            "UPDATE jobs SET status = 'failed', finished_at = ?1, updated_at = ?1, \
+             lease_owner = NULL, lease_expires_at = NULL, error_kind = 'lease_expired', \
+             error = 'the worker stopped answering (process killed?) on the last allowed attempt' \
+             WHERE status = 'running' AND lease_expires_at < ?1 AND attempts >= max_attempts",
+        )
+        .bind(now)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(a + b)
+    }
+
+    /// Claims the next job: highest priority, then oldest; queued and due, or running with an
+    /// expired lease (its worker died). Atomic: two workers never claim the same job.
+    pub async fn claim(&self, owner: &str, lease_s: f64) -> Result<Option<Claimed>, StoreError> {
+        self.sweep_expired().await?;
+        let now = now_ms();
+        let expires = now + (lease_s * 1000.0) as i64;
+        let row: Option<(String, String, bool, i64, i64)> = sqlx::query_as(
+            "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_owner = ?1, \
+             lease_expires_at = ?2, started_at = COALESCE(started_at, ?3), updated_at = ?3, \
+             error_kind = NULL, error = NULL, error_detail = NULL \
+             WHERE id = (SELECT id FROM jobs WHERE cancel_requested = 0 AND \
+                ((status = 'queued' AND run_after <= ?3) OR \
+                 (status = 'running' AND lease_expires_at < ?3 AND attempts < max_attempts)) \
+                ORDER BY priority DESC, created_at, id LIMIT 1) \
+             RETURNING id, spec, exhaustive, attempts, max_attempts",
+        )
+        .bind(owner)
+        .bind(expires)
+        .bind(now)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(
+            row.map(|(id, spec, exhaustive, attempt, max_attempts)| Claimed {
+                id,
+                spec,
+                exhaustive,
+                attempt,
+                max_attempts,
+            }),
+        )
+    }
+
+    /// Renews the lease and stores the latest progress (JSON).
+    pub async fn heartbeat(
+        &self,
+        id: &str,
+        owner: &str,
+        lease_s: f64,
+        progress: Option<&str>,
+    ) -> Result<Heartbeat, StoreError> {
+        let now = now_ms();
+        let row: Option<(bool,)> = sqlx::query_as(
+            "UPDATE jobs SET lease_expires_at = ?1, updated_at = ?2, \
+             progress = COALESCE(?3, progress) \
+             WHERE id = ?4 AND lease_owner = ?5 AND status = 'running' \
+             RETURNING cancel_requested",
+        )
+        .bind(now + (lease_s * 1000.0) as i64)
+        .bind(now)
+        .bind(progress)
+        .bind(id)
+        .bind(owner)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            Some((c,)) => Heartbeat::Held {
+                cancel_requested: c,
+            },
+            None => Heartbeat::Lost,
+        })
+    }
+
+    /// Stores the plan and marks the job succeeded, in one transaction, only while `owner`
+    /// still holds the lease. Returns whether it did.
+    pub async fn complete(
+        &self,
+        id: &str,
+        owner: &str,
+        plan_json: &str,
+        progress: Option<&str>,
+    ) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let mut tx = self.pool.begin().await?;
+        let n = sqlx::query(
+            "UPDATE jobs SET status = 'succeeded', finished_at = ?1, updated_at = ?1, \
+             lease_owner = NULL, lease_expires_at = NULL, progress = COALESCE(?2, progress) \
+             WHERE id = ?3 AND lease_owner = ?4 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(progress)
+        .bind(id)
+        .bind(owner)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        if n == 0 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query(
+            "INSERT INTO plans (job_id, plan, created_at) VALUES (?, ?, ?) \
+             ON CONFLICT(job_id) DO UPDATE SET plan = excluded.plan, created_at = excluded.created_at",
+        )
+        .bind(id)
+        .bind(plan_json)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    /// Records a failed attempt: back to the queue after the backoff when retryable and attempts
+    /// remain, failed for good otherwise. Fenced on the lease owner.
+    pub async fn fail(
+        &self,
+        id: &str,
+        owner: &str,
+        f: &Failure,
+        backoff_base_s: f64,
+        backoff_max_s: f64,
+    ) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let Some(job) = self.get_job(id).await? else {
+            return Ok(false);
+        };
+        let retry = f.retryable && job.attempts < job.max_attempts;
+        let n = if retry {
+            let wait = backoff_s(job.attempts, backoff_base_s, backoff_max_s);
+            sqlx::query(
+                "UPDATE jobs SET status = 'queued', run_after = ?1, updated_at = ?2, \
+                 lease_owner = NULL, lease_expires_at = NULL, error_kind = ?3, error = ?4, \
+                 error_detail = ?5 WHERE id = ?6 AND lease_owner = ?7 AND status = 'running'",
+            )
+            .bind(now + (wait * 1000.0) as i64)
+            .bind(now)
+            .bind(&f.kind)
+            .bind(&f.message)
+            .bind(&f.detail)
+            .bind(id)
+            .bind(owner)
+            .execute(&self.pool)
+            .await?
+            .rows_affected()
+        } else {
+            sqlx::query(
+                "UPDATE jobs SET status = 'failed', finished_at = ?1, updated_at = ?1, \
+                 lease_owner = NULL, lease_expires_at = NULL, error_kind = ?2, error = ?3, \
+                 error_detail = ?4 WHERE id = ?5 AND lease_owner = ?6 AND status = 'running'",
+            )
+            .bind(now)
+            .bind(&f.kind)
+            .bind(&f.message)
+            .bind(&f.detail)
+            .bind(id)
+            .bind(owner)
+            .execute(&self.pool)
+            .await?
+            .rows_affected()
+        };
+        Ok(n > 0)
+    }
+
+    /// A running job stopped because cancellation was requested.
+    pub async fn mark_cancelled(&self, id: &str, owner: &str) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let n = sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', finished_at = ?1, updated_at = ?1, \
+             lease_owner = NULL, lease_expires_at = NULL \
+             WHERE id = ?2 AND lease_owner = ?3 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(n > 0)
+    }
+
+    /// Gives a running job back to the queue without spending an attempt (graceful shutdown).
+    pub async fn release(&self, id: &str, owner: &str) -> Result<bool, StoreError> {
+        let now = now_ms();
+        let n = sqlx::query(
+            "UPDATE jobs SET status = 'queued', attempts = MAX(attempts - 1, 0), run_after = ?1, \
+             updated_at = ?1, lease_owner = NULL, lease_expires_at = NULL \
+             WHERE id = ?2 AND lease_owner = ?3 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(n > 0)
+    }
+
+    /// Requests cancellation: a queued job is cancelled at once, a running one is flagged for
+    /// its worker. Returns the job after the change (None: no such job).
+    pub async fn cancel(&self, id: &str) -> Result<Option<JobRow>, StoreError> {
+        let now = now_ms();
+        sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?1, \
+             updated_at = ?1 WHERE id = ?2 AND status = 'queued'",
+        )
+        .bind(now)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        sqlx::query(
+            "UPDATE jobs SET cancel_requested = 1, updated_at = ?1 \
+             WHERE id = ?2 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        self.get_job(id).await
+    }
+
+    /// Jobs waiting to run (queued), for the queue-depth gauge.
+    pub async fn queue_depth(&self) -> Result<i64, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status = 'queued'")
+                .fetch_one(&self.pool)
+                .await?,
+        )
+    }
+
+    /// The running jobs whose lease `owner` holds (for tests and shutdown).
+    pub async fn leased_by(&self, owner: &str) -> Result<Vec<JobRow>, StoreError> {
+        Ok(sqlx::query_as::<_, JobRow>(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE lease_owner = ? AND status = 'running'"
+        ))
+        .bind(owner)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backoff_doubles_and_caps() {
+        assert_eq!(backoff_s(1, 2.0, 300.0), 2.0);
+        assert_eq!(backoff_s(2, 2.0, 300.0), 4.0);
+        assert_eq!(backoff_s(4, 2.0, 300.0), 16.0);
+        assert_eq!(backoff_s(20, 2.0, 300.0), 300.0);
+    }
+}

@@ -1,0 +1,142 @@
+//! `/v1/molds`: upload a mold mesh once (STL, OBJ or PLY as the raw body), reference it from many
+//! jobs as `"mold": {"id": "…"}`. The mesh is checked (format, unit, size, degenerate triangles)
+//! before it is stored.
+
+use std::sync::Arc;
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
+use super::authorize;
+use super::jobs::{body, query};
+use crate::geometry::{LengthUnit, MeshFormat, MoldLimits, read_mold};
+use crate::service::api_error::{ApiError, ErrorBody};
+use crate::service::app::App;
+use crate::service::auth::{Access, Role};
+use crate::service::store::MoldRow;
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct UploadQuery {
+    /// `stl`, `obj` or `ply`.
+    pub format: String,
+    /// Length unit of the file: `m` (default), `cm`, `mm`, `in`.
+    pub unit: Option<String>,
+    /// A name for people.
+    pub name: Option<String>,
+}
+
+/// The list of uploaded molds.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct MoldList {
+    pub molds: Vec<MoldRow>,
+}
+
+/// Upload a mold mesh (raw STL, OBJ or PLY body).
+#[utoipa::path(
+    post, path = "/v1/molds", tag = "molds", params(UploadQuery),
+    request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "The mesh file"),
+    responses(
+        (status = 201, body = MoldRow),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 413, body = ErrorBody),
+        (status = 422, description = "Not a valid mesh; the detail says where", body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn upload(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    q: Result<Query<UploadQuery>, QueryRejection>,
+    b: Result<Bytes, BytesRejection>,
+) -> Result<Response, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    let q = query(q)?;
+    let b = body(b)?;
+    let format = MeshFormat::parse(&q.format).ok_or_else(|| {
+        ApiError::bad_request(
+            "format",
+            format!("unknown format `{}` (stl, obj, ply)", q.format),
+        )
+    })?;
+    let unit_name = q.unit.clone().unwrap_or_else(|| "m".into());
+    let unit = LengthUnit::parse(&unit_name).ok_or_else(|| {
+        ApiError::bad_request(
+            "unit",
+            format!("unknown unit `{unit_name}` (m, cm, mm, in)"),
+        )
+    })?;
+    let limits = MoldLimits {
+        max_triangles: app.config.max_mold_triangles,
+        ..MoldLimits::default()
+    };
+    let bytes = b.clone();
+    let mold = tokio::task::spawn_blocking(move || read_mold(&bytes, format, unit, &limits))
+        .await
+        .map_err(ApiError::internal)?
+        .map_err(|e| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_mesh",
+                e.to_string(),
+            )
+            .field("(body)")
+        })?;
+    let name = q.name.unwrap_or_default();
+    let row = app
+        .store
+        .insert_mold(
+            &name,
+            &q.format.to_ascii_lowercase(),
+            &unit_name,
+            &b,
+            mold.vertices().len(),
+            mold.triangles().len(),
+        )
+        .await?;
+    let loc = format!("/v1/molds/{}", row.id);
+    Ok((StatusCode::CREATED, [(header::LOCATION, loc)], Json(row)).into_response())
+}
+
+/// The uploaded molds, newest first (at most 1000).
+#[utoipa::path(
+    get, path = "/v1/molds", tag = "molds",
+    responses((status = 200, body = MoldList), (status = 401, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn list(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+) -> Result<Json<MoldList>, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    Ok(Json(MoldList {
+        molds: app.store.list_molds().await?,
+    }))
+}
+
+/// One uploaded mold (without its bytes).
+#[utoipa::path(
+    get, path = "/v1/molds/{id}", tag = "molds",
+    params(("id" = String, Path, description = "Mold id")),
+    responses((status = 200, body = MoldRow), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn get_mold(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<MoldRow>, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    app.store
+        .get_mold(&id)
+        .await?
+        .map(Json)
+        .ok_or_else(|| ApiError::not_found("mold", &id))
+}

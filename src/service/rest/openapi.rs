@@ -1,0 +1,67 @@
+//! The OpenAPI document (`GET /openapi.json`, utoipa) with the JOB JSON Schema of
+//! `schemas/job.schema.json` as `components.schemas.Job`, and the vendored Swagger UI at `/docs`.
+
+use utoipa::OpenApi;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+
+use super::{batches, jobs, molds, system};
+
+struct Bearer;
+
+impl utoipa::Modify for Bearer {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let c = openapi.components.get_or_insert_with(Default::default);
+        c.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
+    }
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "layup-planner", description = "Grasp planning for robotic composite sheet layup. SI units throughout."),
+    paths(
+        jobs::submit, jobs::list, jobs::get_job, jobs::cancel, jobs::plan, jobs::stage,
+        jobs::stage_obj, batches::submit, batches::get_batch, molds::upload, molds::list,
+        molds::get_mold, system::healthz, system::readyz, system::metrics,
+    ),
+    modifiers(&Bearer),
+    tags(
+        (name = "jobs", description = "Planning jobs: submit, watch, cancel, fetch plans"),
+        (name = "batches", description = "Many jobs under one id (overnight planning)"),
+        (name = "molds", description = "Mold meshes uploaded once, referenced by id"),
+        (name = "system", description = "Health, readiness, metrics"),
+    )
+)]
+pub struct ApiDoc;
+
+const JOB_SCHEMA: &str = include_str!("../../../schemas/job.schema.json");
+
+/// The OpenAPI document as JSON, with the JOB schema spliced in.
+pub fn document() -> serde_json::Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("openapi serialises");
+    // The JOB schema's internal references point at its own `$defs`; re-root them.
+    let text = JOB_SCHEMA.replace("\"#/$defs/", "\"#/components/schemas/Job/$defs/");
+    let mut schema: serde_json::Value = serde_json::from_str(&text).expect("job schema is JSON");
+    if let Some(o) = schema.as_object_mut() {
+        o.remove("$schema");
+        o.remove("$id");
+    }
+    doc["components"]["schemas"]["Job"] = schema;
+    // The submit body is a JOB.
+    if let Some(c) =
+        doc.pointer_mut("/paths/~1v1~1jobs/post/requestBody/content/application~1json/schema")
+    {
+        *c = serde_json::json!({"$ref": "#/components/schemas/Job"});
+    }
+    doc
+}
+
+/// `GET /openapi.json` and the Swagger UI at `/docs`, its assets compiled into the binary (no download at build time).
+pub fn swagger<S: Clone + Send + Sync + 'static>() -> axum::Router<S> {
+    let ui: axum::Router = utoipa_swagger_ui::SwaggerUi::new("/docs")
+        .external_url_unchecked("/openapi.json", document())
+        .into();
+    ui.with_state(())
+}

@@ -1,0 +1,445 @@
+//! The SQLite store: connection pool (WAL, `synchronous=NORMAL`, busy timeout, foreign keys),
+//! embedded migrations, and the rows of jobs, batches, molds and plans. Queue transitions live
+//! in `queue.rs`.
+
+use std::str::FromStr;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{FromRow, SqlitePool};
+
+/// A store failure (the database is unreachable, full, or corrupt).
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database: {0}")]
+    Db(#[from] sqlx::Error),
+    #[error("database migration: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("idempotency key `{0}` was used for a different job")]
+    IdempotencyConflict(String),
+}
+
+/// Unix time now, ms.
+pub fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}
+
+/// A new random id (UUID v4 text).
+pub fn new_id() -> String {
+    uuid::Uuid::new_v4().to_string()
+}
+
+/// The job states (SPEC §8).
+pub const STATUSES: [&str; 5] = ["queued", "running", "succeeded", "failed", "cancelled"];
+
+/// One row of `jobs` (without the spec text).
+#[derive(Clone, Debug, FromRow, PartialEq)]
+pub struct JobRow {
+    pub id: String,
+    pub name: String,
+    pub batch_id: Option<String>,
+    pub status: String,
+    pub priority: i64,
+    pub exhaustive: bool,
+    pub idempotency_key: Option<String>,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    pub run_after: i64,
+    pub lease_owner: Option<String>,
+    pub lease_expires_at: Option<i64>,
+    pub cancel_requested: bool,
+    pub progress: Option<String>,
+    pub error_kind: Option<String>,
+    pub error: Option<String>,
+    pub error_detail: Option<String>,
+    pub created_at: i64,
+    pub started_at: Option<i64>,
+    pub finished_at: Option<i64>,
+    pub updated_at: i64,
+}
+
+impl JobRow {
+    pub fn terminal(&self) -> bool {
+        matches!(self.status.as_str(), "succeeded" | "failed" | "cancelled")
+    }
+}
+
+pub(crate) const JOB_COLUMNS: &str = "id, name, batch_id, status, priority, exhaustive, \
+    idempotency_key, attempts, max_attempts, run_after, lease_owner, lease_expires_at, \
+    cancel_requested, progress, error_kind, error, error_detail, created_at, started_at, \
+    finished_at, updated_at";
+
+/// A job to insert.
+#[derive(Clone, Debug)]
+pub struct NewJob {
+    pub name: String,
+    /// The JOB document (JSON text), validated by the caller.
+    pub spec: String,
+    pub priority: i64,
+    pub exhaustive: bool,
+    pub idempotency_key: Option<String>,
+    pub max_attempts: i64,
+}
+
+/// One row of `molds` (without the bytes).
+#[derive(Clone, Debug, FromRow, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct MoldRow {
+    pub id: String,
+    pub name: String,
+    pub format: String,
+    pub unit: String,
+    pub vertices: i64,
+    pub triangles: i64,
+    /// Unix time, ms.
+    pub created_at: i64,
+}
+
+/// A batch with its job count by status.
+#[derive(Clone, Debug, FromRow)]
+pub struct BatchRow {
+    pub id: String,
+    pub name: String,
+    pub created_at: i64,
+}
+
+/// Filters and page of a job listing.
+#[derive(Clone, Debug, Default)]
+pub struct JobFilter {
+    pub status: Option<String>,
+    pub batch_id: Option<String>,
+    pub name_contains: Option<String>,
+    /// Page size (1..=500).
+    pub limit: i64,
+    /// Keyset cursor: (created_at, id) of the last job of the previous page.
+    pub after: Option<(i64, String)>,
+}
+
+/// The database.
+#[derive(Clone, Debug)]
+pub struct Store {
+    pub(crate) pool: SqlitePool,
+}
+
+impl Store {
+    /// Opens (creating when missing) the database at `url` and applies the migrations.
+    pub async fn open(url: &str) -> Result<Store, StoreError> {
+        let opts = SqliteConnectOptions::from_str(url)?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(10))
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(opts)
+            .await?;
+        sqlx::migrate!("./migrations").run(&pool).await?;
+        Ok(Store { pool })
+    }
+
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+
+    /// Whether the database answers.
+    pub async fn ping(&self) -> bool {
+        sqlx::query("SELECT 1").execute(&self.pool).await.is_ok()
+    }
+
+    /// Inserts a job (durable when this returns). With an idempotency key already used, returns
+    /// the existing job and `false` when the spec is the same, a conflict otherwise.
+    pub async fn insert_job(
+        &self,
+        job: &NewJob,
+        batch_id: Option<&str>,
+    ) -> Result<(JobRow, bool), StoreError> {
+        let attempt = async {
+            let mut tx = self.pool.begin().await?;
+            let r = insert_job_in(&mut tx, job, batch_id).await?;
+            tx.commit().await?;
+            Ok::<_, StoreError>(r)
+        };
+        match attempt.await {
+            // Two submits with the same new key raced: the other one won, answer with its job.
+            Err(StoreError::Db(e))
+                if e.as_database_error()
+                    .is_some_and(|d| d.is_unique_violation()) =>
+            {
+                let mut conn = self.pool.acquire().await?;
+                match find_by_key_in(&mut conn, job).await? {
+                    Some(row) => Ok((row, false)),
+                    None => Err(StoreError::Db(e)),
+                }
+            }
+            r => r,
+        }
+    }
+
+    /// The job submitted earlier with this job's idempotency key (conflict when its body
+    /// differs).
+    pub async fn find_by_key(&self, job: &NewJob) -> Result<Option<JobRow>, StoreError> {
+        let mut conn = self.pool.acquire().await?;
+        find_by_key_in(&mut conn, job).await
+    }
+
+    /// Inserts a batch and its jobs atomically.
+    pub async fn insert_batch(
+        &self,
+        name: &str,
+        jobs: &[NewJob],
+    ) -> Result<(BatchRow, Vec<JobRow>), StoreError> {
+        let now = now_ms();
+        let batch = BatchRow {
+            id: new_id(),
+            name: name.to_string(),
+            created_at: now,
+        };
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("INSERT INTO batches (id, name, created_at) VALUES (?, ?, ?)")
+            .bind(&batch.id)
+            .bind(&batch.name)
+            .bind(batch.created_at)
+            .execute(&mut *tx)
+            .await?;
+        let mut rows = Vec::with_capacity(jobs.len());
+        for j in jobs {
+            rows.push(insert_job_in(&mut tx, j, Some(&batch.id)).await?.0);
+        }
+        tx.commit().await?;
+        Ok((batch, rows))
+    }
+
+    pub async fn get_batch(&self, id: &str) -> Result<Option<BatchRow>, StoreError> {
+        Ok(
+            sqlx::query_as::<_, BatchRow>("SELECT id, name, created_at FROM batches WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
+    pub async fn get_job(&self, id: &str) -> Result<Option<JobRow>, StoreError> {
+        Ok(
+            sqlx::query_as::<_, JobRow>(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
+    /// The JOB document of a job.
+    pub async fn get_spec(&self, id: &str) -> Result<Option<String>, StoreError> {
+        Ok(sqlx::query_scalar("SELECT spec FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Jobs newest first, filtered, one page.
+    pub async fn list_jobs(&self, f: &JobFilter) -> Result<Vec<JobRow>, StoreError> {
+        let mut q = sqlx::QueryBuilder::new(format!("SELECT {JOB_COLUMNS} FROM jobs WHERE 1=1"));
+        if let Some(s) = &f.status {
+            q.push(" AND status = ").push_bind(s.clone());
+        }
+        if let Some(b) = &f.batch_id {
+            q.push(" AND batch_id = ").push_bind(b.clone());
+        }
+        if let Some(n) = &f.name_contains {
+            q.push(" AND instr(lower(name), lower(")
+                .push_bind(n.clone())
+                .push(")) > 0");
+        }
+        if let Some((t, id)) = &f.after {
+            q.push(" AND (created_at < ")
+                .push_bind(*t)
+                .push(" OR (created_at = ")
+                .push_bind(*t)
+                .push(" AND id < ")
+                .push_bind(id.clone())
+                .push("))");
+        }
+        q.push(" ORDER BY created_at DESC, id DESC LIMIT ")
+            .push_bind(f.limit);
+        Ok(q.build_query_as::<JobRow>().fetch_all(&self.pool).await?)
+    }
+
+    /// Job counts by status (all five, zeros included).
+    pub async fn count_by_status(
+        &self,
+        batch_id: Option<&str>,
+    ) -> Result<Vec<(String, i64)>, StoreError> {
+        let rows: Vec<(String, i64)> = match batch_id {
+            Some(b) => {
+                sqlx::query_as(
+                    "SELECT status, COUNT(*) FROM jobs WHERE batch_id = ? GROUP BY status",
+                )
+                .bind(b)
+                .fetch_all(&self.pool)
+                .await?
+            }
+            None => {
+                sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+                    .fetch_all(&self.pool)
+                    .await?
+            }
+        };
+        Ok(STATUSES
+            .iter()
+            .map(|s| {
+                let n = rows.iter().find(|(k, _)| k == s).map_or(0, |r| r.1);
+                (s.to_string(), n)
+            })
+            .collect())
+    }
+
+    pub async fn insert_mold(
+        &self,
+        name: &str,
+        format: &str,
+        unit: &str,
+        bytes: &[u8],
+        vertices: usize,
+        triangles: usize,
+    ) -> Result<MoldRow, StoreError> {
+        let row = MoldRow {
+            id: new_id(),
+            name: name.to_string(),
+            format: format.to_string(),
+            unit: unit.to_string(),
+            vertices: vertices as i64,
+            triangles: triangles as i64,
+            created_at: now_ms(),
+        };
+        sqlx::query(
+            "INSERT INTO molds (id, name, format, unit, bytes, vertices, triangles, created_at) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&row.id)
+        .bind(&row.name)
+        .bind(&row.format)
+        .bind(&row.unit)
+        .bind(bytes)
+        .bind(row.vertices)
+        .bind(row.triangles)
+        .bind(row.created_at)
+        .execute(&self.pool)
+        .await?;
+        Ok(row)
+    }
+
+    pub async fn get_mold(&self, id: &str) -> Result<Option<MoldRow>, StoreError> {
+        Ok(sqlx::query_as::<_, MoldRow>(
+            "SELECT id, name, format, unit, vertices, triangles, created_at FROM molds WHERE id = ?",
+        )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    pub async fn list_molds(&self) -> Result<Vec<MoldRow>, StoreError> {
+        Ok(sqlx::query_as::<_, MoldRow>(
+            "SELECT id, name, format, unit, vertices, triangles, created_at FROM molds \
+             ORDER BY created_at DESC, id DESC LIMIT 1000",
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The mesh bytes of a mold, with its format and unit.
+    pub async fn get_mold_bytes(
+        &self,
+        id: &str,
+    ) -> Result<Option<(String, String, Vec<u8>)>, StoreError> {
+        Ok(
+            sqlx::query_as("SELECT format, unit, bytes FROM molds WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
+    /// PLAN.json of a job, when it has one.
+    pub async fn get_plan(&self, job_id: &str) -> Result<Option<String>, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT plan FROM plans WHERE job_id = ?")
+                .bind(job_id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+}
+
+async fn insert_job_in(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    job: &NewJob,
+    batch_id: Option<&str>,
+) -> Result<(JobRow, bool), StoreError> {
+    if let Some(row) = find_by_key_in(tx, job).await? {
+        return Ok((row, false));
+    }
+    let now = now_ms();
+    let id = new_id();
+    sqlx::query(
+        "INSERT INTO jobs (id, name, batch_id, status, priority, spec, exhaustive, \
+         idempotency_key, attempts, max_attempts, run_after, created_at, updated_at) \
+         VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, 0, ?, ?, ?, ?)",
+    )
+    .bind(&id)
+    .bind(&job.name)
+    .bind(batch_id)
+    .bind(job.priority)
+    .bind(&job.spec)
+    .bind(job.exhaustive)
+    .bind(&job.idempotency_key)
+    .bind(job.max_attempts)
+    .bind(now)
+    .bind(now)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    let row = sqlx::query_as::<_, JobRow>(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+        .bind(&id)
+        .fetch_one(&mut **tx)
+        .await?;
+    Ok((row, true))
+}
+
+async fn find_by_key_in(
+    conn: &mut sqlx::SqliteConnection,
+    job: &NewJob,
+) -> Result<Option<JobRow>, StoreError> {
+    let Some(key) = &job.idempotency_key else {
+        return Ok(None);
+    };
+    let existing: Option<(String, String)> =
+        sqlx::query_as("SELECT id, spec FROM jobs WHERE idempotency_key = ?")
+            .bind(key)
+            .fetch_optional(&mut *conn)
+            .await?;
+    let Some((id, spec)) = existing else {
+        return Ok(None);
+    };
+    if !same_json(&spec, &job.spec) {
+        return Err(StoreError::IdempotencyConflict(key.clone()));
+    }
+    Ok(Some(
+        sqlx::query_as::<_, JobRow>(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+            .bind(&id)
+            .fetch_one(&mut *conn)
+            .await?,
+    ))
+}
+
+/// Whether two JSON texts hold the same value (key order and spacing aside).
+fn same_json(a: &str, b: &str) -> bool {
+    match (
+        serde_json::from_str::<serde_json::Value>(a),
+        serde_json::from_str::<serde_json::Value>(b),
+    ) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => a == b,
+    }
+}
