@@ -1,0 +1,675 @@
+//! Black-box tests of `layup serve` over REST and gRPC: submit → watch → plan (REST = gRPC),
+//! idempotency, bad input refused with the field named and nothing stored lost, auth roles,
+//! batches, uploaded molds, health and reflection, monitoring decisions.
+
+mod support;
+
+use std::time::Duration;
+
+use layup::service::proto;
+use serde_json::{Value, json};
+use support::*;
+use tonic::Code;
+
+const LONG: Duration = Duration::from_secs(120);
+
+fn flat(m: &Value) -> Vec<f64> {
+    m.as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+        .collect()
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn submit_watch_and_the_plan_over_rest_equals_grpc() {
+    let s = Server::start(2, &[]);
+    let (code, job) = submit(&s, &slow_job("watched"), None).await;
+    assert_eq!(code, 202, "{job}");
+    assert_eq!(job["status"], "queued");
+    let id = job["id"].as_str().unwrap().to_string();
+
+    // Watch over gRPC until the job ends.
+    let mut c = s.grpc_client().await;
+    let mut stream = c
+        .watch_job(proto::WatchJobRequest { job_id: id.clone() })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut events = Vec::new();
+    while let Some(e) = tokio::time::timeout(LONG, stream.message())
+        .await
+        .expect("an event within the timeout")
+        .unwrap()
+    {
+        let terminal = e.terminal;
+        events.push(e);
+        if terminal {
+            break;
+        }
+    }
+    let last = events.last().unwrap().job.clone().unwrap();
+    assert_eq!(last.status, proto::JobStatus::Succeeded as i32, "{last:?}");
+    assert!(events.last().unwrap().terminal);
+    // Progress was reported while it ran, per stage, never going backwards.
+    let progress: Vec<&proto::Progress> = events
+        .iter()
+        .filter_map(|e| e.job.as_ref())
+        .filter(|j| j.status == proto::JobStatus::Running as i32)
+        .filter_map(|j| j.progress.as_ref())
+        .filter(|p| p.states_total > 0)
+        .collect();
+    assert!(!progress.is_empty(), "no progress event: {events:?}");
+    assert!(
+        progress
+            .windows(2)
+            .all(|w| w[0].states_done <= w[1].states_done)
+    );
+    assert_eq!(progress[0].per_stage.len(), 3);
+    assert!(
+        last.progress
+            .as_ref()
+            .unwrap()
+            .per_stage
+            .iter()
+            .all(|p| p.solved >= 1),
+        "every stage solved at least one state: {last:?}"
+    );
+
+    // The plan over REST and over gRPC.
+    let (code, rest) = get_json(&s, &format!("/v1/jobs/{id}/plan")).await;
+    assert_eq!(code, 200);
+    let grpc = c
+        .get_plan(proto::GetPlanRequest { job_id: id.clone() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(grpc.job_id, id);
+    assert_eq!(f(&rest["total_time_s"]), grpc.total_time_s);
+    assert_eq!(f(&rest["planning_seconds"]), grpc.planning_seconds);
+    let counts = grpc.counts.as_ref().unwrap();
+    assert_eq!(
+        rest["counts"]["states_solved"].as_u64().unwrap(),
+        counts.states_solved
+    );
+    assert_eq!(
+        rest["counts"]["fem_solves"].as_u64().unwrap(),
+        counts.fem_solves
+    );
+    let stages = rest["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 3);
+    assert_eq!(grpc.stages.len(), stages.len());
+    for (r, g) in stages.iter().zip(&grpc.stages) {
+        assert_eq!(r["stage"].as_u64().unwrap(), g.stage as u64);
+        assert_eq!(f(&r["transition_time_s"]), g.transition_time_s);
+        assert_eq!(f(&r["elastic_energy_j"]), g.elastic_energy_j);
+        let rg = r["grasps"].as_array().unwrap();
+        assert_eq!(rg.len(), g.grasps.len());
+        for (a, b) in rg.iter().zip(&g.grasps) {
+            assert_eq!(a["robot"].as_u64().unwrap(), b.robot as u64);
+            assert_eq!(f(&a["boundary_s_m"]), b.boundary_s_m);
+            assert_eq!(f(&a["boundary_point"][0]), b.boundary_u_m);
+            assert_eq!(f(&a["boundary_point"][1]), b.boundary_v_m);
+            let tcp = b.tcp.as_ref().unwrap();
+            let p = tcp.position.as_ref().unwrap();
+            assert_eq!(
+                [p.x, p.y, p.z].to_vec(),
+                a["position"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(f)
+                    .collect::<Vec<_>>()
+            );
+            assert_eq!(flat(&a["rotation"]), tcp.rotation);
+            assert_eq!(
+                a["joints"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(f)
+                    .collect::<Vec<_>>(),
+                b.joints_rad
+            );
+            let rf = b.reaction_force_n.as_ref().unwrap();
+            assert_eq!(f(&a["reaction_force_n"][2]), rf.z);
+        }
+        let rc = r["constraints"].as_object().unwrap();
+        assert_eq!(rc.len(), 8);
+        assert_eq!(g.constraints.len(), 8);
+        for c in &g.constraints {
+            let v = &rc[&c.name];
+            assert_eq!(f(&v["limit"]), c.limit, "{}", c.name);
+            assert_eq!(v["satisfied"].as_bool().unwrap(), c.satisfied);
+            assert_eq!(v["value"].as_f64(), c.value, "{}", c.name);
+            assert!(c.satisfied, "a plan's constraints hold: {c:?}");
+        }
+    }
+
+    // The stages as commands, with the predicted sheet, match the archive over REST.
+    let mut cmds = c
+        .stream_stages(proto::StreamStagesRequest {
+            job_id: id.clone(),
+            from_stage: 1,
+            include_sheet: true,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut got = Vec::new();
+    while let Some(cmd) = cmds.message().await.unwrap() {
+        got.push(cmd);
+    }
+    assert_eq!(got.len(), 2);
+    assert_eq!(got[0].stage.as_ref().unwrap().stage, 1);
+    let (code, st1) = get_json(&s, &format!("/v1/jobs/{id}/stages/1")).await;
+    assert_eq!(code, 200);
+    assert_eq!(
+        got[0].predicted_sheet.as_ref().unwrap().vertices,
+        flat(&st1["stage"]["vertices"])
+    );
+    // The OBJ of the same stage has one `v` line per vertex and one `f` per triangle.
+    let obj = client()
+        .get(s.url(&format!("/v1/jobs/{id}/stages/1/sheet.obj")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let nv = st1["stage"]["vertices"].as_array().unwrap().len();
+    let nt = st1["mesh"]["triangles"].as_array().unwrap().len();
+    assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), nv);
+    assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), nt);
+    let e = c
+        .stream_stages(proto::StreamStagesRequest {
+            job_id: id.clone(),
+            from_stage: 3,
+            include_sheet: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("from_stage"));
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn idempotent_resubmit_returns_the_same_job() {
+    let s = Server::start(1, &[]);
+    let job = table_job();
+    let (c1, a) = submit(&s, &job, Some("order-4711")).await;
+    let (c2, b) = submit(&s, &job, Some("order-4711")).await;
+    assert_eq!((c1, c2), (202, 200));
+    assert_eq!(a["id"], b["id"]);
+    let mut other = job.clone();
+    other["name"] = json!("another body");
+    let (c3, e) = submit(&s, &other, Some("order-4711")).await;
+    assert_eq!(c3, 409, "{e}");
+    assert_eq!(e["field"], "Idempotency-Key");
+    // gRPC with the same key: the same job again.
+    let mut c = s.grpc_client().await;
+    let g = c
+        .submit_job(proto::SubmitJobRequest {
+            job_json: job.to_string(),
+            idempotency_key: "order-4711".into(),
+            priority: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(g.id, a["id"].as_str().unwrap());
+    let (_, list) = get_json(&s, "/v1/jobs").await;
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
+}
+
+async fn post_raw(s: &Server, path: &str, body: Vec<u8>) -> (u16, Value) {
+    let resp = client()
+        .post(s.url(path))
+        .header("content-type", "application/json")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    let code = resp.status().as_u16();
+    (code, resp.json().await.expect("JSON error body"))
+}
+
+fn ascii_stl(tris: &[[[f64; 3]; 3]]) -> String {
+    let mut s = String::from("solid t\n");
+    for t in tris {
+        s.push_str(" facet normal 0 0 1\n  outer loop\n");
+        for p in t {
+            s.push_str(&format!("   vertex {} {} {}\n", p[0], p[1], p[2]));
+        }
+        s.push_str("  endloop\n endfacet\n");
+    }
+    s.push_str("endsolid t\n");
+    s
+}
+
+/// A flat square table split into `n` × `n` × 2 triangles (m).
+fn table_tris(n: usize) -> Vec<[[f64; 3]; 3]> {
+    let (x0, y0, w) = (-0.3, -0.3, 1.2);
+    let h = w / n as f64;
+    let mut out = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            let (x, y) = (x0 + i as f64 * h, y0 + j as f64 * h);
+            out.push([[x, y, 0.0], [x + h, y, 0.0], [x + h, y + h, 0.0]]);
+            out.push([[x, y, 0.0], [x + h, y + h, 0.0], [x, y + h, 0.0]]);
+        }
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn bad_input_is_refused_naming_the_field_and_nothing_stored_is_lost() {
+    let s = Server::start(
+        1,
+        &[
+            ("LAYUP_MAX_MOLD_TRIANGLES", "8"),
+            ("LAYUP_BODY_LIMIT_BYTES", "65536"),
+        ],
+    );
+    let (code, good) = submit(&s, &table_job(), None).await;
+    assert_eq!(code, 202);
+    let id = good["id"].as_str().unwrap();
+    wait_job(&s, id, LONG, status_is("succeeded")).await;
+    let (_, plan_before) = get_json(&s, &format!("/v1/jobs/{id}/plan")).await;
+    let (_, list_before) = get_json(&s, "/v1/jobs").await;
+
+    // Not JSON.
+    let (code, e) = post_raw(&s, "/v1/jobs", b"{\"mold\": ".to_vec()).await;
+    assert_eq!(
+        (code, e["error"].as_str()),
+        (400, Some("invalid_json")),
+        "{e}"
+    );
+    // NaN is not JSON either.
+    let text = table_job()
+        .to_string()
+        .replace("\"thickness\":0.0003", "\"thickness\":NaN");
+    assert!(text.contains("NaN"));
+    let (code, e) = post_raw(&s, "/v1/jobs", text.into_bytes()).await;
+    assert_eq!(code, 400, "{e}");
+    // Wrong type.
+    let mut j = table_job();
+    j["material"]["thickness"] = json!("thin");
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!(code, 422, "{e}");
+    assert_eq!(e["field"], "material.thickness");
+    // A value out of range.
+    let mut j = table_job();
+    j["material"]["bending_rigidity"] = json!(-1.0);
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("material.bending_rigidity")),
+        "{e}"
+    );
+    // An unknown mold id.
+    let mut j = table_job();
+    j["mold"] = json!({"id": "no-such-mold"});
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!((code, e["field"].as_str()), (422, Some("mold.id")), "{e}");
+    // A mold file path on a server without a mold directory.
+    let mut j = table_job();
+    j["mold"] = json!({"file": "../../etc/passwd", "format": "stl"});
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!((code, e["field"].as_str()), (422, Some("mold.file")), "{e}");
+    // An inline mold over the triangle limit (8).
+    let tris = table_tris(3);
+    let mut j = table_job();
+    j["mold"] = json!({
+        "vertices": tris.iter().flatten().collect::<Vec<_>>(),
+        "triangles": (0..tris.len()).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect::<Vec<_>>(),
+    });
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!(code, 422, "{e}");
+    assert!(e["field"].as_str().unwrap().starts_with("mold"), "{e}");
+    // An uploaded mesh over the triangle limit, and one over the body limit.
+    let resp = client()
+        .post(s.url("/v1/molds?format=stl&unit=m"))
+        .body(ascii_stl(&table_tris(3)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 422);
+    let resp = client()
+        .post(s.url("/v1/molds?format=stl"))
+        .body(ascii_stl(&table_tris(40)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 413);
+    let e: Value = resp.json().await.unwrap();
+    assert_eq!(e["error"], "body_too_large");
+    // Unknown format and a bad query.
+    let resp = client()
+        .post(s.url("/v1/molds?format=dxf"))
+        .body("x")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 400);
+    let (code, e) = get_json(&s, "/v1/jobs?limit=0").await;
+    assert_eq!((code, e["field"].as_str()), (400, Some("limit")));
+    let (code, _) = get_json(&s, "/v1/jobs?status=done").await;
+    assert_eq!(code, 400);
+    // gRPC: INVALID_ARGUMENT naming the field.
+    let mut c = s.grpc_client().await;
+    let mut j = table_job();
+    j["ply"]["edge_length"] = json!(0.0);
+    let err = c
+        .submit_job(proto::SubmitJobRequest {
+            job_json: j.to_string(),
+            idempotency_key: String::new(),
+            priority: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::InvalidArgument);
+    assert!(
+        err.message().contains("ply.edge_length"),
+        "{}",
+        err.message()
+    );
+    let err = c
+        .get_job(proto::GetJobRequest {
+            job_id: "nope".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::NotFound);
+
+    // Nothing stored changed.
+    let (_, list_after) = get_json(&s, "/v1/jobs").await;
+    assert_eq!(list_before, list_after);
+    let (_, plan_after) = get_json(&s, &format!("/v1/jobs/{id}/plan")).await;
+    assert_eq!(plan_before, plan_after);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn tokens_and_roles_on_rest_and_grpc() {
+    let submitter = "submit-token-0123456789";
+    let reader = "reader-token-0123456789";
+    let cell = "cell-token-0123456789";
+    let tokens = format!("{submitter}=submit+read,{reader}=read,{cell}=cell");
+    let s = Server::start(1, &[("LAYUP_TOKENS", &tokens)]);
+    let c = client();
+    let r = c.get(s.url("/v1/jobs")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 401);
+    let r = c
+        .get(s.url("/v1/jobs"))
+        .bearer_auth("wrong-token-0123456789")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 401);
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .bearer_auth(reader)
+        .json(&table_job())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 403);
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .bearer_auth(submitter)
+        .json(&table_job())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let r = c
+        .get(s.url(&format!("/v1/jobs/{id}")))
+        .bearer_auth(reader)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let r = c.get(s.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+
+    let mut g = s.grpc_client().await;
+    let e = g
+        .get_job(proto::GetJobRequest { job_id: id.clone() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::Unauthenticated);
+    fn with<T>(token: &str, msg: T) -> tonic::Request<T> {
+        let mut r = tonic::Request::new(msg);
+        r.metadata_mut()
+            .insert("authorization", format!("Bearer {token}").parse().unwrap());
+        r
+    }
+    let j = g
+        .get_job(with(reader, proto::GetJobRequest { job_id: id.clone() }))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(j.id, id);
+    let e = g
+        .submit_job(with(
+            reader,
+            proto::SubmitJobRequest {
+                job_json: table_job().to_string(),
+                idempotency_key: String::new(),
+                priority: 0,
+            },
+        ))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::PermissionDenied);
+    let obs = tokio_stream::iter(vec![proto::Observation {
+        job_id: id.clone(),
+        ..Default::default()
+    }]);
+    let mut req = tonic::Request::new(obs);
+    req.metadata_mut()
+        .insert("authorization", format!("Bearer {reader}").parse().unwrap());
+    let e = g.monitor(req).await.unwrap_err();
+    assert_eq!(e.code(), Code::PermissionDenied);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn batches_molds_and_monitoring() {
+    let s = Server::start(2, &[]);
+    // Upload the table as an STL in millimetres and plan against it by id.
+    let stl = ascii_stl(
+        &table_tris(2)
+            .iter()
+            .map(|t| t.map(|p| p.map(|x| x * 1000.0)))
+            .collect::<Vec<_>>(),
+    );
+    let r = client()
+        .post(s.url("/v1/molds?format=stl&unit=mm&name=table"))
+        .body(stl)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+    let mold: Value = r.json().await.unwrap();
+    assert_eq!(mold["triangles"], 8);
+    let mold_id = mold["id"].as_str().unwrap();
+    let (code, got) = get_json(&s, &format!("/v1/molds/{mold_id}")).await;
+    assert_eq!((code, &got["name"]), (200, &json!("table")));
+
+    let mut by_id = table_job();
+    by_id["mold"] = json!({"id": mold_id});
+    by_id["name"] = json!("table by mold id");
+    let mut bad = table_job();
+    bad["material"]["areal_density"] = json!(-0.3);
+    let r = client()
+        .post(s.url("/v1/batches"))
+        .json(&json!({"name": "night", "jobs": [table_job(), bad]}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    let e: Value = r.json().await.unwrap();
+    assert_eq!(e["field"], "jobs[1].material.areal_density", "{e}");
+    let (_, list) = get_json(&s, "/v1/jobs").await;
+    assert_eq!(
+        list["jobs"].as_array().unwrap().len(),
+        0,
+        "a refused batch stores nothing"
+    );
+
+    let r = client()
+        .post(s.url("/v1/batches"))
+        .json(&json!({"name": "night", "jobs": [table_job(), by_id]}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let b: Value = r.json().await.unwrap();
+    let bid = b["id"].as_str().unwrap().to_string();
+    assert_eq!(b["total"], 2);
+    let t = std::time::Instant::now();
+    let batch = loop {
+        let (_, v) = get_json(&s, &format!("/v1/batches/{bid}")).await;
+        if v["finished"] == true {
+            break v;
+        }
+        assert!(t.elapsed() < LONG, "batch did not finish: {v}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(batch["counts"]["succeeded"], 2, "{batch}");
+    let (_, page) = get_json(&s, &format!("/v1/jobs?batch_id={bid}&limit=1")).await;
+    assert_eq!(page["jobs"].as_array().unwrap().len(), 1);
+    let cursor = page["next_cursor"].as_str().unwrap();
+    let (_, page2) = get_json(
+        &s,
+        &format!("/v1/jobs?batch_id={bid}&limit=1&cursor={cursor}"),
+    )
+    .await;
+    assert_eq!(page2["jobs"].as_array().unwrap().len(), 1);
+    assert_ne!(page["jobs"][0]["id"], page2["jobs"][0]["id"]);
+
+    // Monitoring from measured constraint values against the archive.
+    let id = batch["jobs"][0]["id"].as_str().unwrap().to_string();
+    let (_, plan) = get_json(&s, &format!("/v1/jobs/{id}/plan")).await;
+    let droop = f(&plan["stages"][1]["constraints"]["droop"]["value"]);
+    let limit = f(&plan["stages"][1]["constraints"]["droop"]["limit"]);
+    let obs = |seq: u64, stage: u32, droop: f64| proto::Observation {
+        job_id: id.clone(),
+        stage,
+        sequence: seq,
+        measured: vec![proto::MeasuredConstraint {
+            name: "droop".into(),
+            value: droop,
+        }],
+        ..Default::default()
+    };
+    let mut g = s.grpc_client().await;
+    let mut out = g
+        .monitor(tokio_stream::iter(vec![
+            obs(1, 1, droop),
+            obs(2, 1, limit + 0.1),
+            obs(3, 7, droop),
+        ]))
+        .await
+        .unwrap()
+        .into_inner();
+    let d1 = out.message().await.unwrap().unwrap();
+    assert_eq!(d1.case, proto::DecisionCase::Continue as i32);
+    assert_eq!(d1.sequence, 1);
+    assert_eq!(d1.errors[0].error, 0.0);
+    let d2 = out.message().await.unwrap().unwrap();
+    assert_eq!(d2.case, proto::DecisionCase::Halt as i32);
+    assert!(d2.reason.contains("droop"));
+    assert!((d2.errors[0].error - (limit + 0.1 - droop)).abs() < 1e-12);
+    let e = out.message().await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn health_reflection_openapi_and_metrics() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_health::pb::{HealthCheckRequest, health_client::HealthClient};
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+
+    let s = Server::start(1, &[]);
+    let channel = tonic::transport::Channel::from_shared(s.grpc.clone())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut h = HealthClient::new(channel.clone());
+    for service in ["", "layup.v1.Planner"] {
+        let r = h
+            .check(HealthCheckRequest {
+                service: service.into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(r.status, ServingStatus::Serving as i32, "{service}");
+    }
+    let mut refl = ServerReflectionClient::new(channel);
+    let req = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut resp = refl
+        .server_reflection_info(tokio_stream::iter(vec![req]))
+        .await
+        .unwrap()
+        .into_inner();
+    let m = resp.message().await.unwrap().unwrap();
+    let Some(MessageResponse::ListServicesResponse(l)) = m.message_response else {
+        panic!("unexpected reflection answer {m:?}");
+    };
+    let names: Vec<String> = l.service.into_iter().map(|s| s.name).collect();
+    assert!(names.contains(&"layup.v1.Planner".to_string()), "{names:?}");
+    assert!(
+        names.contains(&"grpc.health.v1.Health".to_string()),
+        "{names:?}"
+    );
+
+    let (code, doc) = get_json(&s, "/openapi.json").await;
+    assert_eq!(code, 200);
+    for p in [
+        "/v1/jobs",
+        "/v1/jobs/{id}",
+        "/v1/jobs/{id}/plan",
+        "/v1/batches",
+        "/v1/molds",
+    ] {
+        assert!(doc["paths"][p].is_object(), "{p} missing");
+    }
+    assert_eq!(
+        doc["paths"]["/v1/jobs"]["post"]["requestBody"]["content"]["application/json"]["schema"]["$ref"],
+        "#/components/schemas/Job"
+    );
+    assert!(doc["components"]["schemas"]["Job"]["properties"]["ply"].is_object());
+    let r = client().get(s.url("/docs/")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let (code, _) = get_json(&s, "/readyz").await;
+    assert_eq!(code, 200);
+    let (_, _) = submit(&s, &table_job(), None).await;
+    let m = client()
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(m.contains("layup_queue_depth"), "{m}");
+    assert!(m.contains("layup_jobs{status=\"queued\"}"), "{m}");
+    assert!(m.contains("layup_jobs_submitted_total 1"), "{m}");
+}

@@ -1,0 +1,141 @@
+//! The queue under stress, black-box: `kill -9` of the server during a running job (restart
+//! finishes it; nothing lost or duplicated), cancellation of a running job within a second,
+//! reads answering while every worker plans, and SIGTERM giving the running job back.
+
+mod support;
+
+use std::time::{Duration, Instant};
+
+use support::*;
+
+const LONG: Duration = Duration::from_secs(180);
+
+fn ids(list: &serde_json::Value) -> Vec<String> {
+    let mut v: Vec<String> = list["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap().to_string())
+        .collect();
+    v.sort();
+    v
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn kill_9_during_a_running_job_then_restart_finishes_it() {
+    let mut s = Server::start(1, &[]);
+    // A finished job whose plan must survive.
+    let (_, done) = submit(&s, &table_job(), None).await;
+    let done_id = done["id"].as_str().unwrap().to_string();
+    wait_job(&s, &done_id, LONG, status_is("succeeded")).await;
+    let (_, done_plan) = get_json(&s, &format!("/v1/jobs/{done_id}/plan")).await;
+    // A running job, and one queued behind it (one worker).
+    let (_, running) = submit(&s, &slow_job("killed mid-plan"), None).await;
+    let run_id = running["id"].as_str().unwrap().to_string();
+    let (_, queued) = submit(&s, &table_job(), Some("queued-behind")).await;
+    let queued_id = queued["id"].as_str().unwrap().to_string();
+    wait_job(&s, &run_id, LONG, planning).await;
+    let (_, before) = get_json(&s, "/v1/jobs").await;
+
+    s.kill9();
+    s.restart();
+
+    let after_run = wait_job(&s, &run_id, LONG, status_is("succeeded")).await;
+    assert_eq!(
+        after_run["attempts"], 2,
+        "the killed attempt counts: {after_run}"
+    );
+    let after_queued = wait_job(&s, &queued_id, LONG, status_is("succeeded")).await;
+    assert_eq!(after_queued["attempts"], 1);
+    let (_, after) = get_json(&s, "/v1/jobs").await;
+    assert_eq!(ids(&before), ids(&after), "no job lost or duplicated");
+    let (_, plan_again) = get_json(&s, &format!("/v1/jobs/{done_id}/plan")).await;
+    assert_eq!(done_plan, plan_again, "a finished plan survives the kill");
+    let (code, p) = get_json(&s, &format!("/v1/jobs/{run_id}/plan")).await;
+    assert_eq!(code, 200);
+    assert_eq!(p["stages"].as_array().unwrap().len(), 3);
+    // The re-submit key still answers with the same job after the restart.
+    let (code, again) = submit(&s, &table_job(), Some("queued-behind")).await;
+    assert_eq!((code, &again["id"]), (200, &queued["id"]));
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn cancel_stops_a_running_job_within_a_second() {
+    let s = Server::start(1, &[]);
+    let (_, j) = submit(&s, &slow_job("to cancel"), None).await;
+    let id = j["id"].as_str().unwrap().to_string();
+    wait_job(&s, &id, LONG, planning).await;
+    let t = Instant::now();
+    let r = client()
+        .post(s.url(&format!("/v1/jobs/{id}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let v = wait_job(&s, &id, Duration::from_secs(10), status_is("cancelled")).await;
+    let took = t.elapsed();
+    assert!(
+        took < Duration::from_secs(1),
+        "cancelled after {took:?}: {v}"
+    );
+    assert!(v["cancel_requested"].as_bool().unwrap());
+    let (code, e) = get_json(&s, &format!("/v1/jobs/{id}/plan")).await;
+    assert_eq!((code, e["error"].as_str()), (409, Some("no_plan")));
+    // The worker is free again: the next job runs.
+    let (_, k) = submit(&s, &table_job(), None).await;
+    wait_job(&s, k["id"].as_str().unwrap(), LONG, status_is("succeeded")).await;
+    // A queued job is cancelled at once; a finished one cannot be.
+    let r = client()
+        .post(s.url(&format!("/v1/jobs/{}/cancel", k["id"].as_str().unwrap())))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 409);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn reads_answer_while_every_worker_is_busy() {
+    let s = Server::start(1, &[]);
+    let (_, a) = submit(&s, &slow_job("busy 1"), None).await;
+    let (_, b) = submit(&s, &slow_job("busy 2"), None).await;
+    let a = a["id"].as_str().unwrap().to_string();
+    wait_job(&s, &a, LONG, planning).await;
+    let c = reqwest::Client::builder()
+        .timeout(Duration::from_secs(2))
+        .build()
+        .unwrap();
+    for _ in 0..20 {
+        let r = c
+            .get(s.url("/healthz"))
+            .send()
+            .await
+            .expect("healthz answers");
+        assert_eq!(r.status().as_u16(), 200);
+        let r = c
+            .get(s.url(&format!("/v1/jobs/{a}")))
+            .send()
+            .await
+            .expect("job read answers");
+        assert_eq!(r.status().as_u16(), 200);
+        let v: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(v["status"], "running");
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    let (_, bv) = get_json(&s, &format!("/v1/jobs/{}", b["id"].as_str().unwrap())).await;
+    assert_eq!(bv["status"], "queued", "one worker: the second job waits");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_gives_the_running_job_back_to_the_queue() {
+    let mut s = Server::start(1, &[]);
+    let (_, j) = submit(&s, &slow_job("shut down"), None).await;
+    let id = j["id"].as_str().unwrap().to_string();
+    wait_job(&s, &id, LONG, planning).await;
+    let status = s.terminate();
+    assert!(status.success(), "clean exit on SIGTERM: {status:?}");
+    // Given back, not failed: after the restart it plans again and the interrupted attempt is
+    // not counted.
+    s.restart();
+    let v = wait_job(&s, &id, LONG, status_is("succeeded")).await;
+    assert_eq!(v["attempts"], 1, "{v}");
+}
