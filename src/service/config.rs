@@ -300,3 +300,101 @@ pub fn parse_tokens(v: &str) -> Result<Vec<TokenConfig>, String> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env_of(pairs: &'static [(&'static str, &'static str)]) -> impl Fn(&str) -> Option<String> {
+        move |k| {
+            pairs
+                .iter()
+                .find(|(n, _)| *n == k)
+                .map(|(_, v)| v.to_string())
+        }
+    }
+
+    #[test]
+    fn file_then_environment_then_flags() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("layup.toml");
+        std::fs::write(
+            &path,
+            r#"
+http = "0.0.0.0:9000"
+grpc = "0.0.0.0:9001"
+workers = 3
+lease_s = 20.0
+[[tokens]]
+token = "mes-token-0123456789"
+roles = ["submit", "read"]
+[tls]
+cert = "/etc/layup/cert.pem"
+key = "/etc/layup/key.pem"
+"#,
+        )
+        .unwrap();
+        let flags = Overrides {
+            config: Some(path.clone()),
+            workers: Some(5),
+            ..Overrides::default()
+        };
+        let c = Config::load(
+            &flags,
+            &env_of(&[("LAYUP_GRPC", "127.0.0.1:7000"), ("LAYUP_LEASE_S", "12")]),
+        )
+        .unwrap();
+        assert_eq!(c.http, "0.0.0.0:9000".parse().unwrap());
+        assert_eq!(c.grpc, "127.0.0.1:7000".parse().unwrap());
+        assert_eq!(c.workers, 5);
+        assert_eq!(c.lease_s, 12.0);
+        assert_eq!(c.tokens[0].roles, [Role::Submit, Role::Read]);
+        assert_eq!(
+            c.tls.as_ref().unwrap().key,
+            PathBuf::from("/etc/layup/key.pem")
+        );
+        // Defaults stay where nothing was said.
+        assert_eq!(c.max_attempts, 3);
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let e = Config::from_toml("workers = \"many\"").unwrap_err();
+        assert_eq!(e.0, "workers");
+        let e = Config::from_toml("wrokers = 2").unwrap_err();
+        assert!(e.1.contains("wrokers"), "{e:?}");
+        let e =
+            Config::load(&Overrides::default(), &env_of(&[("LAYUP_WORKERS", "0")])).unwrap_err();
+        assert_eq!(e.setting, "workers");
+        let e =
+            Config::load(&Overrides::default(), &env_of(&[("LAYUP_LEASE_S", "abc")])).unwrap_err();
+        assert_eq!(e.setting, "LAYUP_LEASE_S");
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_TOKENS", "short=read")]),
+        )
+        .unwrap_err();
+        assert_eq!(e.setting, "tokens[0].token");
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_TOKENS", "long-enough-token-123=admin")]),
+        )
+        .unwrap_err();
+        assert!(e.reason.contains("admin"), "{e}");
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_TLS_CERT", "/c.pem")]),
+        )
+        .unwrap_err();
+        assert!(e.reason.contains("LAYUP_TLS_KEY"));
+    }
+
+    #[test]
+    fn token_list_from_the_environment() {
+        let t = parse_tokens("aaaaaaaaaaaaaaaa=submit+read, bbbbbbbbbbbbbbbb=cell").unwrap();
+        assert_eq!(t.len(), 2);
+        assert_eq!(t[0].roles, [Role::Submit, Role::Read]);
+        assert_eq!(t[1].token, "bbbbbbbbbbbbbbbb");
+        assert!(parse_tokens("nocolon").is_err());
+    }
+}
