@@ -390,6 +390,14 @@ key = "/etc/layup/key.pem"
     }
 
     #[test]
+    fn the_example_config_in_deploy_is_valid() {
+        let c = Config::from_toml(include_str!("../../deploy/layup.example.toml")).unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.tokens.len(), 2);
+        assert_eq!(c.workers, 2);
+    }
+
+    #[test]
     fn token_list_from_the_environment() {
         let t = parse_tokens("aaaaaaaaaaaaaaaa=submit+read, bbbbbbbbbbbbbbbb=cell").unwrap();
         assert_eq!(t.len(), 2);
