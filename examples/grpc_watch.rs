@@ -21,7 +21,9 @@ fn authed<T>(msg: T, token: Option<&str>) -> tonic::Request<T> {
 #[tokio::main]
 async fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let job_id = args.next().ok_or("usage: grpc_watch JOB_ID [ADDR] [TOKEN]")?;
+    let job_id = args
+        .next()
+        .ok_or("usage: grpc_watch JOB_ID [ADDR] [TOKEN]")?;
     let addr = args
         .next()
         .unwrap_or_else(|| "http://127.0.0.1:50051".into());
@@ -85,7 +87,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
             st.transition_time_s
         );
         for g in &st.grasps {
-            let p = g.tcp.as_ref().and_then(|t| t.position.clone()).unwrap_or_default();
+            let p = g.tcp.as_ref().and_then(|t| t.position).unwrap_or_default();
             println!(
                 "  robot {} at s = {:.3} m, TCP ({:.3}, {:.3}, {:.3}) m, joints {:?}",
                 g.robot, g.boundary_s_m, p.x, p.y, p.z, g.joints_rad
