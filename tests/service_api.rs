@@ -316,6 +316,12 @@ async fn bad_input_is_refused_naming_the_field_and_nothing_stored_is_lost() {
     j["mold"] = json!({"id": "no-such-mold"});
     let (code, e) = submit(&s, &j, None).await;
     assert_eq!((code, e["field"].as_str()), (422, Some("mold.id")), "{e}");
+    // A mold given in none of the three ways.
+    let mut j = table_job();
+    j["mold"] = json!({"path": "tool.stl"});
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!((code, e["field"].as_str()), (422, Some("mold")), "{e}");
+    assert!(e["detail"].as_str().unwrap().contains("vertices"), "{e}");
     // A mold file path on a server without a mold directory.
     let mut j = table_job();
     j["mold"] = json!({"file": "../../etc/passwd", "format": "stl"});

@@ -42,9 +42,9 @@ fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
 }
 
-/// Where the mold comes from.
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(untagged, deny_unknown_fields)]
+/// Where the mold comes from (told apart by its keys: `id`, `file`, or `vertices` + `triangles`).
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
 pub enum MoldDoc {
     /// A mesh file (STL, OBJ, PLY), path relative to the job file. `format` defaults from the
     /// extension, `unit` to metres.
@@ -64,6 +64,61 @@ pub enum MoldDoc {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         unit: Option<String>,
     },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MoldFileDoc {
+    file: String,
+    #[serde(default)]
+    format: Option<String>,
+    #[serde(default)]
+    unit: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MoldIdDoc {
+    id: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MoldInlineDoc {
+    vertices: Vec<[f64; 3]>,
+    triangles: Vec<[usize; 3]>,
+    #[serde(default)]
+    unit: Option<String>,
+}
+
+impl<'de> Deserialize<'de> for MoldDoc {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        const EXPECTED: &str = "give {\"id\": …} (an uploaded mold), {\"file\": …} or inline \
+                                {\"vertices\": …, \"triangles\": …}";
+        let v = serde_json::Value::deserialize(d)?;
+        let Some(o) = v.as_object() else {
+            return Err(D::Error::custom(format!("expected an object: {EXPECTED}")));
+        };
+        let r = if o.contains_key("id") {
+            serde_json::from_value::<MoldIdDoc>(v).map(|m| MoldDoc::Id { id: m.id })
+        } else if o.contains_key("file") {
+            serde_json::from_value::<MoldFileDoc>(v).map(|m| MoldDoc::File {
+                file: m.file,
+                format: m.format,
+                unit: m.unit,
+            })
+        } else if o.contains_key("vertices") || o.contains_key("triangles") {
+            serde_json::from_value::<MoldInlineDoc>(v).map(|m| MoldDoc::Inline {
+                vertices: m.vertices,
+                triangles: m.triangles,
+                unit: m.unit,
+            })
+        } else {
+            return Err(D::Error::custom(EXPECTED));
+        };
+        r.map_err(D::Error::custom)
+    }
 }
 
 /// The draping map: fishnet from a seed, or supplied samples.
