@@ -1,0 +1,96 @@
+"""A Python gRPC client that knows nothing of the .proto: it discovers layup.v1.Planner by
+reflection, checks health, submits the example table job over REST, watches it over gRPC until it
+ends, and compares GetPlan with the REST plan.
+
+    python tests/python/grpc_client.py PATH/TO/layup      (needs grpcio, grpcio-reflection)
+
+Run by .ci/run in a virtualenv; exits non-zero on any mismatch.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import urllib.request
+
+import grpc
+from google.protobuf import descriptor_pool, message_factory
+from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
+    ProtoReflectionDescriptorDatabase,
+)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def main(binary):
+    tmp = tempfile.mkdtemp()
+    server = subprocess.Popen(
+        [binary, "serve", "--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0",
+         "--db", f"sqlite://{tmp}/py.db", "--workers", "1"],
+        stdout=subprocess.PIPE, env={**os.environ, "LAYUP_LOG": "warn"})
+    try:
+        addrs = json.loads(server.stdout.readline())
+        http, grpc_addr = "http://" + addrs["http"], addrs["grpc"]
+        channel = grpc.insecure_channel(grpc_addr)
+        grpc.channel_ready_future(channel).result(timeout=10)
+
+        pool = descriptor_pool.DescriptorPool(ProtoReflectionDescriptorDatabase(channel))
+        planner = pool.FindServiceByName("layup.v1.Planner")
+        health = pool.FindServiceByName("grpc.health.v1.Health")
+
+        def stub(service, name, streaming=False):
+            m = service.FindMethodByName(name)
+            req = message_factory.GetMessageClass(m.input_type)
+            resp = message_factory.GetMessageClass(m.output_type)
+            path = f"/{service.full_name}/{name}"
+            make = channel.unary_stream if streaming else channel.unary_unary
+            call = make(path, request_serializer=req.SerializeToString,
+                        response_deserializer=resp.FromString)
+            return req, call
+
+        req, check = stub(health, "Check")
+        status = check(req(service="layup.v1.Planner"), timeout=10)
+        assert status.status == 1, f"health: {status}"  # SERVING
+
+        with open(os.path.join(ROOT, "examples", "table_job.json"), "rb") as f:
+            body = f.read()
+        r = urllib.request.Request(http + "/v1/jobs", data=body, method="POST",
+                                   headers={"content-type": "application/json"})
+        job = json.load(urllib.request.urlopen(r, timeout=30))
+        job_id = job["id"]
+
+        req, watch = stub(planner, "WatchJob", streaming=True)
+        last = None
+        for event in watch(req(job_id=job_id), timeout=120):
+            last = event
+            if event.terminal:
+                break
+        assert last is not None and last.terminal, "WatchJob ended without a terminal event"
+        assert last.job.status == 3, f"job did not succeed: {last}"  # JOB_STATUS_SUCCEEDED
+
+        req, get_plan = stub(planner, "GetPlan")
+        plan = get_plan(req(job_id=job_id), timeout=30)
+        rest = json.load(urllib.request.urlopen(f"{http}/v1/jobs/{job_id}/plan", timeout=30))
+        assert len(plan.stages) == len(rest["stages"]) == 3, "stage count"
+        assert plan.total_time_s == rest["total_time_s"], "total_time_s"
+        for g, r in zip(plan.stages, rest["stages"]):
+            assert g.transition_time_s == r["transition_time_s"]
+            for gg, rg in zip(g.grasps, r["grasps"]):
+                assert list(gg.joints_rad) == rg["joints"], "joints"
+                assert [gg.tcp.position.x, gg.tcp.position.y, gg.tcp.position.z] == rg["position"]
+
+        req, get_job = stub(planner, "GetJob")
+        try:
+            get_job(req(job_id="no-such-job"), timeout=10)
+            raise AssertionError("GetJob of an unknown id succeeded")
+        except grpc.RpcError as e:
+            assert e.code() == grpc.StatusCode.NOT_FOUND, e.code()
+        print(f"python gRPC client: reflection, health, WatchJob, GetPlan = REST ({len(plan.stages)} stages): ok")
+    finally:
+        server.kill()
+        server.wait()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
