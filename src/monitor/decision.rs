@@ -1,21 +1,86 @@
-//! The decision from a monitoring-error report: the cell measured some of the eight constraint
-//! values itself; error = observed − archived per constraint (SPEC §6). A measured value that
-//! still satisfies its limit is within tolerance (case 1); one beyond its limit halts (case 3).
-//! Corrective grasps (case 2) need the point-cloud pipeline and re-simulation of the
-//! intervention controller; without them a violated limit halts.
+//! The intervention decision (paper §V, SPEC §6). Error = observed − reference per quantity: the
+//! measured constraint values (from the cloud's observed shape, or reported by the cell), each
+//! gripper's force against its simulated reaction (the elastic-energy proxy), and the cloud's
+//! deviation from the predicted surface. Case 1: every error within its tolerance and every
+//! limit held → continue. Case 3: an error beyond its halt limit, the sheet not seen, or no
+//! correction that validates → halt. Otherwise case 2: corrective grasps by rule — droop → move
+//! the grippers towards the extremities of the grasped edge by gain × error (inwards when the
+//! sheet droops less than predicted); sheet too close to the mold → raise the grippers by
+//! gain × error — each validated by the caller's re-simulation before it is proposed.
 
-use crate::constraints::ConstraintKind;
+use nalgebra::Vector3;
 
-/// What the plan archived for one constraint at a stage.
+use crate::constraints::{ConstraintKind, ConstraintReport};
+use crate::part::{BoundaryLoop, Grasp};
+
+/// Tolerances, halt limits and gains (lengths in m).
 #[derive(Clone, Debug, PartialEq)]
-pub struct ArchivedConstraint {
-    pub kind: ConstraintKind,
-    /// The simulated value (unit of the kind); `None` where it did not apply.
-    pub value: Option<f64>,
-    pub limit: f64,
+pub struct MonitorParams {
+    /// Continue band per constraint: |observed − reference| up to this is normal.
+    pub tolerance_mold_collision_m: f64,
+    pub tolerance_draping_distance_m: f64,
+    pub tolerance_undraped_distance_m: f64,
+    pub tolerance_droop_m: f64,
+    pub tolerance_alignment_m: f64,
+    /// Halt when an error exceeds `halt_factor` × its tolerance (default 3).
+    pub halt_factor: f64,
+    /// Gripper force error relative to the simulated reaction: tolerance 5 %, halt 15 %
+    /// (the reaction's norm, at least `force_floor_n` = 0.2 N, is the scale).
+    pub force_tolerance_rel: f64,
+    pub force_halt_rel: f64,
+    pub force_floor_n: f64,
+    /// Cloud-to-predicted-surface deviation, 95th percentile: tolerance 0.02 m, halt 0.06 m.
+    pub deviation_tolerance_m: f64,
+    pub deviation_halt_m: f64,
+    /// Fewest of the free vertices that must be seen (default 0.2).
+    pub min_coverage: f64,
+    /// Correction gains: grasp shift along the edge per metre of droop error (default 1.0) and
+    /// lift per metre of proximity error (default 1.0); scales tried in order until one
+    /// validates; largest move of a gripper, m (default 0.1).
+    pub droop_gain: f64,
+    pub raise_gain: f64,
+    pub gain_scales: Vec<f64>,
+    pub max_correction_m: f64,
 }
 
-/// The three cases of the paper's §V.
+impl Default for MonitorParams {
+    fn default() -> Self {
+        Self {
+            tolerance_mold_collision_m: 0.005,
+            tolerance_draping_distance_m: 0.02,
+            tolerance_undraped_distance_m: 0.01,
+            tolerance_droop_m: 0.02,
+            tolerance_alignment_m: 0.01,
+            halt_factor: 3.0,
+            force_tolerance_rel: 0.05,
+            force_halt_rel: 0.15,
+            force_floor_n: 0.2,
+            deviation_tolerance_m: 0.02,
+            deviation_halt_m: 0.06,
+            min_coverage: 0.2,
+            droop_gain: 1.0,
+            raise_gain: 1.0,
+            gain_scales: vec![1.0, 0.5, 1.5, 2.0],
+            max_correction_m: 0.1,
+        }
+    }
+}
+
+impl MonitorParams {
+    /// The continue band of a constraint the monitor measures (None: not judged by error).
+    pub fn tolerance(&self, k: ConstraintKind) -> Option<f64> {
+        match k {
+            ConstraintKind::MoldCollision => Some(self.tolerance_mold_collision_m),
+            ConstraintKind::DrapingDistance => Some(self.tolerance_draping_distance_m),
+            ConstraintKind::UndrapedDistance => Some(self.tolerance_undraped_distance_m),
+            ConstraintKind::Droop => Some(self.tolerance_droop_m),
+            ConstraintKind::Alignment => Some(self.tolerance_alignment_m),
+            _ => None,
+        }
+    }
+}
+
+/// The three cases.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Case {
     Continue,
@@ -23,146 +88,385 @@ pub enum Case {
     Halt,
 }
 
-/// One constraint's error.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ConstraintError {
-    pub kind: ConstraintKind,
-    pub observed: f64,
-    pub archived: f64,
-    /// observed − archived.
-    pub error: f64,
-    /// How far the value may move from the archived one before its limit is crossed (≥ 0).
-    pub tolerance: f64,
-    pub within_tolerance: bool,
+/// How one error compares with its bands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Band {
+    Within,
+    Beyond,
+    Halt,
 }
 
-/// A decision with the errors that caused it.
+/// One quantity's error.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Decision {
+pub struct QuantityError {
+    /// A constraint name, `force[r]` (N, norm of the difference) or `deviation_p95` (m).
+    pub name: String,
+    pub observed: f64,
+    pub reference: f64,
+    /// observed − reference (for forces: the norm of the vector difference).
+    pub error: f64,
+    pub tolerance: f64,
+    pub halt: f64,
+    /// Whether the observed value satisfies the constraint's limit (true for forces and
+    /// deviation).
+    pub within_limit: bool,
+    pub band: Band,
+}
+
+/// What the reference (the plan's archive, or a validated correction) says of a stage.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    /// The simulated constraint report of the state being executed.
+    pub report: ConstraintReport,
+    /// Simulated force of each gripper on the sheet (N).
+    pub forces: Vec<Vector3<f64>>,
+}
+
+/// What was observed.
+#[derive(Clone, Debug, Default)]
+pub struct Observed {
+    /// Measured constraint values (cloud or cell report).
+    pub values: Vec<(ConstraintKind, f64)>,
+    /// Measured force on the sheet per gripper (N), where reported.
+    pub forces: Vec<Option<Vector3<f64>>>,
+    /// From a cloud: the deviation's 95th percentile (m) and the coverage of the free sheet.
+    pub deviation_p95_m: Option<f64>,
+    pub coverage: Option<f64>,
+}
+
+/// A decision with the errors that caused it (the default: halt, no reason yet).
+#[derive(Clone, Debug)]
+pub struct Intervention {
     pub case: Case,
-    pub errors: Vec<ConstraintError>,
+    pub errors: Vec<QuantityError>,
+    /// Case 2: the validated grasps (one per robot).
+    pub corrected: Option<Vec<Grasp>>,
+    /// Case 2: the re-simulation of the corrected state.
+    pub resim: Option<Resim>,
     pub reason: String,
 }
 
-/// Why a report could not be judged.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum ReportError {
-    #[error("measured[{0}].name: unknown constraint `{1}`")]
-    UnknownConstraint(usize, String),
-    #[error("measured[{0}].value: must be finite")]
-    NotFinite(usize),
-    #[error("measured[{0}]: `{1}` given twice")]
-    Duplicate(usize, String),
+impl Default for Intervention {
+    fn default() -> Self {
+        Self {
+            case: Case::Halt,
+            errors: Vec::new(),
+            corrected: None,
+            resim: None,
+            reason: String::new(),
+        }
+    }
 }
 
-/// Judges measured constraint values against the archive of the stage.
-pub fn decide_from_measured(
-    archived: &[ArchivedConstraint],
-    measured: &[(String, f64)],
-) -> Result<Decision, ReportError> {
-    let mut errors = Vec::with_capacity(measured.len());
-    for (i, (name, value)) in measured.iter().enumerate() {
-        let kind = ConstraintKind::ALL
-            .into_iter()
-            .find(|k| k.name() == name)
-            .ok_or_else(|| ReportError::UnknownConstraint(i, name.clone()))?;
-        if !value.is_finite() {
-            return Err(ReportError::NotFinite(i));
-        }
-        if errors.iter().any(|e: &ConstraintError| e.kind == kind) {
-            return Err(ReportError::Duplicate(i, name.clone()));
-        }
-        let a = archived.iter().find(|a| a.kind == kind);
-        let limit = a.map_or(f64::NAN, |a| a.limit);
-        let archived_value = a.and_then(|a| a.value).unwrap_or(f64::NAN);
-        let signed = |v: f64| {
-            if kind == ConstraintKind::Alignment {
-                v.abs()
-            } else {
-                v
-            }
-        };
-        let ok = |v: f64| {
-            let v = signed(v);
-            if kind.upper_bound() {
-                v <= limit
-            } else {
-                v >= limit
-            }
-        };
-        let tolerance = if archived_value.is_finite() {
-            (limit - signed(archived_value)).abs()
+/// A re-simulated state: its constraint report (from the model, all eight constraints), the
+/// simulated force of each gripper on the sheet (N) and the shape (m).
+#[derive(Clone, Debug)]
+pub struct Resim {
+    pub report: ConstraintReport,
+    pub forces: Vec<Vector3<f64>>,
+    pub positions: Vec<crate::geometry::Point3>,
+}
+
+/// Re-simulates candidate grasps; `None` when the state does not solve.
+pub type Validate<'a> = dyn Fn(&[Grasp]) -> Option<Resim> + 'a;
+
+fn satisfies(kind: ConstraintKind, value: f64, limit: f64) -> bool {
+    let v = if kind == ConstraintKind::Alignment {
+        value.abs()
+    } else {
+        value
+    };
+    v.is_finite()
+        && if kind.upper_bound() {
+            v <= limit
         } else {
-            f64::NAN
+            v >= limit
+        }
+}
+
+/// Compares observed and reference quantities.
+pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> Vec<QuantityError> {
+    let mut out = Vec::new();
+    for &(kind, value) in &observed.values {
+        let (Some(tol), Some(r)) = (p.tolerance(kind), reference.report.get(kind)) else {
+            continue;
         };
-        errors.push(ConstraintError {
-            kind,
-            observed: *value,
-            archived: archived_value,
-            error: value - archived_value,
-            tolerance,
-            within_tolerance: limit.is_finite() && ok(*value),
+        let Some(rv) = r.value else { continue };
+        let e = value - rv;
+        let ok = satisfies(kind, value, r.limit);
+        let halt = p.halt_factor * tol;
+        let band = if e.abs() > halt {
+            Band::Halt
+        } else if e.abs() > tol || !ok {
+            Band::Beyond
+        } else {
+            Band::Within
+        };
+        out.push(QuantityError {
+            name: kind.name().into(),
+            observed: value,
+            reference: rv,
+            error: e,
+            tolerance: tol,
+            halt,
+            within_limit: ok,
+            band,
         });
     }
-    let bad: Vec<String> = errors
-        .iter()
-        .filter(|e| !e.within_tolerance)
-        .map(|e| format!("{} = {} beyond its limit", e.kind.name(), e.observed))
-        .collect();
-    Ok(if bad.is_empty() {
-        Decision {
-            case: Case::Continue,
-            errors,
-            reason: "every measured constraint within its limit".into(),
+    for (r, f) in observed.forces.iter().enumerate() {
+        let (Some(f), Some(fr)) = (f, reference.forces.get(r)) else {
+            continue;
+        };
+        let scale = fr.norm().max(p.force_floor_n);
+        let e = (f - fr).norm();
+        let (tol, halt) = (p.force_tolerance_rel * scale, p.force_halt_rel * scale);
+        out.push(QuantityError {
+            name: format!("force[{r}]"),
+            observed: f.norm(),
+            reference: fr.norm(),
+            error: e,
+            tolerance: tol,
+            halt,
+            within_limit: true,
+            band: if e > halt {
+                Band::Halt
+            } else if e > tol {
+                Band::Beyond
+            } else {
+                Band::Within
+            },
+        });
+    }
+    if let Some(d) = observed.deviation_p95_m {
+        out.push(QuantityError {
+            name: "deviation_p95".into(),
+            observed: d,
+            reference: 0.0,
+            error: d,
+            tolerance: p.deviation_tolerance_m,
+            halt: p.deviation_halt_m,
+            within_limit: true,
+            band: if !d.is_finite() || d > p.deviation_halt_m {
+                Band::Halt
+            } else if d > p.deviation_tolerance_m {
+                Band::Beyond
+            } else {
+                Band::Within
+            },
+        });
+    }
+    out
+}
+
+/// Candidate corrections of `grasps` for the errors, at gain scale `scale`.
+fn corrections(
+    grasps: &[Grasp],
+    boundary: &BoundaryLoop,
+    errs: &[QuantityError],
+    p: &MonitorParams,
+    scale: f64,
+) -> Option<Vec<Grasp>> {
+    let get = |name: &str| {
+        errs.iter()
+            .find(|e| e.name == name && e.band != Band::Within)
+    };
+    let mut shift_along = 0.0; // outward along the edge, m
+    let mut lift = 0.0f64; // up, m
+    if let Some(e) = get("droop") {
+        shift_along = p.droop_gain * scale * e.error;
+    }
+    for name in ["undraped_distance", "mold_collision"] {
+        if let Some(e) = get(name)
+            && e.error < 0.0
+        {
+            lift = lift.max(p.raise_gain * scale * -e.error);
         }
-    } else {
-        Decision {
-            case: Case::Halt,
-            errors,
-            reason: format!(
-                "{}; no validated correction is available from a monitoring-error report",
-                bad.join("; ")
+    }
+    if shift_along == 0.0 && lift == 0.0 {
+        return None;
+    }
+    shift_along = shift_along.clamp(-p.max_correction_m, p.max_correction_m);
+    lift = lift.min(p.max_correction_m);
+    let perimeter = boundary.perimeter_m();
+    let mean_s = grasps.iter().map(|g| g.at.s_m).sum::<f64>() / grasps.len().max(1) as f64;
+    Some(
+        grasps
+            .iter()
+            .map(|g| {
+                // Outward: away from the grasps' mean position along the boundary.
+                let dir = if g.at.s_m >= mean_s { 1.0 } else { -1.0 };
+                let ds = dir * shift_along;
+                let s = (g.at.s_m + ds).rem_euclid(perimeter);
+                let at = boundary.at(s);
+                let mut pose = g.pose;
+                // The TCP frame's x axis runs along the edge (increasing s).
+                pose.translation += pose.rotation * Vector3::new(ds, 0.0, 0.0);
+                pose.translation.z += lift;
+                Grasp { at, pose }
+            })
+            .collect(),
+    )
+}
+
+/// Decides on one observation. `validate` re-simulates candidate grasps with the model.
+pub fn decide(
+    reference: &Reference,
+    observed: &Observed,
+    grasps: &[Grasp],
+    boundary: &BoundaryLoop,
+    p: &MonitorParams,
+    validate: &Validate,
+) -> Intervention {
+    let errs = errors(reference, observed, p);
+    let halt = |reason: String, errs: Vec<QuantityError>| Intervention {
+        case: Case::Halt,
+        errors: errs,
+        corrected: None,
+        resim: None,
+        reason,
+    };
+    if let Some(c) = observed.coverage
+        && c < p.min_coverage
+    {
+        return halt(
+            format!(
+                "the sensors saw {:.0} % of the free sheet (at least {:.0} % needed)",
+                100.0 * c,
+                100.0 * p.min_coverage
             ),
+            errs,
+        );
+    }
+    let describe = |e: &QuantityError| {
+        format!(
+            "{} error {:+.4} (observed {:.4}, expected {:.4}; tolerance {:.4}, halt {:.4})",
+            e.name, e.error, e.observed, e.reference, e.tolerance, e.halt
+        )
+    };
+    let halting: Vec<String> = errs
+        .iter()
+        .filter(|e| e.band == Band::Halt)
+        .map(describe)
+        .collect();
+    if !halting.is_empty() {
+        return halt(
+            format!("beyond the halt limit: {}", halting.join("; ")),
+            errs,
+        );
+    }
+    let beyond: Vec<&QuantityError> = errs.iter().filter(|e| e.band == Band::Beyond).collect();
+    if beyond.is_empty() {
+        return Intervention {
+            case: Case::Continue,
+            errors: errs,
+            corrected: None,
+            resim: None,
+            reason: "every error within its tolerance".into(),
+        };
+    }
+    let what: Vec<String> = beyond.iter().map(|e| describe(e)).collect();
+    // Bias of the real sheet against the model, carried over to the corrected state.
+    let bias = |k: ConstraintKind| {
+        errs.iter()
+            .find(|e| e.name == k.name())
+            .map_or(0.0, |e| e.error)
+    };
+    for &scale in &p.gain_scales {
+        let Some(candidate) = corrections(grasps, boundary, &errs, p, scale) else {
+            break;
+        };
+        let Some(resim) = validate(&candidate) else {
+            continue;
+        };
+        let ok = ConstraintKind::ALL.iter().all(|&k| {
+            let Some(v) = resim.report.get(k) else {
+                return false;
+            };
+            match (v.value, p.tolerance(k).is_some()) {
+                // A measured constraint: the corrected prediction plus the observed bias.
+                (Some(x), true) => satisfies(k, x + bias(k), v.limit),
+                _ => v.satisfied,
+            }
+        });
+        if ok {
+            return Intervention {
+                case: Case::Correct,
+                errors: errs,
+                corrected: Some(candidate),
+                resim: Some(resim),
+                reason: format!(
+                    "corrected (gain scale {scale}) for: {}; the corrected state re-simulated \
+                     and every constraint holds with the observed bias",
+                    what.join("; ")
+                ),
+            };
         }
-    })
+    }
+    let why = if corrections(grasps, boundary, &errs, p, 1.0).is_none() {
+        "no correction rule applies"
+    } else {
+        "no correction validated by re-simulation"
+    };
+    halt(format!("{why} for: {}", what.join("; ")), errs)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::constraints::ConstraintValue;
 
-    fn archive() -> Vec<ArchivedConstraint> {
-        vec![
-            ArchivedConstraint {
-                kind: ConstraintKind::Droop,
-                value: Some(0.2),
-                limit: 0.6,
-            },
-            ArchivedConstraint {
-                kind: ConstraintKind::UndrapedDistance,
-                value: Some(0.05),
-                limit: 0.01,
-            },
-        ]
+    fn reference() -> Reference {
+        let mut r = ConstraintReport::default();
+        r.set(
+            ConstraintKind::Droop,
+            ConstraintValue::judge(ConstraintKind::Droop, 0.2, 0.6),
+        );
+        r.set(
+            ConstraintKind::UndrapedDistance,
+            ConstraintValue::judge(ConstraintKind::UndrapedDistance, 0.05, 0.01),
+        );
+        Reference {
+            report: r,
+            forces: vec![Vector3::new(0.0, 0.0, 2.0)],
+        }
     }
 
     #[test]
-    fn within_limits_continues_beyond_halts() {
-        let d = decide_from_measured(&archive(), &[("droop".into(), 0.3)]).unwrap();
-        assert_eq!(d.case, Case::Continue);
-        assert!((d.errors[0].error - 0.1).abs() < 1e-12);
-        assert!((d.errors[0].tolerance - 0.4).abs() < 1e-12);
-        // A lower bound: the undraped sheet 5 mm from the mold is closer than the 10 mm limit.
-        let d = decide_from_measured(&archive(), &[("undraped_distance".into(), 0.005)]).unwrap();
-        assert_eq!(d.case, Case::Halt);
-        assert!(d.reason.contains("undraped_distance"));
-        assert!(matches!(
-            decide_from_measured(&archive(), &[("sag".into(), 0.1)]),
-            Err(ReportError::UnknownConstraint(0, _))
-        ));
-        assert!(matches!(
-            decide_from_measured(&archive(), &[("droop".into(), f64::NAN)]),
-            Err(ReportError::NotFinite(0))
-        ));
+    fn bands_of_constraint_force_and_deviation_errors() {
+        let p = MonitorParams::default();
+        let obs = Observed {
+            values: vec![
+                (ConstraintKind::Droop, 0.21),
+                (ConstraintKind::UndrapedDistance, 0.03),
+            ],
+            forces: vec![Some(Vector3::new(0.0, 0.0, 2.2))],
+            deviation_p95_m: Some(0.07),
+            coverage: Some(0.9),
+        };
+        let e = errors(&reference(), &obs, &p);
+        assert_eq!(e.len(), 4);
+        assert_eq!(e[0].band, Band::Within); // droop +0.01 ≤ 0.02
+        assert!((e[0].error - 0.01).abs() < 1e-12);
+        assert_eq!(e[1].band, Band::Beyond); // undraped −0.02: > 0.01, ≤ 0.03
+        assert_eq!(e[2].band, Band::Beyond); // force 0.2 N of 2 N: 10 %
+        assert!((e[2].error - 0.2).abs() < 1e-12);
+        assert_eq!(e[3].band, Band::Halt); // deviation 0.07 > 0.06
+    }
+
+    #[test]
+    fn a_limit_violated_within_tolerance_is_still_beyond() {
+        let p = MonitorParams::default();
+        let mut r = reference();
+        r.report.set(
+            ConstraintKind::Droop,
+            ConstraintValue::judge(ConstraintKind::Droop, 0.59, 0.6),
+        );
+        let obs = Observed {
+            values: vec![(ConstraintKind::Droop, 0.605)],
+            ..Observed::default()
+        };
+        let e = errors(&r, &obs, &p);
+        assert_eq!(e[0].band, Band::Beyond);
+        assert!(!e[0].within_limit);
     }
 }

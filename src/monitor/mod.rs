@@ -1,6 +1,16 @@
-//! Execution monitoring (SPEC §6): compare what the cell measured with what the plan archived
-//! and decide — continue, correct, or halt. Pure: plain data in, a decision out.
+//! Execution monitoring (SPEC §6, paper §V): the point-cloud pipeline, the observed sheet, its
+//! constraint values, and the intervention decision — continue, correct (validated by
+//! re-simulation), or halt. Pure: plain data in, a decision out.
 
+pub mod cloud;
 pub mod decision;
+pub mod measure;
+pub mod session;
+pub mod shape;
 
-pub use decision::{ArchivedConstraint, Case, ConstraintError, Decision, decide_from_measured};
+pub use cloud::{CloudError, CloudParams, CloudStats, SensorCloud, decode_xyz_f32, encode_xyz_f32};
+pub use decision::{
+    Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim,
+};
+pub use session::{MonitorSession, ObservationError, ObservationInput, Outcome, StageArchive};
+pub use shape::{ObservedShape, ShapeParams};

@@ -15,12 +15,12 @@ use super::api_error::ApiError;
 use super::app::App;
 use super::auth::{Access, Role};
 use super::jobs::{self, SubmitOptions};
+use super::monitor;
 use super::plan_doc::PlanDoc;
 use super::proto::planner_server::Planner;
-use super::proto::{self, DecisionCase, JobStatus};
+use super::proto::{self, JobStatus};
 use super::views::JobView;
-use crate::constraints::ConstraintKind;
-use crate::monitor::{ArchivedConstraint, Case, decide_from_measured};
+use crate::monitor::MonitorSession;
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
@@ -293,97 +293,36 @@ impl Planner for PlannerService {
         let app = Arc::clone(&self.app);
         let (tx, rx) = mpsc::channel(16);
         tokio::spawn(async move {
-            let mut plans: Option<(String, PlanDoc)> = None;
+            // One session per stream: corrections sent on it become its stages' references.
+            let mut session: Option<(String, MonitorSession)> = None;
             while let Some(msg) = input.next().await {
-                let obs = match msg {
-                    Ok(o) => o,
-                    Err(_) => return,
-                };
+                let Ok(obs) = msg else { return };
                 let t0 = Instant::now();
-                let d = decide(&app, &mut plans, &obs).await;
-                let out = d.map(|mut d| {
-                    d.latency_s = t0.elapsed().as_secs_f64();
-                    d
-                });
-                let fatal = out.is_err();
-                if tx.send(out).await.is_err() || fatal {
+                if obs.job_id.is_empty() {
+                    let _ = tx
+                        .send(Err(Status::invalid_argument("job_id: required")))
+                        .await;
+                    return;
+                }
+                let s = match session.take() {
+                    Some((id, s)) if id == obs.job_id => s,
+                    _ => match monitor::open_session(&app, &obs.job_id).await {
+                        Ok(s) => s,
+                        Err(e) => {
+                            let _ = tx.send(Err(e.to_status())).await;
+                            return;
+                        }
+                    },
+                };
+                let id = obs.job_id.clone();
+                let (back, d) = monitor::judge(&app, s, obs, "grpc", t0).await;
+                session = back.map(|s| (id, s));
+                let fatal = d.is_err();
+                if tx.send(d.map_err(|e| e.to_status())).await.is_err() || fatal {
                     return;
                 }
             }
         });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
     }
-}
-
-/// One observation → one decision (the monitoring-error path; point clouds need the
-/// intervention controller).
-async fn decide(
-    app: &App,
-    cache: &mut Option<(String, PlanDoc)>,
-    obs: &proto::Observation,
-) -> Result<proto::Decision, Status> {
-    if cache.as_ref().is_none_or(|(id, _)| *id != obs.job_id) {
-        let doc = plan_doc(app, &obs.job_id).await?;
-        *cache = Some((obs.job_id.clone(), doc));
-    }
-    let (_, doc) = cache.as_ref().expect("cached above");
-    let Some(stage) = doc.stages.get(obs.stage as usize) else {
-        return Err(Status::invalid_argument(format!(
-            "stage: the plan has stages 0..{}, got {}",
-            doc.stages.len(),
-            obs.stage
-        )));
-    };
-    if obs.measured.is_empty() {
-        return Err(Status::unimplemented(
-            "measured: this server judges monitoring-error reports (measured constraint values); \
-             point-cloud monitoring is not available yet",
-        ));
-    }
-    let archived: Vec<ArchivedConstraint> = stage
-        .constraint_list()
-        .into_iter()
-        .filter_map(|(name, c)| {
-            ConstraintKind::ALL
-                .into_iter()
-                .find(|k| k.name() == name)
-                .map(|kind| ArchivedConstraint {
-                    kind,
-                    value: c.value,
-                    limit: c.limit,
-                })
-        })
-        .collect();
-    let measured: Vec<(String, f64)> = obs
-        .measured
-        .iter()
-        .map(|m| (m.name.clone(), m.value))
-        .collect();
-    let d = decide_from_measured(&archived, &measured)
-        .map_err(|e| Status::invalid_argument(e.to_string()))?;
-    Ok(proto::Decision {
-        job_id: obs.job_id.clone(),
-        stage: obs.stage,
-        sequence: obs.sequence,
-        case: match d.case {
-            Case::Continue => DecisionCase::Continue,
-            Case::Correct => DecisionCase::Correct,
-            Case::Halt => DecisionCase::Halt,
-        } as i32,
-        corrected_poses: Vec::new(),
-        errors: d
-            .errors
-            .iter()
-            .map(|e| proto::ConstraintError {
-                name: e.kind.name().to_string(),
-                observed: e.observed,
-                archived: e.archived,
-                error: e.error,
-                tolerance: e.tolerance,
-                within_tolerance: e.within_tolerance,
-            })
-            .collect(),
-        reason: d.reason,
-        latency_s: 0.0,
-    })
 }

@@ -10,6 +10,7 @@ pub mod grpc;
 pub mod job_input;
 pub mod jobs;
 pub mod metrics;
+pub mod monitor;
 pub mod plan_doc;
 pub mod progress;
 pub mod proto;

@@ -186,3 +186,51 @@ impl PlanDoc {
         }
     }
 }
+
+impl PlanDoc {
+    /// The archive of every stage as the monitor needs it, on the job's part.
+    pub fn archives(&self, part: &crate::part::Part) -> Vec<crate::monitor::StageArchive> {
+        use crate::constraints::{ConstraintReport, ConstraintValue};
+        use nalgebra::{Matrix3, Vector3};
+        self.stages
+            .iter()
+            .map(|s| {
+                let grasps = s
+                    .grasps
+                    .iter()
+                    .map(|g| crate::part::Grasp {
+                        at: part.boundary.at(g.boundary_s_m),
+                        pose: crate::robot::Pose::from_matrix(
+                            Vector3::from(g.position),
+                            Matrix3::from_row_slice(&g.rotation.concat()),
+                        ),
+                    })
+                    .collect();
+                let mut report = ConstraintReport::default();
+                for (name, c) in s.constraint_list() {
+                    if let Some(k) = ConstraintKind::ALL.into_iter().find(|k| k.name() == name) {
+                        report.set(
+                            k,
+                            ConstraintValue {
+                                value: c.value,
+                                limit: c.limit,
+                                satisfied: c.satisfied,
+                                detail: c.detail,
+                            },
+                        );
+                    }
+                }
+                crate::monitor::StageArchive {
+                    grasps,
+                    positions: s.vertices.iter().map(|p| Vector3::from(*p)).collect(),
+                    report,
+                    forces: s
+                        .grasps
+                        .iter()
+                        .map(|g| Vector3::from(g.reaction_force_n))
+                        .collect(),
+                }
+            })
+            .collect()
+    }
+}

@@ -443,3 +443,67 @@ fn same_json(a: &str, b: &str) -> bool {
         _ => a == b,
     }
 }
+
+/// One stored monitoring decision.
+#[derive(Clone, Debug, FromRow, serde::Serialize, utoipa::ToSchema)]
+pub struct DecisionRow {
+    pub id: i64,
+    pub job_id: String,
+    pub stage: i64,
+    pub sequence: i64,
+    /// `continue`, `correct` or `halt`.
+    pub decision: String,
+    pub reason: String,
+    /// JSON text: errors, corrected grasps, cloud summary, latency.
+    pub detail: String,
+    /// `grpc` or `rest`.
+    pub source: String,
+    /// Unix time, ms.
+    pub created_at: i64,
+}
+
+impl Store {
+    #[allow(clippy::too_many_arguments)]
+    pub async fn insert_decision(
+        &self,
+        job_id: &str,
+        stage: i64,
+        sequence: i64,
+        decision: &str,
+        reason: &str,
+        detail: &str,
+        source: &str,
+    ) -> Result<(), StoreError> {
+        sqlx::query(
+            "INSERT INTO decisions (job_id, stage, sequence, decision, reason, detail, source, \
+             created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(job_id)
+        .bind(stage)
+        .bind(sequence)
+        .bind(decision)
+        .bind(reason)
+        .bind(detail)
+        .bind(source)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// A job's decisions, oldest first (at most `limit`).
+    pub async fn list_decisions(
+        &self,
+        job_id: &str,
+        limit: i64,
+    ) -> Result<Vec<DecisionRow>, StoreError> {
+        Ok(sqlx::query_as::<_, DecisionRow>(
+            "SELECT id, job_id, stage, sequence, decision, reason, detail, source, created_at \
+             FROM decisions WHERE job_id = ? ORDER BY id LIMIT ?",
+        )
+        .bind(job_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+}

@@ -1,0 +1,340 @@
+//! A monitoring session over one plan's execution: per stage, the reference the observations are
+//! compared with (the plan's archive, replaced by the re-simulated corrected state plus the
+//! observed bias once a correction was sent) and the grasps being executed. One observation →
+//! one [`Outcome`]: cloud pipeline → observed shape → constraint values → decision.
+
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+
+use super::cloud::{CloudParams, CloudStats, SensorCloud, process};
+use super::decision::{Intervention, MonitorParams, Observed, Reference, Resim, decide};
+use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
+use super::shape::{ShapeParams, estimate};
+use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
+use crate::geometry::Point3;
+use crate::input::Job;
+use crate::part::{Grasp, SettleParams, StageSupports, settle, stage_supports};
+use crate::robot::{Jaw, Pose};
+use crate::shell::Workspace;
+
+/// What the plan archived of one stage.
+#[derive(Clone, Debug)]
+pub struct StageArchive {
+    pub grasps: Vec<Grasp>,
+    /// Predicted sheet (m).
+    pub positions: Vec<Point3>,
+    pub report: ConstraintReport,
+    /// Simulated force of each gripper on the sheet (N).
+    pub forces: Vec<Vector3<f64>>,
+}
+
+/// One observation of a stage.
+#[derive(Clone, Debug, Default)]
+pub struct ObservationInput {
+    pub stage: usize,
+    pub clouds: Vec<SensorCloud>,
+    /// Force on the sheet per gripper (N), where measured.
+    pub forces: Vec<Option<Vector3<f64>>>,
+    /// The TCP poses the robots were commanded to (default: the session's current grasps).
+    pub commanded: Option<Vec<Pose>>,
+    /// Constraint values measured by the cell itself (a monitoring-error report).
+    pub measured: Vec<(String, f64)>,
+}
+
+/// Why an observation could not be judged.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ObservationError {
+    #[error("stage: the plan has stages 0..{stages}, got {got}")]
+    NoSuchStage { got: usize, stages: usize },
+    #[error("commanded_poses: {got} poses for {robots} robots")]
+    PoseCount { got: usize, robots: usize },
+    #[error("wrenches: robot {robot} does not exist ({robots} robots)")]
+    NoSuchRobot { robot: usize, robots: usize },
+    #[error("measured[{0}].name: unknown constraint `{1}`")]
+    UnknownConstraint(usize, String),
+    #[error("measured[{0}].value: must be finite")]
+    NotFinite(usize),
+    #[error("observation: give point clouds, measured constraint values or gripper forces")]
+    Nothing,
+    #[error("{0}")]
+    Cloud(#[from] super::cloud::CloudError),
+    #[error("stage setup: {0}")]
+    Stage(String),
+}
+
+/// The decision with what the cloud showed.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    pub intervention: Intervention,
+    pub cloud: Option<CloudStats>,
+    pub coverage: Option<f64>,
+    pub deviation_mean_m: Option<f64>,
+    pub deviation_p95_m: Option<f64>,
+}
+
+/// The monitoring of one plan's execution.
+pub struct MonitorSession {
+    job: Arc<Job>,
+    archive: Vec<StageArchive>,
+    reference: Vec<Reference>,
+    grasps: Vec<Vec<Grasp>>,
+    positions: Vec<Vec<Point3>>,
+    pub params: MonitorParams,
+    pub cloud: CloudParams,
+    pub shape: ShapeParams,
+}
+
+fn jaws(job: &Job) -> Vec<Jaw> {
+    job.robots.iter().map(|r| r.jaw).collect()
+}
+
+impl MonitorSession {
+    pub fn new(job: Arc<Job>, archive: Vec<StageArchive>) -> Self {
+        let reference = archive
+            .iter()
+            .map(|a| Reference {
+                report: a.report.clone(),
+                forces: a.forces.clone(),
+            })
+            .collect();
+        Self {
+            job,
+            grasps: archive.iter().map(|a| a.grasps.clone()).collect(),
+            positions: archive.iter().map(|a| a.positions.clone()).collect(),
+            reference,
+            archive,
+            params: MonitorParams::default(),
+            cloud: CloudParams::default(),
+            shape: ShapeParams::default(),
+        }
+    }
+
+    pub fn robots(&self) -> usize {
+        self.job.robots.len()
+    }
+
+    pub fn job(&self) -> &Arc<Job> {
+        &self.job
+    }
+
+    pub fn stages(&self) -> usize {
+        self.archive.len()
+    }
+
+    /// The grasps being executed at a stage (the plan's, or the last validated correction).
+    pub fn grasps(&self, stage: usize) -> &[Grasp] {
+        &self.grasps[stage]
+    }
+
+    /// The supports of a stage, with the vertices the prediction has on the mold (tacked next
+    /// to the drape line) counted as draped.
+    fn supports(&self, stage: usize, grasps: &[Grasp]) -> Result<StageSupports, ObservationError> {
+        let part = &self.job.part;
+        let mut s = stage_supports(part, stage, grasps, &jaws(&self.job))
+            .map_err(|e| ObservationError::Stage(e.to_string()))?;
+        for (v, p) in self.positions[stage].iter().enumerate() {
+            if !s.draped[v] && !s.held[v] && part.mold_query.distance(p) < 1e-5 {
+                s.draped[v] = true;
+            }
+        }
+        Ok(s)
+    }
+
+    /// Re-simulates a stage at `grasps` with the model (warm-started from the current shape).
+    pub fn resimulate(&self, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
+        let job = &*self.job;
+        let part = &job.part;
+        let reach = reachability(&job.robots, grasps, &job.limits, &job.search.ik, None);
+        let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
+        let mut ws = Workspace::new(&part.model);
+        let params = SettleParams {
+            gravity: job.gravity,
+            ..SettleParams::default()
+        };
+        let settled = settle(
+            part,
+            &mut ws,
+            supports,
+            Some(&self.positions[stage]),
+            &params,
+        );
+        if !settled.report.converged() {
+            return None;
+        }
+        let mut report = judge_shape(
+            part,
+            stage,
+            &settled.supports,
+            grasps,
+            &settled.report.positions,
+            &job.limits,
+            &reach.manipulability,
+        );
+        // The elastic energy from the solver's own energies (judge_shape sees shapes only).
+        let undraped: Vec<bool> = settled.supports.draped.iter().map(|d| !d).collect();
+        let (em, eb) = part
+            .model
+            .elastic_energy_of(&settled.report.positions, &undraped);
+        report.set(
+            ConstraintKind::ElasticEnergy,
+            crate::constraints::ConstraintValue::judge(
+                ConstraintKind::ElasticEnergy,
+                em + eb,
+                job.limits.max_elastic_energy_j,
+            ),
+        );
+        let first = settled.supports.first_grasp_set;
+        Some(Resim {
+            report,
+            forces: settled.report.reactions[first..]
+                .iter()
+                .map(|r| r.force_n)
+                .collect(),
+            positions: settled.report.positions,
+        })
+    }
+
+    /// Judges one observation and, on a validated correction, makes it the stage's new
+    /// reference.
+    pub fn observe(&mut self, input: &ObservationInput) -> Result<Outcome, ObservationError> {
+        let stage = input.stage;
+        if stage >= self.stages() {
+            return Err(ObservationError::NoSuchStage {
+                got: stage,
+                stages: self.stages(),
+            });
+        }
+        let robots = self.job.robots.len();
+        if input.clouds.is_empty() && input.measured.is_empty() && input.forces.is_empty() {
+            return Err(ObservationError::Nothing);
+        }
+        let mut grasps = self.grasps[stage].clone();
+        if let Some(poses) = &input.commanded {
+            if poses.len() != robots {
+                return Err(ObservationError::PoseCount {
+                    got: poses.len(),
+                    robots,
+                });
+            }
+            for (g, p) in grasps.iter_mut().zip(poses) {
+                g.pose = *p;
+            }
+        }
+        if input.forces.len() > robots {
+            return Err(ObservationError::NoSuchRobot {
+                robot: input.forces.len() - 1,
+                robots,
+            });
+        }
+        let mut observed = Observed {
+            forces: input.forces.clone(),
+            ..Observed::default()
+        };
+        let mut out = Outcome {
+            intervention: Intervention::default(),
+            cloud: None,
+            coverage: None,
+            deviation_mean_m: None,
+            deviation_p95_m: None,
+        };
+        let part = &self.job.part;
+        if !input.clouds.is_empty() {
+            let sheet = process(&input.clouds, &part.mold_query, &self.cloud)?;
+            let supports = self.supports(stage, &grasps)?;
+            let free = free_mask(&supports);
+            let mesh = part.model.mesh();
+            let shape = estimate(
+                &self.positions[stage],
+                &mesh.triangles,
+                &free,
+                part.model.mean_edge_m(),
+                &sheet,
+                &self.shape,
+            );
+            let manip = self.reference[stage]
+                .report
+                .get(ConstraintKind::Manipulability)
+                .cloned()
+                .unwrap_or_else(|| {
+                    crate::constraints::ConstraintValue::not_applicable(0.0, "not measured")
+                });
+            let report = judge_shape(
+                part,
+                stage,
+                &supports,
+                &grasps,
+                &shape.positions,
+                &self.job.limits,
+                &manip,
+            );
+            for k in CLOUD_MEASURED {
+                if let Some(v) = report.get(k).and_then(|c| c.value) {
+                    observed.values.push((k, v));
+                }
+            }
+            observed.deviation_p95_m = Some(shape.deviation_p95_m);
+            observed.coverage = Some(shape.coverage);
+            out.cloud = Some(sheet.stats);
+            out.coverage = Some(shape.coverage);
+            out.deviation_mean_m = Some(shape.deviation_mean_m);
+            out.deviation_p95_m = Some(shape.deviation_p95_m);
+        }
+        for (i, (name, value)) in input.measured.iter().enumerate() {
+            let kind = ConstraintKind::ALL
+                .into_iter()
+                .find(|k| k.name() == name)
+                .ok_or_else(|| ObservationError::UnknownConstraint(i, name.clone()))?;
+            if !value.is_finite() {
+                return Err(ObservationError::NotFinite(i));
+            }
+            observed.values.retain(|(k, _)| *k != kind);
+            observed.values.push((kind, *value));
+        }
+        let reference = self.reference[stage].clone();
+        let boundary = &part.boundary;
+        let validate = |g: &[Grasp]| self.resimulate(stage, g);
+        let intervention = decide(
+            &reference,
+            &observed,
+            &grasps,
+            boundary,
+            &self.params,
+            &validate,
+        );
+        if let (Some(g), Some(resim)) = (&intervention.corrected, &intervention.resim) {
+            // Expect the real sheet to keep its bias against the model at the corrected grasps.
+            let mut report = resim.report.clone();
+            for e in &intervention.errors {
+                if let Some(k) = ConstraintKind::ALL.into_iter().find(|k| k.name() == e.name)
+                    && let Some(mut v) = report.get(k).cloned()
+                    && let Some(x) = v.value
+                {
+                    v.value = Some(x + e.error);
+                    report.set(k, v);
+                }
+            }
+            let forces = resim
+                .forces
+                .iter()
+                .enumerate()
+                .map(|(r, f)| {
+                    match (
+                        observed.forces.get(r).copied().flatten(),
+                        reference.forces.get(r),
+                    ) {
+                        (Some(o), Some(a)) => f + (o - a),
+                        _ => *f,
+                    }
+                })
+                .collect();
+            self.reference[stage] = Reference { report, forces };
+            self.grasps[stage] = g.clone();
+            self.positions[stage] = resim.positions.clone();
+        } else {
+            self.grasps[stage] = grasps;
+        }
+        out.intervention = intervention;
+        Ok(out)
+    }
+}

@@ -1,0 +1,318 @@
+//! The service side of execution monitoring: a session per Monitor stream (or per REST
+//! observation) over a succeeded job — the job rebuilt from its stored spec, the plan's archive —
+//! proto observations converted to the core's input (validated, fields named), decisions
+//! converted back and stored with the job.
+
+use std::sync::Arc;
+
+use nalgebra::{Matrix3, Vector3};
+use serde_json::json;
+
+use super::api_error::ApiError;
+use super::app::App;
+use super::job_input::prepare;
+use super::jobs;
+use super::plan_doc::PlanDoc;
+use super::proto;
+use crate::monitor::{
+    Band, Case, MonitorSession, ObservationInput, Outcome, SensorCloud, decode_xyz_f32,
+};
+use crate::robot::Pose;
+
+/// Opens a monitoring session on job `id` (must have succeeded).
+pub async fn open_session(app: &App, id: &str) -> Result<MonitorSession, ApiError> {
+    let text = jobs::plan_text(app, id).await?;
+    let spec = app
+        .store
+        .get_spec(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", id))?;
+    let (_, job) = prepare(app, &spec).await.map_err(ApiError::from)?;
+    let doc = PlanDoc::parse(&text).map_err(ApiError::internal)?;
+    let job = Arc::new(job);
+    let archive = doc.archives(&job.part);
+    Ok(MonitorSession::new(job, archive))
+}
+
+fn bad(field: String, detail: impl Into<String>) -> ApiError {
+    ApiError::new(
+        axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+        "invalid_observation",
+        detail,
+    )
+    .field(field)
+}
+
+fn vec3(field: &str, v: Option<&proto::Vec3>) -> Result<Vector3<f64>, ApiError> {
+    let v = v.copied().unwrap_or_default();
+    let out = Vector3::new(v.x, v.y, v.z);
+    if out.iter().all(|x| x.is_finite()) {
+        Ok(out)
+    } else {
+        Err(bad(field.into(), "must be finite"))
+    }
+}
+
+/// A proto pose: `rotation` (9 numbers, row-major, a proper rotation) wins over
+/// `rotation_vector`; nothing given is the identity.
+pub fn pose(field: &str, p: &proto::Pose) -> Result<Pose, ApiError> {
+    let t = vec3(&format!("{field}.position"), p.position.as_ref())?;
+    match p.rotation.len() {
+        9 => {
+            let m = Matrix3::from_row_slice(&p.rotation);
+            let ortho = (m.transpose() * m - Matrix3::identity()).norm();
+            if !m.iter().all(|x| x.is_finite()) || ortho > 1e-6 || m.determinant() < 0.0 {
+                return Err(bad(
+                    format!("{field}.rotation"),
+                    "must be a proper rotation matrix (orthonormal, det +1), row-major",
+                ));
+            }
+            Ok(Pose::from_matrix(t, m))
+        }
+        0 => {
+            let r = vec3(
+                &format!("{field}.rotation_vector"),
+                p.rotation_vector.as_ref(),
+            )?;
+            Ok(Pose::from_vectors(t, r))
+        }
+        n => Err(bad(
+            format!("{field}.rotation"),
+            format!("give 9 numbers (row-major 3x3) or none, got {n}"),
+        )),
+    }
+}
+
+/// Validates a proto observation into the core's input.
+pub fn observation(
+    o: &proto::Observation,
+    robots: usize,
+    max_points: usize,
+) -> Result<ObservationInput, ApiError> {
+    let mut total = 0usize;
+    let mut clouds = Vec::with_capacity(o.clouds.len());
+    for (i, c) in o.clouds.iter().enumerate() {
+        total += c.xyz_f32.len() / 12;
+        if total > max_points {
+            return Err(bad(
+                format!("clouds[{i}].xyz_f32"),
+                format!("more than {max_points} points in all"),
+            ));
+        }
+        let points = decode_xyz_f32(i, &c.xyz_f32)
+            .map_err(|e| bad(format!("clouds[{i}].xyz_f32"), e.to_string()))?;
+        let sensor_to_cell = match &c.sensor_to_cell {
+            Some(p) => pose(&format!("clouds[{i}].sensor_to_cell"), p)?,
+            None => Pose::identity(),
+        };
+        clouds.push(SensorCloud {
+            sensor_id: c.sensor_id.clone(),
+            points,
+            sensor_to_cell,
+        });
+    }
+    let mut forces = vec![None; 0];
+    for (i, w) in o.wrenches.iter().enumerate() {
+        let r = w.robot as usize;
+        if r >= robots {
+            return Err(bad(
+                format!("wrenches[{i}].robot"),
+                format!("robot {r} does not exist ({robots} robots)"),
+            ));
+        }
+        if forces.len() < robots {
+            forces.resize(robots, None);
+        }
+        forces[r] = Some(vec3(&format!("wrenches[{i}].force_n"), w.force_n.as_ref())?);
+    }
+    let commanded = if o.commanded_poses.is_empty() {
+        None
+    } else {
+        Some(
+            o.commanded_poses
+                .iter()
+                .enumerate()
+                .map(|(i, p)| pose(&format!("commanded_poses[{i}]"), p))
+                .collect::<Result<Vec<_>, _>>()?,
+        )
+    };
+    Ok(ObservationInput {
+        stage: o.stage as usize,
+        clouds,
+        forces,
+        commanded,
+        measured: o
+            .measured
+            .iter()
+            .map(|m| (m.name.clone(), m.value))
+            .collect(),
+    })
+}
+
+fn case_name(c: Case) -> &'static str {
+    match c {
+        Case::Continue => "continue",
+        Case::Correct => "correct",
+        Case::Halt => "halt",
+    }
+}
+
+/// The proto decision of an outcome.
+pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto::Decision {
+    let i = &out.intervention;
+    let pose_msg = |p: &Pose| {
+        let r = p.rotation_rows();
+        let v = p.rotation_vector();
+        proto::Pose {
+            position: Some(proto::Vec3 {
+                x: p.translation.x,
+                y: p.translation.y,
+                z: p.translation.z,
+            }),
+            rotation: r.iter().flatten().copied().collect(),
+            rotation_vector: Some(proto::Vec3 {
+                x: v.x,
+                y: v.y,
+                z: v.z,
+            }),
+        }
+    };
+    proto::Decision {
+        job_id: o.job_id.clone(),
+        stage: o.stage,
+        sequence: o.sequence,
+        case: match i.case {
+            Case::Continue => proto::DecisionCase::Continue,
+            Case::Correct => proto::DecisionCase::Correct,
+            Case::Halt => proto::DecisionCase::Halt,
+        } as i32,
+        corrected_poses: i
+            .corrected
+            .iter()
+            .flatten()
+            .map(|g| pose_msg(&g.pose))
+            .collect(),
+        corrected_boundary_s_m: i.corrected.iter().flatten().map(|g| g.at.s_m).collect(),
+        errors: i
+            .errors
+            .iter()
+            .map(|e| proto::ConstraintError {
+                name: e.name.clone(),
+                observed: e.observed,
+                archived: e.reference,
+                error: e.error,
+                tolerance: e.tolerance,
+                within_tolerance: e.band == Band::Within,
+                halt: e.halt,
+                within_limit: e.within_limit,
+            })
+            .collect(),
+        reason: i.reason.clone(),
+        latency_s,
+        cloud: out.cloud.as_ref().map(|s| proto::CloudSummary {
+            points_in: s.input as u64,
+            points_kept: s.kept as u64,
+            on_mold: s.on_mold as u64,
+            outliers: s.outliers as u64,
+            coverage: out.coverage.unwrap_or(f64::NAN),
+            deviation_mean_m: out.deviation_mean_m.unwrap_or(f64::NAN),
+            deviation_p95_m: out.deviation_p95_m.unwrap_or(f64::NAN),
+        }),
+    }
+}
+
+/// The JSON of a decision (stored, and the REST answer).
+pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
+    let case = match proto::DecisionCase::try_from(d.case) {
+        Ok(proto::DecisionCase::Continue) => "continue",
+        Ok(proto::DecisionCase::Correct) => "correct",
+        _ => "halt",
+    };
+    json!({
+        "job_id": d.job_id,
+        "stage": d.stage,
+        "sequence": d.sequence,
+        "decision": case,
+        "reason": d.reason,
+        "errors": d.errors.iter().map(|e| json!({
+            "name": e.name, "observed": e.observed, "reference": e.archived, "error": e.error,
+            "tolerance": e.tolerance, "halt": e.halt, "within_tolerance": e.within_tolerance,
+            "within_limit": e.within_limit,
+        })).collect::<Vec<_>>(),
+        "corrected": d.corrected_poses.iter().zip(&d.corrected_boundary_s_m).map(|(p, s)| json!({
+            "boundary_s_m": s,
+            "position": p.position.map(|v| [v.x, v.y, v.z]),
+            "rotation_vector": p.rotation_vector.map(|v| [v.x, v.y, v.z]),
+        })).collect::<Vec<_>>(),
+        "cloud": d.cloud.map(|c| json!({
+            "points_in": c.points_in, "points_kept": c.points_kept, "on_mold": c.on_mold,
+            "outliers": c.outliers, "coverage": c.coverage,
+            "deviation_mean_m": c.deviation_mean_m, "deviation_p95_m": c.deviation_p95_m,
+        })),
+        "latency_s": d.latency_s,
+    })
+}
+
+/// Judges one observation on a blocking thread (the session moves there and back; `None` back
+/// when that thread failed) and stores the decision.
+pub async fn judge(
+    app: &App,
+    session: MonitorSession,
+    obs: proto::Observation,
+    source: &str,
+    started: std::time::Instant,
+) -> (Option<MonitorSession>, Result<proto::Decision, ApiError>) {
+    let robots = session.robots();
+    let input = match observation(&obs, robots, session.cloud.max_points) {
+        Ok(i) => i,
+        Err(e) => return (Some(session), Err(e)),
+    };
+    let joined = tokio::task::spawn_blocking(move || {
+        let mut s = session;
+        let r = s.observe(&input);
+        (s, r)
+    })
+    .await;
+    let (session, result) = match joined {
+        Ok(x) => x,
+        Err(e) => {
+            // The session is lost with the panicked thread; the caller reopens one.
+            return (
+                None,
+                Err(ApiError::internal(format!("monitor thread: {e}"))),
+            );
+        }
+    };
+    let out = match result {
+        Ok(o) => o,
+        Err(e) => {
+            let field = match &e {
+                crate::monitor::ObservationError::NoSuchStage { .. } => "stage",
+                crate::monitor::ObservationError::PoseCount { .. } => "commanded_poses",
+                crate::monitor::ObservationError::NoSuchRobot { .. } => "wrenches",
+                crate::monitor::ObservationError::UnknownConstraint(..)
+                | crate::monitor::ObservationError::NotFinite(_) => "measured",
+                _ => "clouds",
+            };
+            return (Some(session), Err(bad(field.into(), e.to_string())));
+        }
+    };
+    let d = decision(&obs, &out, started.elapsed().as_secs_f64());
+    let detail = decision_json(&d);
+    if let Err(e) = app
+        .store
+        .insert_decision(
+            &obs.job_id,
+            obs.stage as i64,
+            obs.sequence as i64,
+            case_name(out.intervention.case),
+            &out.intervention.reason,
+            &detail.to_string(),
+            source,
+        )
+        .await
+    {
+        tracing::warn!(job = %obs.job_id, "decision not stored: {e}");
+    }
+    (Some(session), Ok(d))
+}
