@@ -3,6 +3,7 @@
 
 mod bench;
 mod example_parts;
+mod experiment;
 mod export;
 mod job_file;
 mod plan;
@@ -38,6 +39,9 @@ enum Command {
     ExampleParts(example_parts::Args),
     /// Robot arm kinematics: `fk` (flange pose, manipulability) and `ik` (SPEC §8).
     Robot(robot::Args),
+    /// The paper's experiments end to end (`material-error`: simulated material errors seen by
+    /// simulated depth sensors, streamed to the monitor over gRPC).
+    Experiment(experiment::Args),
     /// Run the planning service: REST + gRPC + planning workers on a durable SQLite queue.
     Serve(serve::Args),
     /// Speed measurements of the FEM (figures for BENCHMARKS.md).
@@ -90,6 +94,7 @@ pub fn run() -> i32 {
         Command::Simulate(a) => simulate::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Serve(a) => serve::run(a),
+        Command::Experiment(a) => experiment::run(a),
         Command::Robot(a) => robot::run(a),
         Command::Validate(a) => validate::run(a),
         Command::Plan(a) => plan::run(a),

@@ -28,14 +28,14 @@ pub struct CloudParams {
     pub workspace_margin_m: f64,
     /// Default 1.5 m.
     pub workspace_height_m: f64,
-    /// Voxel edge of the downsampling grid (default 0.004 m).
+    /// Voxel edge of the downsampling grid (default 0.005 m).
     pub voxel_m: f64,
     /// Statistical outlier removal: neighbours per point (default 8) and the threshold in
     /// standard deviations of the mean neighbour distance (default 2.5).
     pub outlier_neighbours: usize,
     pub outlier_std: f64,
     /// Points within this distance of the mold surface are the mold (or sheet lying on it) and
-    /// removed (default 0.004 m).
+    /// removed (default 0.01 m: about three noise σ of a depth sensor at 1.5 m).
     pub mold_band_m: f64,
     /// Most points accepted over all clouds of an observation (default 5,000,000).
     pub max_points: usize,
@@ -51,10 +51,10 @@ impl Default for CloudParams {
             workspace: None,
             workspace_margin_m: 0.5,
             workspace_height_m: 1.5,
-            voxel_m: 0.004,
+            voxel_m: 0.005,
             outlier_neighbours: 8,
             outlier_std: 2.5,
-            mold_band_m: 0.004,
+            mold_band_m: 0.01,
             max_points: 5_000_000,
             max_clouds: 16,
             min_points: 30,

@@ -24,8 +24,13 @@ pub struct MonitorParams {
     pub tolerance_alignment_m: f64,
     /// Halt when an error exceeds `halt_factor` × its tolerance (default 3).
     pub halt_factor: f64,
-    /// Gripper force error relative to the simulated reaction: tolerance 5 %, halt 15 %
-    /// (the reaction's norm, at least `force_floor_n` = 0.2 N, is the scale).
+    /// The material error the gripper forces imply (relative error of bending rigidity and
+    /// areal density in the shape-changing directions, estimated from the forces' sensitivity):
+    /// tolerance 5 %, halt 15 %.
+    pub material_tolerance_rel: f64,
+    pub material_halt_rel: f64,
+    /// The part of each gripper's force error no material error explains, relative to the
+    /// simulated reaction (its norm, at least `force_floor_n` = 0.2 N): tolerance 20 %, halt 50 %.
     pub force_tolerance_rel: f64,
     pub force_halt_rel: f64,
     pub force_floor_n: f64,
@@ -52,8 +57,10 @@ impl Default for MonitorParams {
             tolerance_droop_m: 0.02,
             tolerance_alignment_m: 0.01,
             halt_factor: 3.0,
-            force_tolerance_rel: 0.05,
-            force_halt_rel: 0.15,
+            material_tolerance_rel: 0.05,
+            material_halt_rel: 0.15,
+            force_tolerance_rel: 0.2,
+            force_halt_rel: 0.5,
             force_floor_n: 0.2,
             deviation_tolerance_m: 0.02,
             deviation_halt_m: 0.06,
@@ -129,6 +136,11 @@ pub struct Observed {
     pub values: Vec<(ConstraintKind, f64)>,
     /// Measured force on the sheet per gripper (N), where reported.
     pub forces: Vec<Option<Vector3<f64>>>,
+    /// The material error the forces imply, when estimated (signed: + softer and heavier,
+    /// − stiffer and lighter), and the force each gripper would feel with it (N): the residual
+    /// force errors are judged against these instead of the reference.
+    pub material_error: Option<f64>,
+    pub explained_forces: Option<Vec<Vector3<f64>>>,
     /// From a cloud: the deviation's 95th percentile (m) and the coverage of the free sheet.
     pub deviation_p95_m: Option<f64>,
     pub coverage: Option<f64>,
@@ -213,12 +225,36 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             band,
         });
     }
+    if let Some(m) = observed.material_error {
+        let (tol, halt) = (p.material_tolerance_rel, p.material_halt_rel);
+        out.push(QuantityError {
+            name: "material_error".into(),
+            observed: m,
+            reference: 0.0,
+            error: m,
+            tolerance: tol,
+            halt,
+            within_limit: true,
+            band: if !m.is_finite() || m.abs() > halt {
+                Band::Halt
+            } else if m.abs() > tol {
+                Band::Beyond
+            } else {
+                Band::Within
+            },
+        });
+    }
     for (r, f) in observed.forces.iter().enumerate() {
         let (Some(f), Some(fr)) = (f, reference.forces.get(r)) else {
             continue;
         };
         let scale = fr.norm().max(p.force_floor_n);
-        let e = (f - fr).norm();
+        let expected = observed
+            .explained_forces
+            .as_ref()
+            .and_then(|x| x.get(r))
+            .unwrap_or(fr);
+        let e = (f - expected).norm();
         let (tol, halt) = (p.force_tolerance_rel * scale, p.force_halt_rel * scale);
         out.push(QuantityError {
             name: format!("force[{r}]"),
@@ -261,11 +297,21 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
 /// Candidate corrections of `grasps` for the errors, at gain scale `scale`.
 fn corrections(
     grasps: &[Grasp],
+    material_fix: Option<&[Grasp]>,
     boundary: &BoundaryLoop,
     errs: &[QuantityError],
     p: &MonitorParams,
     scale: f64,
 ) -> Option<Vec<Grasp>> {
+    // A material error beyond tolerance: start from the grasps that restore the planned forces.
+    let material = errs
+        .iter()
+        .any(|e| e.name == "material_error" && e.band != Band::Within);
+    let base: &[Grasp] = match (material, material_fix) {
+        (true, Some(m)) => m,
+        _ => grasps,
+    };
+    let grasps = base;
     let get = |name: &str| {
         errs.iter()
             .find(|e| e.name == name && e.band != Band::Within)
@@ -283,7 +329,7 @@ fn corrections(
         }
     }
     if shift_along == 0.0 && lift == 0.0 {
-        return None;
+        return (material && material_fix.is_some()).then(|| base.to_vec());
     }
     shift_along = shift_along.clamp(-p.max_correction_m, p.max_correction_m);
     lift = lift.min(p.max_correction_m);
@@ -308,13 +354,16 @@ fn corrections(
     )
 }
 
-/// Decides on one observation. `validate` re-simulates candidate grasps with the model.
+/// Decides on one observation. `material_fix`: grasps that restore the planned gripper forces
+/// under the estimated material error (from the caller's re-simulation); `validate`
+/// re-simulates candidate grasps (with the material as estimated).
 pub fn decide(
     reference: &Reference,
     observed: &Observed,
     grasps: &[Grasp],
     boundary: &BoundaryLoop,
     p: &MonitorParams,
+    material_fix: Option<&[Grasp]>,
     validate: &Validate,
 ) -> Intervention {
     let errs = errors(reference, observed, p);
@@ -372,7 +421,7 @@ pub fn decide(
             .map_or(0.0, |e| e.error)
     };
     for &scale in &p.gain_scales {
-        let Some(candidate) = corrections(grasps, boundary, &errs, p, scale) else {
+        let Some(candidate) = corrections(grasps, material_fix, boundary, &errs, p, scale) else {
             break;
         };
         let Some(resim) = validate(&candidate) else {
@@ -402,7 +451,7 @@ pub fn decide(
             };
         }
     }
-    let why = if corrections(grasps, boundary, &errs, p, 1.0).is_none() {
+    let why = if corrections(grasps, material_fix, boundary, &errs, p, 1.0).is_none() {
         "no correction rule applies"
     } else {
         "no correction validated by re-simulation"

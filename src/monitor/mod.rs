@@ -4,7 +4,9 @@
 
 pub mod cloud;
 pub mod decision;
+pub mod experiment;
 pub mod measure;
+pub mod sensor_sim;
 pub mod session;
 pub mod shape;
 

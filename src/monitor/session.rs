@@ -143,7 +143,29 @@ impl MonitorSession {
 
     /// Re-simulates a stage at `grasps` with the model (warm-started from the current shape).
     pub fn resimulate(&self, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
-        let job = &*self.job;
+        self.resimulate_with(&self.job, stage, grasps)
+    }
+
+    /// The job with its material off by a relative error (bending rigidity × (1 + bending),
+    /// areal density × (1 + density)); same mesh.
+    pub fn perturbed(&self, bending: f64, density: f64) -> Option<Job> {
+        let m = self.job.part.model.material();
+        let material = crate::shell::Material::new(
+            m.areal_density_kg_m2() * (1.0 + density),
+            m.thickness_m(),
+            m.membrane().clone(),
+            m.bending_rigidity_nm() * (1.0 + bending),
+        )
+        .ok()?;
+        let model =
+            crate::shell::ShellModel::new(self.job.part.model.mesh().clone(), material).ok()?;
+        let mut job = (*self.job).clone();
+        job.part.model = model;
+        Some(job)
+    }
+
+    /// Re-simulates a stage at `grasps` with `job`'s model.
+    pub fn resimulate_with(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
         let part = &job.part;
         let reach = reachability(&job.robots, grasps, &job.limits, &job.search.ik, None);
         let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
@@ -292,42 +314,49 @@ impl MonitorSession {
             observed.values.push((kind, *value));
         }
         let reference = self.reference[stage].clone();
+        let estimated = self.estimate_material(stage, &grasps, &reference, &mut observed);
         let boundary = &part.boundary;
-        let validate = |g: &[Grasp]| self.resimulate(stage, g);
+        let fix = estimated
+            .as_ref()
+            .and_then(|est| self.restore_forces(est, stage, &grasps, &reference));
+        let validate = |g: &[Grasp]| match &estimated {
+            Some(est) => self.resimulate_with(est, stage, g),
+            None => self.resimulate(stage, g),
+        };
         let intervention = decide(
             &reference,
             &observed,
             &grasps,
             boundary,
             &self.params,
+            fix.as_deref(),
             &validate,
         );
         if let (Some(g), Some(resim)) = (&intervention.corrected, &intervention.resim) {
-            // Expect the real sheet to keep its bias against the model at the corrected grasps.
+            // What to expect next. Validated with the material as estimated, the re-simulation
+            // already explains the forces; otherwise the real sheet keeps its bias against the
+            // model at the corrected grasps.
             let mut report = resim.report.clone();
-            for e in &intervention.errors {
-                if let Some(k) = ConstraintKind::ALL.into_iter().find(|k| k.name() == e.name)
-                    && let Some(mut v) = report.get(k).cloned()
-                    && let Some(x) = v.value
-                {
-                    v.value = Some(x + e.error);
-                    report.set(k, v);
+            let mut forces = resim.forces.clone();
+            if estimated.is_none() {
+                for e in &intervention.errors {
+                    if let Some(k) = ConstraintKind::ALL.into_iter().find(|k| k.name() == e.name)
+                        && let Some(mut v) = report.get(k).cloned()
+                        && let Some(x) = v.value
+                    {
+                        v.value = Some(x + e.error);
+                        report.set(k, v);
+                    }
                 }
-            }
-            let forces = resim
-                .forces
-                .iter()
-                .enumerate()
-                .map(|(r, f)| {
-                    match (
+                for (r, f) in forces.iter_mut().enumerate() {
+                    if let (Some(o), Some(a)) = (
                         observed.forces.get(r).copied().flatten(),
                         reference.forces.get(r),
                     ) {
-                        (Some(o), Some(a)) => f + (o - a),
-                        _ => *f,
+                        *f += o - a;
                     }
-                })
-                .collect();
+                }
+            }
             self.reference[stage] = Reference { report, forces };
             self.grasps[stage] = g.clone();
             self.positions[stage] = resim.positions.clone();
@@ -336,5 +365,166 @@ impl MonitorSession {
         }
         out.intervention = intervention;
         Ok(out)
+    }
+}
+
+/// Relative material perturbation of the force-sensitivity simulations.
+const PROBE: f64 = 0.05;
+
+impl MonitorSession {
+    /// Estimates the material error the gripper forces imply: the measured force change is
+    /// fitted to the simulated force sensitivity to a material error in either shape-changing
+    /// direction (softer + heavier, stiffer + lighter). Sets `observed.material_error` and the
+    /// explained forces; returns the job with the material so estimated when it is beyond the
+    /// tolerance (for the correction and its validation).
+    fn estimate_material(
+        &self,
+        stage: usize,
+        grasps: &[Grasp],
+        reference: &Reference,
+        observed: &mut Observed,
+    ) -> Option<Job> {
+        let measured: Vec<usize> = (0..observed.forces.len())
+            .filter(|&r| observed.forces[r].is_some() && r < reference.forces.len())
+            .collect();
+        if measured.is_empty() {
+            return None;
+        }
+        let delta: Vec<Vector3<f64>> = measured
+            .iter()
+            .map(|&r| observed.forces[r].expect("measured") - reference.forces[r])
+            .collect();
+        let sens = |bending: f64, density: f64| -> Option<Vec<Vector3<f64>>> {
+            let job = self.perturbed(bending, density)?;
+            let r = self.resimulate_with(&job, stage, grasps)?;
+            let base = self.resimulate(stage, grasps)?;
+            Some(
+                measured
+                    .iter()
+                    .map(|&k| (r.forces[k] - base.forces[k]) / PROBE)
+                    .collect(),
+            )
+        };
+        let fit = |d: &[Vector3<f64>]| {
+            let dd: f64 = d.iter().map(|v| v.norm_squared()).sum();
+            let a = if dd > 0.0 {
+                d.iter().zip(&delta).map(|(v, e)| v.dot(e)).sum::<f64>() / dd
+            } else {
+                0.0
+            };
+            let a = a.max(0.0);
+            let res: f64 = d
+                .iter()
+                .zip(&delta)
+                .map(|(v, e)| (e - v * a).norm_squared())
+                .sum();
+            (a, res)
+        };
+        let soft = sens(-PROBE, PROBE)?;
+        let stiff = sens(PROBE, -PROBE)?;
+        let (a, ra) = fit(&soft);
+        let (b, rb) = fit(&stiff);
+        let (err, d) = if ra <= rb { (a, &soft) } else { (-b, &stiff) };
+        let mut explained = reference.forces.clone();
+        for (i, &k) in measured.iter().enumerate() {
+            explained[k] += d[i] * err.abs();
+        }
+        observed.material_error = Some(err);
+        observed.explained_forces = Some(explained);
+        if err.abs() <= self.params.material_tolerance_rel {
+            return None;
+        }
+        let e = err.abs();
+        if err > 0.0 {
+            self.perturbed(-e, e)
+        } else {
+            self.perturbed(e, -e)
+        }
+    }
+
+    /// Grasps that bring the gripper forces back to the reference under the estimated material:
+    /// every gripper moves along its own pull direction by a common distance found by secant
+    /// steps on the re-simulated mean force magnitude.
+    fn restore_forces(
+        &self,
+        est: &Job,
+        stage: usize,
+        grasps: &[Grasp],
+        reference: &Reference,
+    ) -> Option<Vec<Grasp>> {
+        let target: f64 =
+            reference.forces.iter().map(|f| f.norm()).sum::<f64>() / reference.forces.len() as f64;
+        let dirs: Vec<Vector3<f64>> = reference
+            .forces
+            .iter()
+            .map(|f| {
+                if f.norm() > 0.0 {
+                    f.normalize()
+                } else {
+                    Vector3::z()
+                }
+            })
+            .collect();
+        let moved = |d: f64| -> Vec<Grasp> {
+            grasps
+                .iter()
+                .zip(&dirs)
+                .map(|(g, u)| {
+                    let mut g = *g;
+                    g.pose.translation += u * d;
+                    g
+                })
+                .collect()
+        };
+        let gap = |d: f64| -> Option<f64> {
+            let r = self.resimulate_with(est, stage, &moved(d))?;
+            Some(r.forces.iter().map(|f| f.norm()).sum::<f64>() / r.forces.len() as f64 - target)
+        };
+        let max = self.params.max_correction_m;
+        let (mut d0, mut g0) = (0.0, gap(0.0)?);
+        let mut d1 = if g0 > 0.0 { -0.003 } else { 0.003 };
+        let mut g1 = gap(d1)?;
+        for _ in 0..5 {
+            if (g1 - g0).abs() < 1e-12 {
+                break;
+            }
+            let d2 = (d1 - g1 * (d1 - d0) / (g1 - g0)).clamp(-max, max);
+            (d0, g0) = (d1, g1);
+            d1 = d2;
+            g1 = gap(d1)?;
+            if g1.abs() < 0.01 * target.max(1e-9) {
+                break;
+            }
+        }
+        Some(moved(d1))
+    }
+}
+
+impl StageArchive {
+    /// The archive of every stage of a plan made for `part`.
+    pub fn from_plan(part: &crate::part::Part, plan: &crate::planner::Plan) -> Vec<StageArchive> {
+        plan.stages
+            .iter()
+            .map(|s| StageArchive {
+                grasps: s
+                    .grasps
+                    .iter()
+                    .map(|g| Grasp {
+                        at: part.boundary.at(g.boundary_s_m),
+                        pose: Pose::from_matrix(
+                            Vector3::from(g.position),
+                            nalgebra::Matrix3::from_row_slice(&g.rotation.concat()),
+                        ),
+                    })
+                    .collect(),
+                positions: s.vertices.iter().map(|p| Vector3::from(*p)).collect(),
+                report: s.constraints.clone(),
+                forces: s
+                    .grasps
+                    .iter()
+                    .map(|g| Vector3::from(g.reaction_force_n))
+                    .collect(),
+            })
+            .collect()
     }
 }

@@ -1,0 +1,115 @@
+//! The paper's material-error experiment (§V), as pure helpers: the "real" sheet is the job's
+//! sheet with bending rigidity and areal density off by a relative error, simulated at the
+//! grasps the cell executes, and seen by simulated depth sensors; its gripper forces carry
+//! force/torque-sensor noise.
+
+use nalgebra::Vector3;
+
+use super::cloud::SensorCloud;
+use super::sensor_sim::{DepthSensor, Rng, render, trimesh};
+use crate::geometry::Point3;
+use crate::input::{InputError, Job, JobDoc};
+use crate::part::{Grasp, SettleParams, settle, stage_supports};
+use crate::robot::Jaw;
+use crate::shell::Workspace;
+
+/// A relative material error: the real value is the model's × (1 + error).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaterialError {
+    pub bending: f64,
+    pub density: f64,
+}
+
+/// The job with its material off by `err` (same mesh, mold, zones, robots).
+pub fn real_job(doc: &JobDoc, model: &Job, err: MaterialError) -> Result<Job, InputError> {
+    let mut d = doc.clone();
+    d.material.bending_rigidity *= 1.0 + err.bending;
+    if let Some(a) = d.material.areal_density.as_mut() {
+        *a *= 1.0 + err.density;
+    }
+    if let Some(r) = d.material.density.as_mut() {
+        *r *= 1.0 + err.density;
+    }
+    d.build(model.part.mold.clone())
+}
+
+/// The real sheet at a stage held by `grasps`: positions (m) and the force of each gripper on
+/// the sheet (N); None when the solve does not converge.
+pub fn simulate_real(
+    real: &Job,
+    stage: usize,
+    grasps: &[Grasp],
+    warm: Option<&[Point3]>,
+) -> Option<(Vec<Point3>, Vec<Vector3<f64>>)> {
+    let part = &real.part;
+    let jaws: Vec<Jaw> = real.robots.iter().map(|r| r.jaw).collect();
+    let supports = stage_supports(part, stage, grasps, &jaws).ok()?;
+    let mut ws = Workspace::new(&part.model);
+    let params = SettleParams {
+        gravity: real.gravity,
+        ..SettleParams::default()
+    };
+    let s = settle(part, &mut ws, supports, warm, &params);
+    if !s.report.converged() {
+        return None;
+    }
+    let first = s.supports.first_grasp_set;
+    let forces = s.report.reactions[first..]
+        .iter()
+        .map(|r| r.force_n)
+        .collect();
+    Some((s.report.positions, forces))
+}
+
+/// Three sensors about 1.2 m from the ply's draped footprint, looking at it from the front and
+/// both sides, `width` × `height` pixels each.
+pub fn default_sensors(job: &Job, width: usize, height: usize) -> Vec<DepthSensor> {
+    let t = &job.part.draping.targets;
+    let (mut lo, mut hi) = (t[0], t[0]);
+    for p in t {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let c = (lo + hi) * 0.5 + Vector3::new(0.0, 0.0, 0.1);
+    let up = hi.z + 0.8;
+    [
+        ("front", Vector3::new(c.x, c.y - 0.9, up)),
+        ("left", Vector3::new(c.x - 0.8, c.y + 0.5, up)),
+        ("right", Vector3::new(c.x + 0.8, c.y + 0.5, up)),
+    ]
+    .into_iter()
+    .map(|(id, eye)| DepthSensor::look_at(id, eye, c, width, height))
+    .collect()
+}
+
+/// What the sensors see of the mold and a sheet shape.
+pub fn observe_clouds(
+    job: &Job,
+    sheet: &[Point3],
+    sensors: &[DepthSensor],
+    rng: &mut Rng,
+) -> Vec<SensorCloud> {
+    let mesh = job.part.model.mesh();
+    let sheet_mesh = trimesh(sheet, &mesh.triangles);
+    let mold = job.part.mold_query.trimesh();
+    let mut scene = vec![mold];
+    if let Some(m) = &sheet_mesh {
+        scene.push(m);
+    }
+    sensors
+        .iter()
+        .map(|s| SensorCloud {
+            sensor_id: s.id.clone(),
+            points: render(s, &scene, rng),
+            sensor_to_cell: s.pose,
+        })
+        .collect()
+}
+
+/// Force/torque-sensor noise: σ per component (N).
+pub fn noisy_forces(forces: &[Vector3<f64>], sigma_n: f64, rng: &mut Rng) -> Vec<Vector3<f64>> {
+    forces
+        .iter()
+        .map(|f| f + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_n)
+        .collect()
+}
