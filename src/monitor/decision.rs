@@ -488,18 +488,23 @@ mod tests {
                 (ConstraintKind::Droop, 0.21),
                 (ConstraintKind::UndrapedDistance, 0.03),
             ],
-            forces: vec![Some(Vector3::new(0.0, 0.0, 2.2))],
+            forces: vec![Some(Vector3::new(0.0, 0.0, 2.6))],
+            material_error: Some(0.08),
+            explained_forces: Some(vec![Vector3::new(0.0, 0.0, 2.1)]),
             deviation_p95_m: Some(0.07),
             coverage: Some(0.9),
         };
         let e = errors(&reference(), &obs, &p);
-        assert_eq!(e.len(), 4);
+        assert_eq!(e.len(), 5);
         assert_eq!(e[0].band, Band::Within); // droop +0.01 ≤ 0.02
         assert!((e[0].error - 0.01).abs() < 1e-12);
         assert_eq!(e[1].band, Band::Beyond); // undraped −0.02: > 0.01, ≤ 0.03
-        assert_eq!(e[2].band, Band::Beyond); // force 0.2 N of 2 N: 10 %
-        assert!((e[2].error - 0.2).abs() < 1e-12);
-        assert_eq!(e[3].band, Band::Halt); // deviation 0.07 > 0.06
+        assert_eq!(e[2].name, "material_error");
+        assert_eq!(e[2].band, Band::Beyond); // 8 %: > 5 %, ≤ 15 %
+        // The force residual against the explained 2.1 N: 0.5 N of 2 N = 25 % > 20 %.
+        assert_eq!(e[3].band, Band::Beyond);
+        assert!((e[3].error - 0.5).abs() < 1e-12);
+        assert_eq!(e[4].band, Band::Halt); // deviation 0.07 > 0.06
     }
 
     #[test]
