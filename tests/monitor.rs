@@ -1,0 +1,277 @@
+//! The monitoring core against constructed data: the cloud pipeline (frames, NaN, crop, voxels,
+//! outliers, mold removal, limits), the observed shape from a cloud with a known offset, the
+//! simulated depth sensor's noise model, and the paper's material-error experiment end to end.
+
+use layup::geometry::{Mold, MoldLimits, MoldQuery, Point3};
+use layup::monitor::cloud::{CloudError, CloudParams, SensorCloud, process};
+use layup::monitor::sensor_sim::{DepthSensor, Rng, render, trimesh};
+use layup::monitor::shape::{ShapeParams, estimate};
+use layup::monitor::{decode_xyz_f32, encode_xyz_f32};
+use layup::robot::Pose;
+use nalgebra::Vector3;
+
+fn table() -> MoldQuery {
+    let v = vec![
+        Point3::new(-1.0, -1.0, 0.0),
+        Point3::new(1.0, -1.0, 0.0),
+        Point3::new(1.0, 1.0, 0.0),
+        Point3::new(-1.0, 1.0, 0.0),
+    ];
+    let m = Mold::new(v, vec![[0, 1, 2], [0, 2, 3]], &MoldLimits::default()).unwrap();
+    MoldQuery::new(&m)
+}
+
+fn grid(z: f64, half: f64, step: f64) -> Vec<Point3> {
+    let n = (2.0 * half / step).round() as i64;
+    let mut out = Vec::new();
+    for i in 0..=n {
+        for j in 0..=n {
+            out.push(Point3::new(
+                -half + i as f64 * step,
+                -half + j as f64 * step,
+                z,
+            ));
+        }
+    }
+    out
+}
+
+#[test]
+fn packed_float32_round_trip_and_ragged_input() {
+    let pts = vec![[1.0f32, -2.5, 3.25], [0.0, 0.5, -0.125]];
+    let bytes = encode_xyz_f32(&pts);
+    assert_eq!(bytes.len(), 24);
+    assert_eq!(decode_xyz_f32(0, &bytes).unwrap(), pts);
+    assert_eq!(
+        decode_xyz_f32(3, &bytes[..23]),
+        Err(CloudError::Ragged {
+            index: 3,
+            bytes: 23
+        })
+    );
+}
+
+#[test]
+fn pipeline_transforms_filters_and_keeps_the_sheet() {
+    let mold = table();
+    // The sensor frame: turned 90° about z and 1.2 m up, so cell points must be transformed.
+    let sensor = Pose::from_vectors(
+        Vector3::new(0.1, -0.2, 1.2),
+        Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+    );
+    let to_sensor = sensor.inverse();
+    let sheet = grid(0.1, 0.2, 0.005); // 81 × 81 points on a plane 10 cm above the table
+    let floor = grid(0.0005, 0.5, 0.01); // the bare mold
+    let outliers: Vec<Point3> = (0..10)
+        .map(|k| Point3::new(-0.6 + 0.12 * k as f64, 0.6, 0.6))
+        .collect();
+    let outside = vec![Point3::new(5.0, 0.0, 0.1), Point3::new(0.0, 0.0, -2.0)];
+    let mut cell: Vec<Point3> = Vec::new();
+    cell.extend(&sheet);
+    cell.extend(&floor);
+    cell.extend(&outliers);
+    cell.extend(&outside);
+    let mut pts: Vec<[f32; 3]> = cell
+        .iter()
+        .map(|p| {
+            let q = to_sensor.transform_point(p);
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect();
+    pts.push([f32::NAN, 0.0, 0.0]);
+    pts.push([0.0, f32::INFINITY, 0.0]);
+    let clouds = vec![SensorCloud {
+        sensor_id: "s".into(),
+        points: pts,
+        sensor_to_cell: sensor,
+    }];
+    let params = CloudParams::default();
+    let out = process(&clouds, &mold, &params).unwrap();
+    let s = &out.stats;
+    assert_eq!(s.input, cell.len() + 2);
+    assert_eq!(s.non_finite, 2);
+    assert_eq!(s.outside_workspace, 2);
+    assert!(s.outliers >= outliers.len(), "{s}");
+    assert!(s.on_mold > 0);
+    // Every kept point is on the sheet plane, inside its square, and the sheet is all there
+    // (5 mm voxels over a 0.4 m square: about 81² / 1 points, one per voxel).
+    assert!(!out.points.is_empty());
+    for p in &out.points {
+        assert!((p.z - 0.1).abs() < 1e-4, "{p}");
+        assert!(p.x.abs() <= 0.2 + 1e-6 && p.y.abs() <= 0.2 + 1e-6, "{p}");
+    }
+    assert!(out.points.len() > 80 * 80 / 2, "{}", out.points.len());
+}
+
+#[test]
+fn bad_clouds_are_refused() {
+    let mold = table();
+    let params = CloudParams::default();
+    assert_eq!(process(&[], &mold, &params).unwrap_err(), CloudError::Empty);
+    let few = SensorCloud {
+        sensor_id: "s".into(),
+        points: vec![[0.0, 0.0, 0.3]; 5],
+        sensor_to_cell: Pose::identity(),
+    };
+    assert!(matches!(
+        process(std::slice::from_ref(&few), &mold, &params),
+        Err(CloudError::TooFewPoints { .. })
+    ));
+    let many = vec![few.clone(); 17];
+    assert!(matches!(
+        process(&many, &mold, &params),
+        Err(CloudError::TooManyClouds { got: 17, max: 16 })
+    ));
+    let small = CloudParams {
+        max_points: 4,
+        ..CloudParams::default()
+    };
+    assert!(matches!(
+        process(std::slice::from_ref(&few), &mold, &small),
+        Err(CloudError::TooManyPoints { got: 5, max: 4 })
+    ));
+    let mut bad = few;
+    bad.sensor_to_cell.translation.x = f64::NAN;
+    assert_eq!(
+        process(&[bad], &mold, &params).unwrap_err(),
+        CloudError::BadPose { index: 0 }
+    );
+}
+
+#[test]
+fn observed_shape_follows_a_cloud_offset_along_the_normal() {
+    let mold = table();
+    // Predicted: a flat 0.3 m square sheet at z = 0.1 (2 cm mesh); seen: 15 mm higher.
+    let n = 16;
+    let h = 0.02;
+    let mut predicted = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            predicted.push(Point3::new(i as f64 * h, j as f64 * h, 0.1));
+        }
+    }
+    let mut tris = Vec::new();
+    for i in 0..n - 1 {
+        for j in 0..n - 1 {
+            let a = i * n + j;
+            tris.push([a, a + n, a + n + 1]);
+            tris.push([a, a + n + 1, a + 1]);
+        }
+    }
+    let seen: Vec<[f32; 3]> = grid(0.0, 0.15, 0.004)
+        .iter()
+        .map(|p| [(p.x + 0.15) as f32, (p.y + 0.15) as f32, 0.115f32])
+        .collect();
+    let sheet = process(
+        &[SensorCloud {
+            sensor_id: "s".into(),
+            points: seen,
+            sensor_to_cell: Pose::identity(),
+        }],
+        &mold,
+        &CloudParams::default(),
+    )
+    .unwrap();
+    let free = vec![true; predicted.len()];
+    let o = estimate(&predicted, &tris, &free, h, &sheet, &ShapeParams::default());
+    assert!(o.coverage > 0.95, "{}", o.coverage);
+    for (p, q) in predicted.iter().zip(&o.positions) {
+        assert!((q.z - 0.115).abs() < 1e-3, "{q}");
+        assert!((q.x - p.x).abs() < 1e-9 && (q.y - p.y).abs() < 1e-9);
+    }
+    assert!(
+        (o.deviation_p95_m - 0.015).abs() < 1e-3,
+        "{}",
+        o.deviation_p95_m
+    );
+}
+
+#[test]
+fn depth_sensor_noise_grows_with_the_square_of_the_range() {
+    // A plane 1.5 m in front of the sensor (looking straight down at z = 0).
+    let plane = trimesh(
+        &[
+            Point3::new(-3.0, -3.0, 0.0),
+            Point3::new(3.0, -3.0, 0.0),
+            Point3::new(3.0, 3.0, 0.0),
+            Point3::new(-3.0, 3.0, 0.0),
+        ],
+        &[[0, 1, 2], [0, 2, 3]],
+    )
+    .unwrap();
+    let d = 1.5;
+    let mut s = DepthSensor::look_at("down", Point3::new(0.0, 0.0, d), Point3::zeros(), 100, 100);
+    s.fov_x_rad = 10f64.to_radians();
+    let pts = render(&s, &[&plane], &mut Rng::new(3));
+    let returned = pts.len() as f64 / 10_000.0;
+    assert!((returned - 0.98).abs() < 0.01, "return rate {returned}");
+    // Along each ray the range is d / cos θ; the z error in the sensor frame is the noise.
+    let errs: Vec<f64> = pts
+        .iter()
+        .map(|p| {
+            let v = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let truth = d / (v.z / v.norm());
+            v.norm() - truth
+        })
+        .collect();
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    let sd = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / errs.len() as f64).sqrt();
+    let expected = 0.002 * d * d;
+    assert!(mean.abs() < 0.1 * expected, "bias {mean}");
+    assert!((sd / expected - 1.0).abs() < 0.1, "σ {sd} vs {expected}");
+}
+
+#[test]
+fn material_error_experiment_continues_corrects_and_halts() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_layup"))
+        .args([
+            "experiment",
+            "material-error",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/examples/table_job.json"),
+            "--pixels",
+            "120x90",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let run = |level: f64, dir: &str| -> Vec<&serde_json::Value> {
+        rows.iter()
+            .filter(|r| r["error"].as_f64() == Some(level) && r["direction"] == dir)
+            .collect()
+    };
+    // 0 %: case 1 at every stage.
+    let exact = run(0.0, "exact");
+    assert_eq!(exact.len(), 3);
+    assert!(
+        exact.iter().all(|r| r["decision"] == "continue"),
+        "{exact:?}"
+    );
+    for dir in ["softer+heavier", "stiffer+lighter"] {
+        // 10 %: corrections that validate; every stage ends in continue.
+        let r = run(0.1, dir);
+        assert!(r.iter().any(|r| r["decision"] == "correct"), "{r:?}");
+        assert!(r.iter().all(|r| r["decision"] != "halt"), "{r:?}");
+        for stage in 0..3 {
+            let last = r.iter().rfind(|x| x["stage"] == stage).unwrap();
+            assert_eq!(last["decision"], "continue", "{dir} stage {stage}: {r:?}");
+        }
+        // The force-implied material error is close to the true 10 %.
+        let first = r[0]["material_error_estimate"].as_f64().unwrap().abs();
+        assert!((first - 0.1).abs() < 0.03, "{dir}: estimate {first}");
+        // 20 %: halt.
+        let r = run(0.2, dir);
+        assert_eq!(r.last().unwrap()["decision"], "halt", "{r:?}");
+        assert!(
+            r.last().unwrap()["reason"]
+                .as_str()
+                .unwrap()
+                .contains("material_error")
+        );
+    }
+}
