@@ -18,7 +18,9 @@ pub use draping_map::{DrapingMap, DrapingSource, drape_ply};
 pub use fishnet::{DrapeError, Fishnet, FishnetParams};
 pub use mesh::{EdgeTopology, PlyMesh};
 pub use mold::{Mold, MoldError, MoldLimits};
-pub use mold_import::{LengthUnit, MeshFileError, MeshFormat, read_mold, to_stl_binary};
+pub use mold_import::{
+    LengthUnit, MeshFileError, MeshFormat, read_mold, read_ply_points, to_stl_binary,
+};
 pub use mold_query::{Closest, MoldContact, MoldQuery};
 pub use ply_mesher::{MeshError, MeshOptions, mesh_ply};
 pub use polygon::{Polygon, PolygonError};

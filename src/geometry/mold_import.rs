@@ -529,6 +529,19 @@ fn read_ply(bytes: &[u8], max_triangles: usize) -> Result<Soup, MeshFileError> {
     Ok((vertices, triangles))
 }
 
+/// The vertices of a PLY file (any encoding), e.g. a point cloud; faces, if any, are read and
+/// dropped. At most `max_points` vertices.
+pub fn read_ply_points(bytes: &[u8], max_points: usize) -> Result<Vec<Point3>, MeshFileError> {
+    let (v, _) = read_ply(bytes, usize::MAX)?;
+    if v.len() > max_points {
+        return Err(syntax(
+            "PLY",
+            format!("{} points, at most {max_points}", v.len()),
+        ));
+    }
+    Ok(v)
+}
+
 fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
     hay.windows(needle.len()).position(|w| w == needle)
 }

@@ -3,6 +3,7 @@
 //! re-simulation), or halt. Pure: plain data in, a decision out.
 
 pub mod cloud;
+pub mod cloud_file;
 pub mod decision;
 pub mod experiment;
 pub mod measure;

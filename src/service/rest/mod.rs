@@ -4,6 +4,7 @@
 mod batches;
 mod jobs;
 mod molds;
+mod observations;
 mod openapi;
 mod system;
 
@@ -80,6 +81,12 @@ pub fn router(app: Arc<App>) -> Router {
             "/v1/jobs/{id}/stages/{stage}/sheet.obj",
             get(jobs::stage_obj),
         )
+        .route("/v1/jobs/{id}/observations", post(observations::observe))
+        .route(
+            "/v1/jobs/{id}/stages/{stage}/cloud",
+            post(observations::cloud_file),
+        )
+        .route("/v1/jobs/{id}/decisions", get(observations::decisions))
         .route("/v1/batches", post(batches::submit))
         .route("/v1/batches/{id}", get(batches::get_batch))
         .route("/v1/molds", post(molds::upload).get(molds::list))

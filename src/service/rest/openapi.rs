@@ -4,7 +4,7 @@
 use utoipa::OpenApi;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 
-use super::{batches, jobs, molds, system};
+use super::{batches, jobs, molds, observations, system};
 
 struct Bearer;
 
@@ -24,13 +24,15 @@ impl utoipa::Modify for Bearer {
     paths(
         jobs::submit, jobs::list, jobs::get_job, jobs::cancel, jobs::plan, jobs::stage,
         jobs::stage_obj, batches::submit, batches::get_batch, molds::upload, molds::list,
-        molds::get_mold, system::healthz, system::readyz, system::metrics,
+        molds::get_mold, observations::observe, observations::cloud_file,
+        observations::decisions, system::healthz, system::readyz, system::metrics,
     ),
     modifiers(&Bearer),
     tags(
         (name = "jobs", description = "Planning jobs: submit, watch, cancel, fetch plans"),
         (name = "batches", description = "Many jobs under one id (overnight planning)"),
         (name = "molds", description = "Mold meshes uploaded once, referenced by id"),
+        (name = "monitoring", description = "Observations of the executing cell judged against the plan"),
         (name = "system", description = "Health, readiness, metrics"),
     )
 )]

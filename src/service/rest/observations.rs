@@ -1,0 +1,315 @@
+//! Offline monitoring over REST: judge a recorded stage observation (JSON with base64 clouds, or
+//! a PLY/PCD cloud file) against the plan — each request on a fresh session whose references are
+//! the plan's archive — and list the decisions stored with a job (from gRPC and REST).
+
+use std::sync::Arc;
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode};
+use base64::Engine;
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
+use super::authorize;
+use super::jobs::{body, query, utf8};
+use crate::monitor::cloud_file::{read_pcd, read_ply_cloud};
+use crate::service::api_error::{ApiError, ErrorBody};
+use crate::service::app::App;
+use crate::service::auth::{Access, Role};
+use crate::service::monitor::{decision_json, judge, open_session};
+use crate::service::proto;
+use crate::service::store::DecisionRow;
+
+/// A pose: position (m) and rotation vector (axis × angle, rad).
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PoseBody {
+    pub position: [f64; 3],
+    #[serde(default)]
+    pub rotation: [f64; 3],
+}
+
+/// One sensor's cloud: packed little-endian float32 xyz (m, sensor frame), base64.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CloudBody {
+    #[serde(default)]
+    pub sensor_id: String,
+    pub xyz_f32_base64: String,
+    /// Sensor frame → cell frame (default: identity, points already in the cell frame).
+    #[serde(default)]
+    pub sensor_to_cell: Option<PoseBody>,
+}
+
+/// Force on the sheet measured at a gripper (cell frame, N; torque N·m).
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WrenchBody {
+    pub robot: u32,
+    pub force_n: [f64; 3],
+    #[serde(default)]
+    pub torque_nm: [f64; 3],
+}
+
+/// A constraint value the cell measured itself.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MeasuredBody {
+    pub name: String,
+    pub value: f64,
+}
+
+/// A recorded observation of one stage.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationBody {
+    pub stage: u32,
+    #[serde(default)]
+    pub sequence: u64,
+    #[serde(default)]
+    pub clouds: Vec<CloudBody>,
+    #[serde(default)]
+    pub wrenches: Vec<WrenchBody>,
+    /// Per robot, in robot order (default: the plan's grasps).
+    #[serde(default)]
+    pub commanded_poses: Vec<PoseBody>,
+    #[serde(default)]
+    pub measured: Vec<MeasuredBody>,
+}
+
+fn v3(a: [f64; 3]) -> Option<proto::Vec3> {
+    Some(proto::Vec3 {
+        x: a[0],
+        y: a[1],
+        z: a[2],
+    })
+}
+
+fn pose(p: &PoseBody) -> proto::Pose {
+    proto::Pose {
+        position: v3(p.position),
+        rotation: Vec::new(),
+        rotation_vector: v3(p.rotation),
+    }
+}
+
+/// The decision on one observation (see the gRPC `Decision`): `decision` continue | correct |
+/// halt, `reason`, `errors` per quantity, `corrected` grasps, `cloud` summary.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct DecisionView {
+    #[schema(value_type = Object)]
+    #[serde(flatten)]
+    pub decision: serde_json::Value,
+}
+
+async fn decide_one(
+    app: &App,
+    id: &str,
+    obs: proto::Observation,
+) -> Result<DecisionView, ApiError> {
+    let session = open_session(app, id).await?;
+    let (_, d) = judge(app, session, obs, "rest", std::time::Instant::now()).await;
+    Ok(DecisionView {
+        decision: decision_json(&d?),
+    })
+}
+
+/// Judge a recorded observation of a stage against the plan.
+#[utoipa::path(
+    post, path = "/v1/jobs/{id}/observations", tag = "monitoring",
+    params(("id" = String, Path, description = "Job id (succeeded)")),
+    request_body = ObservationBody,
+    responses(
+        (status = 200, body = DecisionView),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, body = ErrorBody), (status = 413, body = ErrorBody),
+        (status = 422, body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn observe(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    b: Result<Bytes, BytesRejection>,
+) -> Result<Json<DecisionView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Cell))?;
+    let b = body(b)?;
+    let o: ObservationBody = crate::input::error::parse_json(utf8(&b)?).map_err(|e| {
+        let status = if e.field == "(document)" {
+            StatusCode::BAD_REQUEST
+        } else {
+            StatusCode::UNPROCESSABLE_ENTITY
+        };
+        ApiError::new(status, "invalid_observation", e.reason).field(e.field)
+    })?;
+    let mut clouds = Vec::with_capacity(o.clouds.len());
+    for (i, c) in o.clouds.iter().enumerate() {
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(c.xyz_f32_base64.as_bytes())
+            .map_err(|e| {
+                ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "invalid_observation",
+                    e.to_string(),
+                )
+                .field(format!("clouds[{i}].xyz_f32_base64"))
+            })?;
+        clouds.push(proto::PointCloud {
+            sensor_id: c.sensor_id.clone(),
+            xyz_f32: bytes,
+            sensor_to_cell: c.sensor_to_cell.as_ref().map(pose),
+        });
+    }
+    let obs = proto::Observation {
+        job_id: id.clone(),
+        stage: o.stage,
+        sequence: o.sequence,
+        clouds,
+        wrenches: o
+            .wrenches
+            .iter()
+            .map(|w| proto::GripperWrench {
+                robot: w.robot,
+                force_n: v3(w.force_n),
+                torque_nm: v3(w.torque_nm),
+            })
+            .collect(),
+        commanded_poses: o.commanded_poses.iter().map(pose).collect(),
+        measured: o
+            .measured
+            .iter()
+            .map(|m| proto::MeasuredConstraint {
+                name: m.name.clone(),
+                value: m.value,
+            })
+            .collect(),
+    };
+    Ok(Json(decide_one(&app, &id, obs).await?))
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct CloudQuery {
+    /// `ply` or `pcd`.
+    pub format: String,
+    pub sensor_id: Option<String>,
+}
+
+/// Judge a stage from one point-cloud file (PLY or PCD, points in the cell frame, m).
+#[utoipa::path(
+    post, path = "/v1/jobs/{id}/stages/{stage}/cloud", tag = "monitoring",
+    params(("id" = String, Path, description = "Job id (succeeded)"),
+           ("stage" = u32, Path, description = "0-based stage"), CloudQuery),
+    request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "PLY or PCD file"),
+    responses(
+        (status = 200, body = DecisionView),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, body = ErrorBody), (status = 413, body = ErrorBody),
+        (status = 422, body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn cloud_file(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path((id, stage)): Path<(String, String)>,
+    q: Result<Query<CloudQuery>, QueryRejection>,
+    b: Result<Bytes, BytesRejection>,
+) -> Result<Json<DecisionView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Cell))?;
+    let q = query(q)?;
+    let b = body(b)?;
+    let stage: u32 = stage
+        .parse()
+        .map_err(|_| ApiError::bad_request("stage", format!("`{stage}` is not a stage number")))?;
+    let max = crate::monitor::CloudParams::default().max_points;
+    let bytes = b.to_vec();
+    let points = match q.format.to_ascii_lowercase().as_str() {
+        "ply" => tokio::task::spawn_blocking(move || read_ply_cloud(&bytes, max)).await,
+        "pcd" => tokio::task::spawn_blocking(move || read_pcd(&bytes, max)).await,
+        f => {
+            return Err(ApiError::bad_request(
+                "format",
+                format!("unknown cloud format `{f}` (ply, pcd)"),
+            ));
+        }
+    }
+    .map_err(ApiError::internal)?
+    .map_err(|e| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_cloud",
+            e.to_string(),
+        )
+        .field("(body)")
+    })?;
+    let packed: Vec<[f32; 3]> = points
+        .iter()
+        .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+        .collect();
+    let obs = proto::Observation {
+        job_id: id.clone(),
+        stage,
+        sequence: 0,
+        clouds: vec![proto::PointCloud {
+            sensor_id: q.sensor_id.unwrap_or_default(),
+            xyz_f32: crate::monitor::encode_xyz_f32(&packed),
+            sensor_to_cell: None,
+        }],
+        ..Default::default()
+    };
+    Ok(Json(decide_one(&app, &id, obs).await?))
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct DecisionQuery {
+    /// At most this many, oldest first (1..=10000, default 1000).
+    pub limit: Option<i64>,
+}
+
+/// The decisions stored with a job.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct DecisionList {
+    pub decisions: Vec<DecisionRow>,
+}
+
+/// Every monitoring decision of a job (gRPC Monitor and REST), oldest first.
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/decisions", tag = "monitoring",
+    params(("id" = String, Path, description = "Job id"), DecisionQuery),
+    responses((status = 200, body = DecisionList), (status = 400, body = ErrorBody),
+              (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn decisions(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    q: Result<Query<DecisionQuery>, QueryRejection>,
+) -> Result<Json<DecisionList>, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    let q = query(q)?;
+    let limit = q.limit.unwrap_or(1000);
+    if !(1..=10_000).contains(&limit) {
+        return Err(ApiError::bad_request(
+            "limit",
+            format!("must be 1..=10000, got {limit}"),
+        ));
+    }
+    app.store
+        .get_job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    Ok(Json(DecisionList {
+        decisions: app.store.list_decisions(&id, limit).await?,
+    }))
+}
