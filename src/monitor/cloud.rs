@@ -1,9 +1,11 @@
 //! The point-cloud pipeline (SPEC §6): decode each sensor's packed float32 xyz, transform it to
 //! the cell frame by the sensor's extrinsics, merge, drop non-finite points, crop to the
-//! workspace, voxel-downsample, remove statistical outliers, and remove the points on the mold
-//! surface. What is left is the sheet off the mold. Limits are parameters; bad clouds are errors.
+//! workspace, voxel-downsample, remove the points on the mold surface, and remove statistical
+//! outliers of what is left. What is left is the sheet off the mold. Limits are parameters; bad clouds are errors.
 
 use std::collections::HashMap;
+
+use rayon::prelude::*;
 
 use crate::geometry::{MoldQuery, Point3};
 use crate::robot::Pose;
@@ -147,14 +149,16 @@ pub struct SheetCloud {
 }
 
 /// A uniform hash grid over points for neighbour queries.
+type FastMap<K, V> = HashMap<K, V, foldhash::fast::RandomState>;
+
 pub struct PointGrid {
     cell: f64,
-    map: HashMap<(i64, i64, i64), Vec<usize>>,
+    map: FastMap<(i64, i64, i64), Vec<usize>>,
 }
 
 impl PointGrid {
     pub fn new(points: &[Point3], cell_m: f64) -> Self {
-        let mut map: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+        let mut map: FastMap<(i64, i64, i64), Vec<usize>> = FastMap::default();
         for (i, p) in points.iter().enumerate() {
             map.entry(key(p, cell_m)).or_default().push(i);
         }
@@ -176,6 +180,13 @@ impl PointGrid {
             }
         }
     }
+}
+
+/// The voxel of `p` packed into 21 bits per axis (±1 million cells: ±5 km at 5 mm).
+fn packed_key(p: &Point3, cell: f64) -> u64 {
+    let (x, y, z) = key(p, cell);
+    let b = |c: i64| (c.clamp(-(1 << 20), (1 << 20) - 1) + (1 << 20)) as u64;
+    (b(x) << 42) | (b(y) << 21) | b(z)
 }
 
 fn key(p: &Point3, cell: f64) -> (i64, i64, i64) {
@@ -237,65 +248,127 @@ pub fn process(
         )
     });
 
-    // Transform, drop non-finite, crop, and voxel-downsample in one pass (voxel centroids).
+    // Transform, drop non-finite, crop, and voxel-downsample in one pass (voxel centroids),
+    // in parallel chunks whose voxel maps are merged.
+    let debug = std::env::var_os("LAYUP_DEBUG_MONITOR").is_some();
+    let t0 = std::time::Instant::now();
     let v = params.voxel_m;
-    let mut voxels: HashMap<(i64, i64, i64), (Point3, usize)> = HashMap::new();
-    for c in clouds {
-        for q in &c.points {
-            if !q.iter().all(|x| x.is_finite()) {
-                stats.non_finite += 1;
-                continue;
-            }
-            let p = c.sensor_to_cell.transform_point(&Point3::new(
-                q[0] as f64,
-                q[1] as f64,
-                q[2] as f64,
-            ));
-            if (0..3).any(|k| p[k] < lo[k] || p[k] > hi[k]) {
-                stats.outside_workspace += 1;
-                continue;
-            }
-            let e = voxels.entry(key(&p, v)).or_insert((Point3::zeros(), 0));
-            e.0 += p;
-            e.1 += 1;
-        }
+    #[derive(Default)]
+    struct Acc {
+        voxels: FastMap<u64, (Point3, usize)>,
+        non_finite: usize,
+        outside: usize,
     }
-    let mut keys: Vec<_> = voxels.keys().copied().collect();
-    keys.sort_unstable();
-    let points: Vec<Point3> = keys
-        .iter()
-        .map(|k| {
-            let (s, n) = voxels[k];
-            s / n as f64
+    let merge = |a: Acc, b: Acc| {
+        if a.voxels.len() < b.voxels.len() {
+            return merge_into(b, a);
+        }
+        merge_into(a, b)
+    };
+    fn merge_into(mut a: Acc, b: Acc) -> Acc {
+        for (k, (s, n)) in b.voxels {
+            let e = a.voxels.entry(k).or_insert((Point3::zeros(), 0));
+            e.0 += s;
+            e.1 += n;
+        }
+        a.non_finite += b.non_finite;
+        a.outside += b.outside;
+        a
+    }
+    let acc = clouds
+        .par_iter()
+        .flat_map(|c| {
+            c.points
+                .par_chunks(65_536)
+                .map(move |chunk| (c.sensor_to_cell, chunk))
         })
-        .collect();
+        .fold(Acc::default, |mut a, (pose, chunk)| {
+            for q in chunk {
+                if !q.iter().all(|x| x.is_finite()) {
+                    a.non_finite += 1;
+                    continue;
+                }
+                let p = pose.transform_point(&Point3::new(q[0] as f64, q[1] as f64, q[2] as f64));
+                if (0..3).any(|k| p[k] < lo[k] || p[k] > hi[k]) {
+                    a.outside += 1;
+                    continue;
+                }
+                if a.voxels.is_empty() {
+                    a.voxels.reserve(chunk.len() / 4);
+                }
+                let e = a
+                    .voxels
+                    .entry(packed_key(&p, v))
+                    .or_insert((Point3::zeros(), 0));
+                e.0 += p;
+                e.1 += 1;
+            }
+            a
+        })
+        .reduce(Acc::default, merge);
+    let t_acc = t0.elapsed();
+    stats.non_finite = acc.non_finite;
+    stats.outside_workspace = acc.outside;
+    let voxels = acc.voxels;
+    let mut cells: Vec<(u64, (Point3, usize))> = voxels.into_iter().collect();
+    cells.par_sort_unstable_by_key(|c| c.0);
+    let points: Vec<Point3> = cells.iter().map(|(_, (s, n))| s / *n as f64).collect();
     stats.after_voxel = points.len();
+    let t_sort = t0.elapsed();
+
+    // The mold (and sheet lying on it) first: it is most of what the sensors see, and the
+    // neighbour statistics below then run on the sheet alone.
+    let off_mold: Vec<bool> = points
+        .par_iter()
+        .map(|p| mold.distance(p) > params.mold_band_m)
+        .collect();
+    let points: Vec<Point3> = points
+        .iter()
+        .zip(&off_mold)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| *p)
+        .collect();
+    stats.on_mold = stats.after_voxel - points.len();
+    let t_mold = t0.elapsed();
 
     // Statistical outliers: mean distance to the k nearest neighbours far above the average.
     let k = params.outlier_neighbours.max(1);
-    let grid = PointGrid::new(&points, 2.0 * v);
-    let mut near = Vec::new();
-    let mean_d: Vec<f64> = points
+    // Each point is the centroid of its own voxel: the neighbours are in the surrounding
+    // voxels (3³, then 5³ when that holds fewer than k points).
+    let index: FastMap<(i64, i64, i64), usize> = points
         .iter()
-        .map(|p| {
-            let mut r = 3.0 * v;
-            loop {
-                grid.near(&points, p, r, &mut near);
-                if near.len() > k || r > 40.0 * v {
+        .enumerate()
+        .map(|(i, p)| (key(p, v), i))
+        .collect();
+    let mean_d: Vec<f64> = points
+        .par_iter()
+        .map_init(Vec::new, |d: &mut Vec<f64>, p| {
+            let c = key(p, v);
+            for reach in [1i64, 2] {
+                d.clear();
+                for dx in -reach..=reach {
+                    for dy in -reach..=reach {
+                        for dz in -reach..=reach {
+                            if (dx, dy, dz) == (0, 0, 0) {
+                                continue;
+                            }
+                            if let Some(&j) = index.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
+                                d.push((points[j] - p).norm());
+                            }
+                        }
+                    }
+                }
+                if d.len() >= k {
                     break;
                 }
-                r *= 2.0;
             }
-            let mut d: Vec<f64> = near
-                .iter()
-                .map(|&j| (points[j] - p).norm())
-                .filter(|&d| d > 0.0)
-                .collect();
             if d.is_empty() {
                 return f64::INFINITY;
             }
-            d.sort_by(f64::total_cmp);
-            d.truncate(k);
+            if d.len() > k {
+                d.select_nth_unstable_by(k - 1, f64::total_cmp);
+                d.truncate(k);
+            }
             d.iter().sum::<f64>() / d.len() as f64
         })
         .collect();
@@ -310,17 +383,21 @@ pub fn process(
     let threshold = mu + params.outlier_std * sigma;
     let mut kept = Vec::with_capacity(points.len());
     for (p, d) in points.iter().zip(&mean_d) {
-        if !(d.is_finite() && *d <= threshold) {
+        if d.is_finite() && *d <= threshold {
+            kept.push(*p);
+        } else {
             stats.outliers += 1;
-            continue;
         }
-        if mold.closest(p).distance_m <= params.mold_band_m {
-            stats.on_mold += 1;
-            continue;
-        }
-        kept.push(*p);
     }
     stats.kept = kept.len();
+    if debug {
+        eprintln!(
+            "cloud: accumulate {t_acc:?}, voxel sort {:?}, mold {:?}, outliers {:?}",
+            t_sort - t_acc,
+            t_mold - t_sort,
+            t0.elapsed() - t_mold
+        );
+    }
     if kept.len() < params.min_points {
         return Err(CloudError::TooFewPoints {
             kept: kept.len(),

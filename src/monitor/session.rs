@@ -83,6 +83,17 @@ pub struct MonitorSession {
     pub params: MonitorParams,
     pub cloud: CloudParams,
     pub shape: ShapeParams,
+    /// Per stage: the grasps the force sensitivities were simulated at, and the simulated forces
+    /// of the model and of the two probe materials (re-used while the grasps stay the same).
+    sensitivity: std::sync::Mutex<Vec<Option<Sensitivity>>>,
+}
+
+#[derive(Clone)]
+struct Sensitivity {
+    grasps: Vec<Grasp>,
+    base: Vec<Vector3<f64>>,
+    soft: Vec<Vector3<f64>>,
+    stiff: Vec<Vector3<f64>>,
 }
 
 fn jaws(job: &Job) -> Vec<Jaw> {
@@ -91,6 +102,7 @@ fn jaws(job: &Job) -> Vec<Jaw> {
 
 impl MonitorSession {
     pub fn new(job: Arc<Job>, archive: Vec<StageArchive>) -> Self {
+        let n = archive.len();
         let reference = archive
             .iter()
             .map(|a| Reference {
@@ -107,6 +119,7 @@ impl MonitorSession {
             params: MonitorParams::default(),
             cloud: CloudParams::default(),
             shape: ShapeParams::default(),
+            sensitivity: std::sync::Mutex::new(vec![None; n]),
         }
     }
 
@@ -262,7 +275,9 @@ impl MonitorSession {
         };
         let part = &self.job.part;
         if !input.clouds.is_empty() {
+            let t0 = std::time::Instant::now();
             let sheet = process(&input.clouds, &part.mold_query, &self.cloud)?;
+            let t1 = t0.elapsed();
             let supports = self.supports(stage, &grasps)?;
             let free = free_mask(&supports);
             let mesh = part.model.mesh();
@@ -281,6 +296,7 @@ impl MonitorSession {
                 .unwrap_or_else(|| {
                     crate::constraints::ConstraintValue::not_applicable(0.0, "not measured")
                 });
+            let t2 = t0.elapsed();
             let report = judge_shape(
                 part,
                 stage,
@@ -290,6 +306,13 @@ impl MonitorSession {
                 &self.job.limits,
                 &manip,
             );
+            if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
+                eprintln!(
+                    "monitor: pipeline {t1:?}, shape {:?}, judge {:?}",
+                    t2 - t1,
+                    t0.elapsed() - t2
+                );
+            }
             for k in CLOUD_MEASURED {
                 if let Some(v) = report.get(k).and_then(|c| c.value) {
                     observed.values.push((k, v));
@@ -394,16 +417,28 @@ impl MonitorSession {
             .iter()
             .map(|&r| observed.forces[r].expect("measured") - reference.forces[r])
             .collect();
-        let sens = |bending: f64, density: f64| -> Option<Vec<Vector3<f64>>> {
-            let job = self.perturbed(bending, density)?;
-            let r = self.resimulate_with(&job, stage, grasps)?;
-            let base = self.resimulate(stage, grasps)?;
-            Some(
-                measured
-                    .iter()
-                    .map(|&k| (r.forces[k] - base.forces[k]) / PROBE)
-                    .collect(),
-            )
+        let cached = self.sensitivity.lock().expect("sensitivity lock")[stage]
+            .clone()
+            .filter(|c| c.grasps == grasps);
+        let sens = match cached {
+            Some(c) => c,
+            None => {
+                let forces = |job: &Job| self.resimulate_with(job, stage, grasps).map(|r| r.forces);
+                let c = Sensitivity {
+                    grasps: grasps.to_vec(),
+                    base: self.resimulate(stage, grasps)?.forces,
+                    soft: forces(&self.perturbed(-PROBE, PROBE)?)?,
+                    stiff: forces(&self.perturbed(PROBE, -PROBE)?)?,
+                };
+                self.sensitivity.lock().expect("sensitivity lock")[stage] = Some(c.clone());
+                c
+            }
+        };
+        let per = |f: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
+            measured
+                .iter()
+                .map(|&k| (f[k] - sens.base[k]) / PROBE)
+                .collect()
         };
         let fit = |d: &[Vector3<f64>]| {
             let dd: f64 = d.iter().map(|v| v.norm_squared()).sum();
@@ -420,8 +455,8 @@ impl MonitorSession {
                 .sum();
             (a, res)
         };
-        let soft = sens(-PROBE, PROBE)?;
-        let stiff = sens(PROBE, -PROBE)?;
+        let soft = per(&sens.soft);
+        let stiff = per(&sens.stiff);
         let (a, ra) = fit(&soft);
         let (b, rb) = fit(&stiff);
         let (err, d) = if ra <= rb { (a, &soft) } else { (-b, &stiff) };

@@ -1,0 +1,149 @@
+//! Monitoring benchmark (figures for BENCHMARKS.md): `cargo bench --bench monitor`.
+//!
+//! Decision latency per observation — from the received message (packed clouds, wrenches) to the
+//! decision message, i.e. decode + cloud pipeline + observed shape + constraints + decision —
+//! for 3 simulated depth sensors of 1024 × 768 (about 3 × 300k points) on the example table job:
+//! 1. the sheet as predicted (no re-simulation; force sensitivities cached after the first);
+//! 2. a 10 % material error (softer + heavier): a correction searched and validated by
+//!    re-simulation.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use layup::geometry::MoldLimits;
+use layup::input::{JobDoc, mold_inline};
+use layup::monitor::experiment::{
+    MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, simulate_real,
+};
+use layup::monitor::sensor_sim::Rng;
+use layup::monitor::{Case, MonitorSession, StageArchive, encode_xyz_f32};
+use layup::service::monitor::{decision, observation};
+use layup::service::proto;
+
+fn pct(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 - 1.0) * p).round() as usize]
+}
+
+fn main() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let doc = JobDoc::from_json(&text).unwrap();
+    let mold = mold_inline(&doc.mold, &MoldLimits::default())
+        .unwrap()
+        .unwrap();
+    let job = doc.build(mold).unwrap();
+    let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let plan = layup::planner::plan(&job, &|_| {}, &cancel).unwrap();
+    let archive = StageArchive::from_plan(&job.part, &plan);
+    let job = Arc::new(job);
+    let sensors = default_sensors(&job, 1024, 768);
+    let mut rng = Rng::new(11);
+    let stage = 1;
+    let make_obs =
+        |sheet: &[layup::geometry::Point3], forces: &[nalgebra::Vector3<f64>], rng: &mut Rng| {
+            let clouds = observe_clouds(&job, sheet, &sensors, rng);
+            let forces = noisy_forces(forces, 0.01, rng);
+            proto::Observation {
+                job_id: "bench".into(),
+                stage: stage as u32,
+                sequence: 1,
+                clouds: clouds
+                    .iter()
+                    .map(|c| proto::PointCloud {
+                        sensor_id: c.sensor_id.clone(),
+                        xyz_f32: encode_xyz_f32(&c.points),
+                        sensor_to_cell: Some(proto::Pose {
+                            position: Some(proto::Vec3 {
+                                x: c.sensor_to_cell.translation.x,
+                                y: c.sensor_to_cell.translation.y,
+                                z: c.sensor_to_cell.translation.z,
+                            }),
+                            rotation: c.sensor_to_cell.rotation_rows().concat(),
+                            rotation_vector: None,
+                        }),
+                    })
+                    .collect(),
+                wrenches: forces
+                    .iter()
+                    .enumerate()
+                    .map(|(r, f)| proto::GripperWrench {
+                        robot: r as u32,
+                        force_n: Some(proto::Vec3 {
+                            x: f.x,
+                            y: f.y,
+                            z: f.z,
+                        }),
+                        torque_nm: None,
+                    })
+                    .collect(),
+                commanded_poses: Vec::new(),
+                measured: Vec::new(),
+            }
+        };
+    let judge = |s: &mut MonitorSession, o: &proto::Observation| {
+        let t = Instant::now();
+        let input = observation(o, s.robots(), s.cloud.max_points).unwrap();
+        let out = s.observe(&input).unwrap();
+        let d = decision(o, &out, t.elapsed().as_secs_f64());
+        (t.elapsed().as_secs_f64() * 1e3, out, d)
+    };
+
+    // 1. As predicted.
+    let predicted = &archive[stage];
+    let obs: Vec<_> = (0..12)
+        .map(|_| make_obs(&predicted.positions, &predicted.forces, &mut rng))
+        .collect();
+    let points: usize = obs[0].clouds.iter().map(|c| c.xyz_f32.len() / 12).sum();
+    let mut session = MonitorSession::new(Arc::clone(&job), archive.clone());
+    let (first, _, _) = judge(&mut session, &obs[0]);
+    let mut lat = Vec::new();
+    let mut kept = 0;
+    for o in &obs[1..] {
+        let (ms, out, d) = judge(&mut session, o);
+        assert_eq!(out.intervention.case, Case::Continue, "{}", d.reason);
+        kept = out.cloud.as_ref().map_or(0, |c| c.kept);
+        lat.push(ms);
+    }
+    println!(
+        "machine: {} cores; table job, stage {stage}, 3 sensors x 1024x768: {points} points per observation, {kept} sheet points kept",
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
+    println!(
+        "no re-simulation (continue), {} runs: p50 {:.1} ms, p99 {:.1} ms (first observation, force sensitivities simulated: {first:.1} ms)",
+        lat.len(),
+        pct(&mut lat, 0.5),
+        pct(&mut lat, 0.99)
+    );
+
+    // 2. A 10 % material error: corrected, validated by re-simulation.
+    let real = real_job(
+        &doc,
+        &job,
+        MaterialError {
+            bending: -0.1,
+            density: 0.1,
+        },
+    )
+    .unwrap();
+    let (sheet, forces) =
+        simulate_real(&real, stage, &predicted.grasps, Some(&predicted.positions)).unwrap();
+    let mut lat = Vec::new();
+    for _ in 0..10 {
+        let o = make_obs(&sheet, &forces, &mut rng);
+        let mut s = MonitorSession::new(Arc::clone(&job), archive.clone());
+        judge(&mut s, &obs[0]); // warm the sensitivity cache (not timed)
+        let (ms, out, d) = judge(&mut s, &o);
+        assert_eq!(out.intervention.case, Case::Correct, "{}", d.reason);
+        lat.push(ms);
+    }
+    println!(
+        "10 % material error (correct, re-simulated and validated), {} runs: p50 {:.1} ms, p99 {:.1} ms",
+        lat.len(),
+        pct(&mut lat, 0.5),
+        pct(&mut lat, 0.99)
+    );
+}
