@@ -275,3 +275,143 @@ fn material_error_experiment_continues_corrects_and_halts() {
         );
     }
 }
+
+/// The table job planned in-process, and a monitoring session over its plan.
+fn table_session() -> layup::monitor::MonitorSession {
+    use layup::input::{JobDoc, mold_inline};
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let doc = JobDoc::from_json(&text).unwrap();
+    let mold = mold_inline(&doc.mold, &MoldLimits::default())
+        .unwrap()
+        .unwrap();
+    let job = doc.build(mold).unwrap();
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let plan = layup::planner::plan(&job, &|_| {}, &cancel).unwrap();
+    let archive = layup::monitor::StageArchive::from_plan(&job.part, &plan);
+    layup::monitor::MonitorSession::new(std::sync::Arc::new(job), archive)
+}
+
+#[test]
+fn more_droop_than_predicted_spreads_the_grippers_along_the_edge() {
+    use layup::monitor::{Case, ObservationInput};
+    let mut s = table_session();
+    let stage = 1;
+    let before = s.grasps(stage).to_vec();
+    let droop = s.resimulate(stage, &before).unwrap().report;
+    let d0 = droop
+        .get(layup::constraints::ConstraintKind::Droop)
+        .unwrap()
+        .value
+        .unwrap();
+    // 3 cm more droop than predicted: beyond the 2 cm tolerance, within the 6 cm halt limit.
+    let out = s
+        .observe(&ObservationInput {
+            stage,
+            measured: vec![("droop".into(), d0 + 0.03)],
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    let i = &out.intervention;
+    assert_eq!(i.case, Case::Correct, "{}", i.reason);
+    let after = i.corrected.as_ref().unwrap();
+    // Gain 1: each gripper moves 3 cm outward along the edge, away from the other.
+    let mid = (before[0].at.s_m + before[1].at.s_m) / 2.0;
+    for (b, a) in before.iter().zip(after) {
+        let outward = (b.at.s_m - mid).signum();
+        assert!(
+            ((a.at.s_m - b.at.s_m) * outward - 0.03).abs() < 1e-9,
+            "{} → {}",
+            b.at.s_m,
+            a.at.s_m
+        );
+        assert!(((a.pose.translation - b.pose.translation).norm() - 0.03).abs() < 1e-9);
+        assert_eq!(a.pose.translation.z, b.pose.translation.z);
+    }
+    // The corrected grasps are the stage's grasps now; the same droop again continues (the
+    // reference carries the observed bias).
+    assert_eq!(s.grasps(stage), &after[..]);
+    let again = s.resimulate(stage, after).unwrap().report;
+    let expected = again
+        .get(layup::constraints::ConstraintKind::Droop)
+        .unwrap()
+        .value
+        .unwrap()
+        + 0.03;
+    let out = s
+        .observe(&ObservationInput {
+            stage,
+            measured: vec![("droop".into(), expected)],
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    assert_eq!(
+        out.intervention.case,
+        Case::Continue,
+        "{}",
+        out.intervention.reason
+    );
+}
+
+#[test]
+fn sheet_closer_to_the_mold_raises_the_grippers_and_far_off_halts() {
+    use layup::constraints::ConstraintKind;
+    use layup::monitor::{Case, ObservationInput};
+    let mut s = table_session();
+    let stage = 0;
+    let before = s.grasps(stage).to_vec();
+    let r = s.resimulate(stage, &before).unwrap().report;
+    let d5 = r
+        .get(ConstraintKind::UndrapedDistance)
+        .unwrap()
+        .value
+        .unwrap();
+    let out = s
+        .observe(&ObservationInput {
+            stage,
+            measured: vec![("undraped_distance".into(), d5 - 0.015)],
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    let i = &out.intervention;
+    assert_eq!(i.case, Case::Correct, "{}", i.reason);
+    for (b, a) in before.iter().zip(i.corrected.as_ref().unwrap()) {
+        assert!((a.pose.translation.z - b.pose.translation.z - 0.015).abs() < 1e-9);
+        assert_eq!(a.at.s_m, b.at.s_m);
+    }
+    // 10 cm more droop than predicted is beyond the halt limit (3 × 2 cm).
+    let g2 = s.grasps(2).to_vec();
+    let r2 = s.resimulate(2, &g2).unwrap().report;
+    let d6 = r2.get(ConstraintKind::Droop).unwrap().value.unwrap();
+    let out = s
+        .observe(&ObservationInput {
+            stage: 2,
+            measured: vec![("droop".into(), d6 + 0.1)],
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    assert_eq!(out.intervention.case, Case::Halt);
+    assert!(
+        out.intervention.reason.contains("droop"),
+        "{}",
+        out.intervention.reason
+    );
+    // Observations that cannot be judged.
+    assert!(
+        s.observe(&ObservationInput {
+            stage: 5,
+            ..ObservationInput::default()
+        })
+        .is_err()
+    );
+    assert!(
+        s.observe(&ObservationInput {
+            stage: 0,
+            ..ObservationInput::default()
+        })
+        .is_err()
+    );
+}
