@@ -48,6 +48,8 @@ pub struct Config {
     pub tokens: Vec<TokenConfig>,
     /// TLS for both listeners (optional).
     pub tls: Option<TlsConfig>,
+    /// Most points per monitoring observation over all its clouds (default 5,000,000).
+    pub monitor_max_points: usize,
     /// Directory that `mold.file` paths in submitted jobs are resolved in (default: none, and
     /// jobs must reference an uploaded mold or give it inline).
     pub mold_dir: Option<PathBuf>,
@@ -74,6 +76,7 @@ impl Default for Config {
             backoff_max_s: 300.0,
             tokens: Vec::new(),
             tls: None,
+            monitor_max_points: 5_000_000,
             mold_dir: None,
             log: "info".into(),
         }
@@ -183,6 +186,7 @@ impl Config {
         take!("LAYUP_MAX_ATTEMPTS", self.max_attempts);
         take!("LAYUP_BACKOFF_BASE_S", self.backoff_base_s);
         take!("LAYUP_BACKOFF_MAX_S", self.backoff_max_s);
+        take!("LAYUP_MONITOR_MAX_POINTS", self.monitor_max_points);
         if let Some(v) = env("LAYUP_DB") {
             self.db = v;
         }
@@ -250,6 +254,9 @@ impl Config {
         }
         if self.body_limit_bytes < 1024 {
             return Err(("body_limit_bytes".into(), "must be at least 1024".into()));
+        }
+        if self.monitor_max_points == 0 {
+            return Err(("monitor_max_points".into(), "must be positive".into()));
         }
         if self.max_mold_triangles == 0 {
             return Err(("max_mold_triangles".into(), "must be positive".into()));

@@ -31,7 +31,9 @@ pub async fn open_session(app: &App, id: &str) -> Result<MonitorSession, ApiErro
     let doc = PlanDoc::parse(&text).map_err(ApiError::internal)?;
     let job = Arc::new(job);
     let archive = doc.archives(&job.part);
-    Ok(MonitorSession::new(job, archive))
+    let mut s = MonitorSession::new(job, archive);
+    s.cloud.max_points = app.config.monitor_max_points;
+    Ok(s)
 }
 
 fn bad(field: String, detail: impl Into<String>) -> ApiError {

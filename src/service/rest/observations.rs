@@ -229,7 +229,7 @@ pub async fn cloud_file(
     let stage: u32 = stage
         .parse()
         .map_err(|_| ApiError::bad_request("stage", format!("`{stage}` is not a stage number")))?;
-    let max = crate::monitor::CloudParams::default().max_points;
+    let max = app.config.monitor_max_points;
     let bytes = b.to_vec();
     let points = match q.format.to_ascii_lowercase().as_str() {
         "ply" => tokio::task::spawn_blocking(move || read_ply_cloud(&bytes, max)).await,
