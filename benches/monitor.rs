@@ -17,7 +17,7 @@ use layup::monitor::experiment::{
 };
 use layup::monitor::sensor_sim::Rng;
 use layup::monitor::{Case, MonitorSession, StageArchive, encode_xyz_f32};
-use layup::service::monitor::{decision, observation};
+use layup::service::monitor::{decision, observation, pose_message};
 use layup::service::proto;
 
 fn pct(v: &mut [f64], p: f64) -> f64 {
@@ -56,15 +56,7 @@ fn main() {
                     .map(|c| proto::PointCloud {
                         sensor_id: c.sensor_id.clone(),
                         xyz_f32: encode_xyz_f32(&c.points),
-                        sensor_to_cell: Some(proto::Pose {
-                            position: Some(proto::Vec3 {
-                                x: c.sensor_to_cell.translation.x,
-                                y: c.sensor_to_cell.translation.y,
-                                z: c.sensor_to_cell.translation.z,
-                            }),
-                            rotation: c.sensor_to_cell.rotation_rows().concat(),
-                            rotation_vector: None,
-                        }),
+                        sensor_to_cell: Some(pose_message(&c.sensor_to_cell)),
                     })
                     .collect(),
                 wrenches: forces

@@ -20,7 +20,7 @@ use crate::monitor::experiment::{
 use crate::monitor::sensor_sim::Rng;
 use crate::monitor::{Case, encode_xyz_f32};
 use crate::part::Grasp;
-use crate::robot::Pose;
+use crate::service::monitor::pose_message as pose_msg;
 use crate::service::proto::planner_client::PlannerClient;
 use crate::service::proto::{self, DecisionCase};
 
@@ -119,23 +119,6 @@ fn grasps_of(job: &Job, s: &[f64], poses: &[proto::Pose]) -> Result<Vec<Grasp>, 
             })
         })
         .collect()
-}
-
-fn pose_msg(p: &Pose) -> proto::Pose {
-    let v = p.rotation_vector();
-    proto::Pose {
-        position: Some(proto::Vec3 {
-            x: p.translation.x,
-            y: p.translation.y,
-            z: p.translation.z,
-        }),
-        rotation: p.rotation_rows().iter().flatten().copied().collect(),
-        rotation_vector: Some(proto::Vec3 {
-            x: v.x,
-            y: v.y,
-            z: v.z,
-        }),
-    }
 }
 
 async fn experiment(

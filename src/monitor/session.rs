@@ -536,6 +536,22 @@ impl MonitorSession {
 }
 
 impl StageArchive {
+    /// The grasp at arc length `s_m` held at TCP `position` (m) with `rotation` (row-major).
+    pub fn grasp(
+        part: &crate::part::Part,
+        s_m: f64,
+        position: [f64; 3],
+        rotation: &[[f64; 3]; 3],
+    ) -> Grasp {
+        Grasp {
+            at: part.boundary.at(s_m),
+            pose: Pose::from_matrix(
+                Vector3::from(position),
+                nalgebra::Matrix3::from_row_slice(&rotation.concat()),
+            ),
+        }
+    }
+
     /// The archive of every stage of a plan made for `part`.
     pub fn from_plan(part: &crate::part::Part, plan: &crate::planner::Plan) -> Vec<StageArchive> {
         plan.stages
@@ -544,13 +560,7 @@ impl StageArchive {
                 grasps: s
                     .grasps
                     .iter()
-                    .map(|g| Grasp {
-                        at: part.boundary.at(g.boundary_s_m),
-                        pose: Pose::from_matrix(
-                            Vector3::from(g.position),
-                            nalgebra::Matrix3::from_row_slice(&g.rotation.concat()),
-                        ),
-                    })
+                    .map(|g| Self::grasp(part, g.boundary_s_m, g.position, &g.rotation))
                     .collect(),
                 positions: s.vertices.iter().map(|p| Vector3::from(*p)).collect(),
                 report: s.constraints.clone(),

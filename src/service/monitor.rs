@@ -159,26 +159,28 @@ fn case_name(c: Case) -> &'static str {
     }
 }
 
+/// The proto message of a pose (rotation as matrix and as vector).
+pub fn pose_message(p: &Pose) -> proto::Pose {
+    let v = p.rotation_vector();
+    proto::Pose {
+        position: Some(proto::Vec3 {
+            x: p.translation.x,
+            y: p.translation.y,
+            z: p.translation.z,
+        }),
+        rotation: p.rotation_rows().iter().flatten().copied().collect(),
+        rotation_vector: Some(proto::Vec3 {
+            x: v.x,
+            y: v.y,
+            z: v.z,
+        }),
+    }
+}
+
 /// The proto decision of an outcome.
 pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto::Decision {
     let i = &out.intervention;
-    let pose_msg = |p: &Pose| {
-        let r = p.rotation_rows();
-        let v = p.rotation_vector();
-        proto::Pose {
-            position: Some(proto::Vec3 {
-                x: p.translation.x,
-                y: p.translation.y,
-                z: p.translation.z,
-            }),
-            rotation: r.iter().flatten().copied().collect(),
-            rotation_vector: Some(proto::Vec3 {
-                x: v.x,
-                y: v.y,
-                z: v.z,
-            }),
-        }
-    };
+    let pose_msg = pose_message;
     proto::Decision {
         job_id: o.job_id.clone(),
         stage: o.stage,

@@ -191,19 +191,20 @@ impl PlanDoc {
     /// The archive of every stage as the monitor needs it, on the job's part.
     pub fn archives(&self, part: &crate::part::Part) -> Vec<crate::monitor::StageArchive> {
         use crate::constraints::{ConstraintReport, ConstraintValue};
-        use nalgebra::{Matrix3, Vector3};
+        use nalgebra::Vector3;
         self.stages
             .iter()
             .map(|s| {
                 let grasps = s
                     .grasps
                     .iter()
-                    .map(|g| crate::part::Grasp {
-                        at: part.boundary.at(g.boundary_s_m),
-                        pose: crate::robot::Pose::from_matrix(
-                            Vector3::from(g.position),
-                            Matrix3::from_row_slice(&g.rotation.concat()),
-                        ),
+                    .map(|g| {
+                        crate::monitor::StageArchive::grasp(
+                            part,
+                            g.boundary_s_m,
+                            g.position,
+                            &g.rotation,
+                        )
                     })
                     .collect();
                 let mut report = ConstraintReport::default();

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::authorize;
-use super::jobs::{body, utf8};
+use super::jobs::{body, parse_body};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
@@ -111,15 +111,7 @@ pub async fn submit(
 ) -> Result<(StatusCode, Json<BatchView>), ApiError> {
     authorize(&app, &headers, Access::Role(Role::Submit))?;
     let b = body(b)?;
-    let text = utf8(&b)?;
-    let req: BatchRequest = crate::input::error::parse_json(text).map_err(|e| {
-        let status = if e.field == "(document)" {
-            StatusCode::BAD_REQUEST
-        } else {
-            StatusCode::UNPROCESSABLE_ENTITY
-        };
-        ApiError::new(status, "invalid_batch", e.reason).field(e.field)
-    })?;
+    let req: BatchRequest = parse_body(&b, "invalid_batch")?;
     if req.jobs.is_empty() || req.jobs.len() > 1000 {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,

@@ -38,6 +38,21 @@ pub(super) fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, ApiErro
     })
 }
 
+/// Parses a JSON body: not JSON → 400, the wrong shape → 422, both naming the field.
+pub(super) fn parse_body<T: serde::de::DeserializeOwned>(
+    b: &Bytes,
+    error: &'static str,
+) -> Result<T, ApiError> {
+    crate::input::error::parse_json(utf8(b)?).map_err(|e| {
+        let status = if e.field == "(document)" {
+            StatusCode::BAD_REQUEST
+        } else {
+            StatusCode::UNPROCESSABLE_ENTITY
+        };
+        ApiError::new(status, error, e.reason).field(e.field)
+    })
+}
+
 pub(super) fn utf8(b: &Bytes) -> Result<&str, ApiError> {
     std::str::from_utf8(b).map_err(|e| {
         ApiError::new(

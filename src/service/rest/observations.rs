@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::authorize;
-use super::jobs::{body, query, utf8};
+use super::jobs::{body, parse_body, query};
 use crate::monitor::cloud_file::{read_pcd, read_ply_cloud};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
@@ -139,14 +139,7 @@ pub async fn observe(
 ) -> Result<Json<DecisionView>, ApiError> {
     authorize(&app, &headers, Access::Role(Role::Cell))?;
     let b = body(b)?;
-    let o: ObservationBody = crate::input::error::parse_json(utf8(&b)?).map_err(|e| {
-        let status = if e.field == "(document)" {
-            StatusCode::BAD_REQUEST
-        } else {
-            StatusCode::UNPROCESSABLE_ENTITY
-        };
-        ApiError::new(status, "invalid_observation", e.reason).field(e.field)
-    })?;
+    let o: ObservationBody = parse_body(&b, "invalid_observation")?;
     let mut clouds = Vec::with_capacity(o.clouds.len());
     for (i, c) in o.clouds.iter().enumerate() {
         let bytes = base64::engine::general_purpose::STANDARD
