@@ -258,13 +258,18 @@ fn json_schema_describes_the_job_format() {
         }
     }
     // Limits and search: every schema field is accepted by the parser.
-    for section in ["limits", "search"] {
+    for section in ["limits", "search", "monitor"] {
         for (k, _) in props[section]["properties"].as_object().unwrap() {
             let mut j = base_job();
             let value = match (section, k.as_str()) {
                 ("search", "lift_fractions") => serde_json::json!([0.3]),
                 ("search", "exhaustive") => serde_json::json!(false),
                 ("search", "fraction") => serde_json::json!(0.05),
+                ("monitor", "gain_scales") => serde_json::json!([1.0]),
+                ("monitor", "min_coverage") => serde_json::json!(0.5),
+                ("monitor", "halt_factor") => serde_json::json!(2.0),
+                ("monitor", k) if k.contains("halt") => serde_json::json!(0.9),
+                ("monitor", _) => serde_json::json!(0.01),
                 _ => serde_json::json!(1.0),
             };
             j[section] = serde_json::json!({ k.clone(): value });

@@ -415,3 +415,63 @@ fn sheet_closer_to_the_mold_raises_the_grippers_and_far_off_halts() {
         .is_err()
     );
 }
+
+#[test]
+fn the_jobs_monitor_section_sets_tolerances_and_is_checked() {
+    use layup::input::{JobDoc, mold_inline};
+    use layup::monitor::{Case, ObservationInput};
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["monitor"] = serde_json::json!({"tolerance_droop_m": 0.05});
+    let doc = JobDoc::from_json(&v.to_string()).unwrap();
+    let mold = mold_inline(&doc.mold, &MoldLimits::default())
+        .unwrap()
+        .unwrap();
+    let job = doc.build(mold.clone()).unwrap();
+    assert_eq!(job.monitor.tolerance_droop_m, 0.05);
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let plan = layup::planner::plan(&job, &|_| {}, &cancel).unwrap();
+    let archive = layup::monitor::StageArchive::from_plan(&job.part, &plan);
+    let d0 = archive[1]
+        .report
+        .get(layup::constraints::ConstraintKind::Droop)
+        .unwrap()
+        .value
+        .unwrap();
+    let mut s = layup::monitor::MonitorSession::new(std::sync::Arc::new(job), archive);
+    // 3 cm more droop is within this job's 5 cm tolerance.
+    let out = s
+        .observe(&ObservationInput {
+            stage: 1,
+            measured: vec![("droop".into(), d0 + 0.03)],
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    assert_eq!(
+        out.intervention.case,
+        Case::Continue,
+        "{}",
+        out.intervention.reason
+    );
+    // Out-of-range settings are refused naming the field.
+    v["monitor"] = serde_json::json!({"halt_factor": 0.5});
+    let e = JobDoc::from_json(&v.to_string())
+        .unwrap()
+        .build(mold.clone())
+        .err()
+        .unwrap();
+    assert_eq!(e.field, "monitor.halt_factor");
+    v["monitor"] = serde_json::json!({"material_halt_rel": 0.01});
+    let e = JobDoc::from_json(&v.to_string())
+        .unwrap()
+        .build(mold)
+        .err()
+        .unwrap();
+    assert_eq!(e.field, "monitor.material_halt_rel");
+    v["monitor"] = serde_json::json!({"tolerance_drop_m": 0.05});
+    assert!(JobDoc::from_json(&v.to_string()).is_err());
+}

@@ -90,6 +90,7 @@ fn small_job(exhaustive: bool) -> Job {
         robots: ur10_pair(),
         limits: Limits::default(),
         search,
+        monitor: Default::default(),
         gravity: Vector3::new(0.0, 0.0, -9.81),
     }
 }

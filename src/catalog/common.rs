@@ -105,5 +105,6 @@ pub fn strip_job(s: StripJob) -> JobDoc {
         limits: Default::default(),
         search: SearchDoc::default(),
         gravity: [0.0, 0.0, -9.81],
+        monitor: Default::default(),
     }
 }

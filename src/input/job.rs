@@ -13,6 +13,7 @@ use crate::geometry::{
     DrapeError, DrapingSource, FishnetParams, LengthUnit, MeshError, MeshFormat, Mold, MoldLimits,
     Point2, Point3, Zone, ZoneError, read_mold,
 };
+use crate::monitor::MonitorParams;
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
 use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
@@ -33,9 +34,16 @@ pub struct JobDoc {
     pub limits: Limits,
     #[serde(default)]
     pub search: SearchDoc,
+    /// Execution-monitoring tolerances, halt limits and correction gains.
+    #[serde(default, skip_serializing_if = "is_default_monitor")]
+    pub monitor: MonitorParams,
     /// m/s², default (0, 0, −9.81).
     #[serde(default = "default_gravity")]
     pub gravity: [f64; 3],
+}
+
+fn is_default_monitor(m: &MonitorParams) -> bool {
+    *m == MonitorParams::default()
 }
 
 fn default_gravity() -> [f64; 3] {
@@ -236,6 +244,8 @@ pub struct Job {
     pub robots: Vec<RobotSetup>,
     pub limits: Limits,
     pub search: SearchParams,
+    /// How the intervention controller judges this job's execution.
+    pub monitor: MonitorParams,
     /// m/s².
     pub gravity: Vector3<f64>,
 }
@@ -503,6 +513,9 @@ impl JobDoc {
                 format!("must be a finite non-negative number, got {v}"),
             ));
         }
+        if let Some((field, why)) = self.monitor.invalid() {
+            return Err(InputError::new(format!("monitor.{field}"), why));
+        }
         let gravity = v3("gravity", &self.gravity)?;
         Ok(Job {
             name: self.name.clone().unwrap_or_else(|| "job".into()),
@@ -510,6 +523,7 @@ impl JobDoc {
             robots,
             limits: self.limits.clone(),
             search: search_params(&self.search)?,
+            monitor: self.monitor.clone(),
             gravity,
         })
     }

@@ -13,8 +13,10 @@ use nalgebra::Vector3;
 use crate::constraints::{ConstraintKind, ConstraintReport};
 use crate::part::{BoundaryLoop, Grasp};
 
-/// Tolerances, halt limits and gains (lengths in m).
-#[derive(Clone, Debug, PartialEq)]
+/// Tolerances, halt limits and gains (lengths in m). The JOB's `monitor` section; every field
+/// has the default below.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MonitorParams {
     /// Continue band per constraint: |observed − reference| up to this is normal.
     pub tolerance_mold_collision_m: f64,
@@ -74,6 +76,81 @@ impl Default for MonitorParams {
 }
 
 impl MonitorParams {
+    /// The first setting out of range, with why (for the JOB's `monitor` section).
+    pub fn invalid(&self) -> Option<(&'static str, String)> {
+        let positive = [
+            (
+                "tolerance_mold_collision_m",
+                self.tolerance_mold_collision_m,
+            ),
+            (
+                "tolerance_draping_distance_m",
+                self.tolerance_draping_distance_m,
+            ),
+            (
+                "tolerance_undraped_distance_m",
+                self.tolerance_undraped_distance_m,
+            ),
+            ("tolerance_droop_m", self.tolerance_droop_m),
+            ("tolerance_alignment_m", self.tolerance_alignment_m),
+            ("material_tolerance_rel", self.material_tolerance_rel),
+            ("force_tolerance_rel", self.force_tolerance_rel),
+            ("force_floor_n", self.force_floor_n),
+            ("deviation_tolerance_m", self.deviation_tolerance_m),
+            ("droop_gain", self.droop_gain),
+            ("raise_gain", self.raise_gain),
+            ("max_correction_m", self.max_correction_m),
+        ];
+        if let Some((k, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Some((k, format!("must be a positive number, got {v}")));
+        }
+        if !(self.halt_factor.is_finite() && self.halt_factor >= 1.0) {
+            return Some((
+                "halt_factor",
+                format!("must be at least 1, got {}", self.halt_factor),
+            ));
+        }
+        for (k, halt, tol) in [
+            (
+                "material_halt_rel",
+                self.material_halt_rel,
+                self.material_tolerance_rel,
+            ),
+            (
+                "force_halt_rel",
+                self.force_halt_rel,
+                self.force_tolerance_rel,
+            ),
+            (
+                "deviation_halt_m",
+                self.deviation_halt_m,
+                self.deviation_tolerance_m,
+            ),
+        ] {
+            if !(halt.is_finite() && halt >= tol) {
+                return Some((
+                    k,
+                    format!("must be a number at least its tolerance {tol}, got {halt}"),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.min_coverage) {
+            return Some((
+                "min_coverage",
+                format!("must be in [0, 1], got {}", self.min_coverage),
+            ));
+        }
+        if self.gain_scales.is_empty()
+            || self
+                .gain_scales
+                .iter()
+                .any(|g| !(g.is_finite() && *g > 0.0))
+        {
+            return Some(("gain_scales", "give one or more positive numbers".into()));
+        }
+        None
+    }
+
     /// The continue band of a constraint the monitor measures (None: not judged by error).
     pub fn tolerance(&self, k: ConstraintKind) -> Option<f64> {
         match k {

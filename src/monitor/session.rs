@@ -103,6 +103,7 @@ fn jaws(job: &Job) -> Vec<Jaw> {
 impl MonitorSession {
     pub fn new(job: Arc<Job>, archive: Vec<StageArchive>) -> Self {
         let n = archive.len();
+        let params = job.monitor.clone();
         let reference = archive
             .iter()
             .map(|a| Reference {
@@ -116,7 +117,7 @@ impl MonitorSession {
             positions: archive.iter().map(|a| a.positions.clone()).collect(),
             reference,
             archive,
-            params: MonitorParams::default(),
+            params,
             cloud: CloudParams::default(),
             shape: ShapeParams::default(),
             sensitivity: std::sync::Mutex::new(vec![None; n]),
