@@ -86,6 +86,8 @@ pub struct MonitorSession {
     /// Per stage: the grasps the force sensitivities were simulated at, and the simulated forces
     /// of the model and of the two probe materials (re-used while the grasps stay the same).
     sensitivity: std::sync::Mutex<Vec<Option<Sensitivity>>>,
+    /// Per stage: the job with the material estimate a validated correction was made with.
+    belief: Vec<Option<Arc<Job>>>,
 }
 
 #[derive(Clone)]
@@ -121,6 +123,7 @@ impl MonitorSession {
             cloud: CloudParams::default(),
             shape: ShapeParams::default(),
             sensitivity: std::sync::Mutex::new(vec![None; n]),
+            belief: vec![None; n],
         }
     }
 
@@ -163,7 +166,27 @@ impl MonitorSession {
     /// The job with its material off by a relative error (bending rigidity × (1 + bending),
     /// areal density × (1 + density)); same mesh.
     pub fn perturbed(&self, bending: f64, density: f64) -> Option<Job> {
-        let m = self.job.part.model.material();
+        perturbed_from(&self.job, bending, density)
+    }
+
+    /// The material the session believes a stage's sheet has: the model's, or the estimate a
+    /// validated correction was made with.
+    fn model_of(&self, stage: usize) -> Arc<Job> {
+        self.belief[stage]
+            .clone()
+            .unwrap_or_else(|| Arc::clone(&self.job))
+    }
+
+    /// Re-simulates a stage at `grasps` with `job`'s model.
+    pub fn resimulate_with(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
+        resimulate_job(job, &self.positions[stage], stage, grasps)
+    }
+}
+
+/// `job` with its material off by a relative error (same mesh).
+fn perturbed_from(job: &Job, bending: f64, density: f64) -> Option<Job> {
+    {
+        let m = job.part.model.material();
         let material = crate::shell::Material::new(
             m.areal_density_kg_m2() * (1.0 + density),
             m.thickness_m(),
@@ -171,15 +194,16 @@ impl MonitorSession {
             m.bending_rigidity_nm() * (1.0 + bending),
         )
         .ok()?;
-        let model =
-            crate::shell::ShellModel::new(self.job.part.model.mesh().clone(), material).ok()?;
-        let mut job = (*self.job).clone();
+        let model = crate::shell::ShellModel::new(job.part.model.mesh().clone(), material).ok()?;
+        let mut job = job.clone();
         job.part.model = model;
         Some(job)
     }
+}
 
-    /// Re-simulates a stage at `grasps` with `job`'s model.
-    pub fn resimulate_with(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
+/// Re-simulates a stage of `job` at `grasps`, warm-started from `warm`.
+fn resimulate_job(job: &Job, warm: &[Point3], stage: usize, grasps: &[Grasp]) -> Option<Resim> {
+    {
         let part = &job.part;
         let reach = reachability(&job.robots, grasps, &job.limits, &job.search.ik, None);
         let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
@@ -188,13 +212,7 @@ impl MonitorSession {
             gravity: job.gravity,
             ..SettleParams::default()
         };
-        let settled = settle(
-            part,
-            &mut ws,
-            supports,
-            Some(&self.positions[stage]),
-            &params,
-        );
+        let settled = settle(part, &mut ws, supports, Some(warm), &params);
         if !settled.report.converged() {
             return None;
         }
@@ -230,7 +248,9 @@ impl MonitorSession {
             positions: settled.report.positions,
         })
     }
+}
 
+impl MonitorSession {
     /// Judges one observation and, on a validated correction, makes it the stage's new
     /// reference.
     pub fn observe(&mut self, input: &ObservationInput) -> Result<Outcome, ObservationError> {
@@ -343,9 +363,10 @@ impl MonitorSession {
         let fix = estimated
             .as_ref()
             .and_then(|est| self.restore_forces(est, stage, &grasps, &reference));
+        let believed = self.model_of(stage);
         let validate = |g: &[Grasp]| match &estimated {
             Some(est) => self.resimulate_with(est, stage, g),
-            None => self.resimulate(stage, g),
+            None => self.resimulate_with(&believed, stage, g),
         };
         let intervention = decide(
             &reference,
@@ -381,6 +402,9 @@ impl MonitorSession {
                     }
                 }
             }
+            if let Some(est) = &estimated {
+                self.belief[stage] = Some(Arc::new(est.clone()));
+            }
             self.reference[stage] = Reference { report, forces };
             self.grasps[stage] = g.clone();
             self.positions[stage] = resim.positions.clone();
@@ -414,10 +438,7 @@ impl MonitorSession {
         if measured.is_empty() {
             return None;
         }
-        let delta: Vec<Vector3<f64>> = measured
-            .iter()
-            .map(|&r| observed.forces[r].expect("measured") - reference.forces[r])
-            .collect();
+        let model = self.model_of(stage);
         let cached = self.sensitivity.lock().expect("sensitivity lock")[stage]
             .clone()
             .filter(|c| c.grasps == grasps);
@@ -427,14 +448,22 @@ impl MonitorSession {
                 let forces = |job: &Job| self.resimulate_with(job, stage, grasps).map(|r| r.forces);
                 let c = Sensitivity {
                     grasps: grasps.to_vec(),
-                    base: self.resimulate(stage, grasps)?.forces,
-                    soft: forces(&self.perturbed(-PROBE, PROBE)?)?,
-                    stiff: forces(&self.perturbed(PROBE, -PROBE)?)?,
+                    base: forces(&model)?,
+                    soft: forces(&perturbed_from(&model, -PROBE, PROBE)?)?,
+                    stiff: forces(&perturbed_from(&model, PROBE, -PROBE)?)?,
                 };
                 self.sensitivity.lock().expect("sensitivity lock")[stage] = Some(c.clone());
                 c
             }
         };
+        // Against the believed model re-simulated from the current shape (the same way the
+        // sheet got there), not the archived numbers alone: the state a sheet settles in can
+        // depend on the path (tack), and the re-simulation follows the executed one.
+        let _ = reference;
+        let delta: Vec<Vector3<f64>> = measured
+            .iter()
+            .map(|&r| observed.forces[r].expect("measured") - sens.base[r])
+            .collect();
         let per = |f: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
             measured
                 .iter()
@@ -463,7 +492,7 @@ impl MonitorSession {
         let (err, d) = if ra <= rb { (a, &soft) } else { (-b, &stiff) };
         let mut explained = reference.forces.clone();
         for (i, &k) in measured.iter().enumerate() {
-            explained[k] += d[i] * err.abs();
+            explained[k] = sens.base[k] + d[i] * err.abs();
         }
         observed.material_error = Some(err);
         observed.explained_forces = Some(explained);
@@ -472,9 +501,9 @@ impl MonitorSession {
         }
         let e = err.abs();
         if err > 0.0 {
-            self.perturbed(-e, e)
+            perturbed_from(&model, -e, e)
         } else {
-            self.perturbed(e, -e)
+            perturbed_from(&model, e, -e)
         }
     }
 
