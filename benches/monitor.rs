@@ -16,8 +16,8 @@ use layup::monitor::experiment::{
     MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, simulate_real,
 };
 use layup::monitor::sensor_sim::Rng;
-use layup::monitor::{Case, MonitorSession, StageArchive, encode_xyz_f32};
-use layup::service::monitor::{decision, observation, pose_message};
+use layup::monitor::{Case, MonitorSession, StageArchive};
+use layup::service::monitor::{decision, observation, observation_message};
 use layup::service::proto;
 
 fn pct(v: &mut [f64], p: f64) -> f64 {
@@ -47,34 +47,7 @@ fn main() {
         |sheet: &[layup::geometry::Point3], forces: &[nalgebra::Vector3<f64>], rng: &mut Rng| {
             let clouds = observe_clouds(&job, sheet, &sensors, rng);
             let forces = noisy_forces(forces, 0.01, rng);
-            proto::Observation {
-                job_id: "bench".into(),
-                stage: stage as u32,
-                sequence: 1,
-                clouds: clouds
-                    .iter()
-                    .map(|c| proto::PointCloud {
-                        sensor_id: c.sensor_id.clone(),
-                        xyz_f32: encode_xyz_f32(&c.points),
-                        sensor_to_cell: Some(pose_message(&c.sensor_to_cell)),
-                    })
-                    .collect(),
-                wrenches: forces
-                    .iter()
-                    .enumerate()
-                    .map(|(r, f)| proto::GripperWrench {
-                        robot: r as u32,
-                        force_n: Some(proto::Vec3 {
-                            x: f.x,
-                            y: f.y,
-                            z: f.z,
-                        }),
-                        torque_nm: None,
-                    })
-                    .collect(),
-                commanded_poses: Vec::new(),
-                measured: Vec::new(),
-            }
+            observation_message("bench", stage, 1, &clouds, &forces, &[])
         };
     let judge = |s: &mut MonitorSession, o: &proto::Observation| {
         let t = Instant::now();

@@ -18,9 +18,10 @@ use crate::monitor::experiment::{
     MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, simulate_real,
 };
 use crate::monitor::sensor_sim::Rng;
-use crate::monitor::{Case, encode_xyz_f32};
+use crate::monitor::Case;
 use crate::part::Grasp;
-use crate::service::monitor::pose_message as pose_msg;
+use crate::robot::Pose;
+use crate::service::monitor::observation_message;
 use crate::service::proto::planner_client::PlannerClient;
 use crate::service::proto::{self, DecisionCase};
 
@@ -293,34 +294,8 @@ async fn drive(
                 let clouds = observe_clouds(job, &sheet, &sensors, &mut rng);
                 let forces = noisy_forces(&forces, a.force_noise, &mut rng);
                 seq += 1;
-                let obs = proto::Observation {
-                    job_id: submitted.id.clone(),
-                    stage: stage as u32,
-                    sequence: seq,
-                    clouds: clouds
-                        .iter()
-                        .map(|cl| proto::PointCloud {
-                            sensor_id: cl.sensor_id.clone(),
-                            xyz_f32: encode_xyz_f32(&cl.points),
-                            sensor_to_cell: Some(pose_msg(&cl.sensor_to_cell)),
-                        })
-                        .collect(),
-                    wrenches: forces
-                        .iter()
-                        .enumerate()
-                        .map(|(r, f)| proto::GripperWrench {
-                            robot: r as u32,
-                            force_n: Some(proto::Vec3 {
-                                x: f.x,
-                                y: f.y,
-                                z: f.z,
-                            }),
-                            torque_nm: None,
-                        })
-                        .collect(),
-                    commanded_poses: grasps.iter().map(|g| pose_msg(&g.pose)).collect(),
-                    measured: Vec::new(),
-                };
+                let poses: Vec<Pose> = grasps.iter().map(|g| g.pose).collect();
+                let obs = observation_message(&submitted.id, stage, seq, &clouds, &forces, &poses);
                 tx.send(obs)
                     .await
                     .map_err(|_| Failure::other("the monitor stream closed"))?;

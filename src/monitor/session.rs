@@ -459,7 +459,6 @@ impl MonitorSession {
         // Against the believed model re-simulated from the current shape (the same way the
         // sheet got there), not the archived numbers alone: the state a sheet settles in can
         // depend on the path (tack), and the re-simulation follows the executed one.
-        let _ = reference;
         let delta: Vec<Vector3<f64>> = measured
             .iter()
             .map(|&r| observed.forces[r].expect("measured") - sens.base[r])

@@ -177,6 +177,46 @@ pub fn pose_message(p: &Pose) -> proto::Pose {
     }
 }
 
+/// The proto observation of clouds (cell-frame extrinsics kept), gripper forces (N) and the
+/// commanded poses, as a cell would send it.
+pub fn observation_message(
+    job_id: &str,
+    stage: usize,
+    sequence: u64,
+    clouds: &[SensorCloud],
+    forces: &[Vector3<f64>],
+    commanded: &[Pose],
+) -> proto::Observation {
+    proto::Observation {
+        job_id: job_id.to_string(),
+        stage: stage as u32,
+        sequence,
+        clouds: clouds
+            .iter()
+            .map(|c| proto::PointCloud {
+                sensor_id: c.sensor_id.clone(),
+                xyz_f32: crate::monitor::encode_xyz_f32(&c.points),
+                sensor_to_cell: Some(pose_message(&c.sensor_to_cell)),
+            })
+            .collect(),
+        wrenches: forces
+            .iter()
+            .enumerate()
+            .map(|(r, f)| proto::GripperWrench {
+                robot: r as u32,
+                force_n: Some(proto::Vec3 {
+                    x: f.x,
+                    y: f.y,
+                    z: f.z,
+                }),
+                torque_nm: None,
+            })
+            .collect(),
+        commanded_poses: commanded.iter().map(pose_message).collect(),
+        measured: Vec::new(),
+    }
+}
+
 /// The proto decision of an outcome.
 pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto::Decision {
     let i = &out.intervention;
