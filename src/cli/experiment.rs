@@ -14,11 +14,11 @@ use serde_json::json;
 use super::Failure;
 use super::job_file::load_job;
 use crate::input::{Job, JobDoc};
+use crate::monitor::Case;
 use crate::monitor::experiment::{
     MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, simulate_real,
 };
 use crate::monitor::sensor_sim::Rng;
-use crate::monitor::Case;
 use crate::part::Grasp;
 use crate::robot::Pose;
 use crate::service::monitor::observation_message;
