@@ -6,6 +6,9 @@
 //! 1. the sheet as predicted (no re-simulation; force sensitivities cached after the first);
 //! 2. a 10 % material error (softer + heavier): a correction searched and validated by
 //!    re-simulation.
+//!
+//! `-- --under-load`: the same while planning jobs run back to back on the planner pool (at the
+//! service's default `planner_nice` of 10), as in a service that plans and monitors at once.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -26,6 +29,9 @@ fn pct(v: &mut [f64], p: f64) -> f64 {
 }
 
 fn main() {
+    let under_load = std::env::args().any(|a| a == "--under-load");
+    layup::service::threads::init_planner_pool(10);
+    layup::service::memory::keep_freed_memory();
     let text = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/examples/table_job.json"
@@ -40,6 +46,19 @@ fn main() {
     let plan = layup::planner::plan(&job, &|_| {}, &cancel).unwrap();
     let archive = StageArchive::from_plan(&job.part, &plan);
     let job = Arc::new(job);
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let load = under_load.then(|| {
+        let (job, stop) = (Arc::clone(&job), Arc::clone(&stop));
+        std::thread::spawn(move || {
+            let mut plans = 0;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if layup::planner::plan(&job, &|_| {}, &stop).is_ok() {
+                    plans += 1;
+                }
+            }
+            plans
+        })
+    });
     let sensors = default_sensors(&job, 1024, 768);
     let mut rng = Rng::new(11);
     let stage = 1;
@@ -49,10 +68,11 @@ fn main() {
             let forces = noisy_forces(forces, 0.01, rng);
             observation_message("bench", stage, 1, &clouds, &forces, &[])
         };
+    let pool = layup::service::threads::monitor_pool();
     let judge = |s: &mut MonitorSession, o: &proto::Observation| {
         let t = Instant::now();
         let input = observation(o, s.robots(), s.cloud.max_points).unwrap();
-        let out = s.observe(&input).unwrap();
+        let out = pool.install(|| s.observe(&input)).unwrap();
         let d = decision(o, &out, t.elapsed().as_secs_f64());
         (t.elapsed().as_secs_f64() * 1e3, out, d)
     };
@@ -67,7 +87,12 @@ fn main() {
     let (first, _, _) = judge(&mut session, &obs[0]);
     let mut lat = Vec::new();
     let mut kept = 0;
-    for o in &obs[1..] {
+    // `LAYUP_BENCH_REPEAT=N`: judge N times instead of 55 (for profiling the pipeline).
+    let repeat = std::env::var("LAYUP_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(55);
+    for o in obs[1..].iter().cycle().take(repeat) {
         let (ms, out, d) = judge(&mut session, o);
         assert_eq!(out.intervention.case, Case::Continue, "{}", d.reason);
         kept = out.cloud.as_ref().map_or(0, |c| c.kept);
@@ -78,10 +103,47 @@ fn main() {
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     println!(
-        "no re-simulation (continue), {} runs: p50 {:.1} ms, p99 {:.1} ms (first observation, force sensitivities simulated: {first:.1} ms)",
+        "no re-simulation (continue), {} runs: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms (first observation, force sensitivities simulated: {first:.1} ms)",
         lat.len(),
         pct(&mut lat, 0.5),
-        pct(&mut lat, 0.99)
+        pct(&mut lat, 0.99),
+        pct(&mut lat, 1.0)
+    );
+
+    // The platform's own jitter: a fixed computation as long as the median observation, on the
+    // same pool, timed as often. Whatever it shows at p99 beyond its p50 is the machine (VM
+    // preemption), not the monitor.
+    let work = |n: u64| {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..n {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+        }
+        x
+    };
+    let p50 = pct(&mut lat, 0.5);
+    let timed = |n: u64| {
+        let t = Instant::now();
+        let x: u64 = pool.install(|| {
+            use rayon::prelude::*;
+            (0..2u64).into_par_iter().map(|k| work(n + k)).sum()
+        });
+        std::hint::black_box(x);
+        t.elapsed().as_secs_f64() * 1e3
+    };
+    let mut n = 1_000_000u64;
+    while timed(n) < p50 / 2.0 {
+        n *= 2;
+    }
+    let n = (n as f64 * p50 / timed(n)) as u64;
+    let mut base: Vec<f64> = (0..repeat).map(|_| timed(n)).collect();
+    println!(
+        "platform baseline (fixed computation on the same pool), {} runs: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        base.len(),
+        pct(&mut base, 0.5),
+        pct(&mut base, 0.99),
+        pct(&mut base, 1.0)
     );
 
     // 2. A 10 % material error: corrected, validated by re-simulation.
@@ -96,19 +158,29 @@ fn main() {
     .unwrap();
     let (sheet, forces) =
         simulate_real(&real, stage, &predicted.grasps, Some(&predicted.positions)).unwrap();
+    let real_obs: Vec<_> = (0..5)
+        .map(|_| make_obs(&sheet, &forces, &mut rng))
+        .collect();
     let mut lat = Vec::new();
-    for _ in 0..10 {
-        let o = make_obs(&sheet, &forces, &mut rng);
+    for o in real_obs.iter().cycle().take(20) {
         let mut s = MonitorSession::new(Arc::clone(&job), archive.clone());
         judge(&mut s, &obs[0]); // warm the sensitivity cache (not timed)
-        let (ms, out, d) = judge(&mut s, &o);
+        let (ms, out, d) = judge(&mut s, o);
         assert_eq!(out.intervention.case, Case::Correct, "{}", d.reason);
         lat.push(ms);
     }
     println!(
-        "10 % material error (correct, re-simulated and validated), {} runs: p50 {:.1} ms, p99 {:.1} ms",
+        "10 % material error (correct, re-simulated and validated), {} runs: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
         lat.len(),
         pct(&mut lat, 0.5),
-        pct(&mut lat, 0.99)
+        pct(&mut lat, 0.99),
+        pct(&mut lat, 1.0)
     );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    if let Some(h) = load {
+        println!(
+            "under load: {} table-job plans completed on the planner pool meanwhile",
+            h.join().unwrap()
+        );
+    }
 }

@@ -190,6 +190,16 @@ fn point_distances_agree_with_brute_force() {
             c.distance_m
         );
         assert!((q.distance(&x) - brute).abs() < 1e-10);
+        // The bounded search agrees with the brute-force distance on both sides of its radius.
+        for r in [0.01, 0.05, 0.2] {
+            if (brute - r).abs() > 1e-9 {
+                assert_eq!(
+                    q.is_within(&x, r),
+                    brute <= r,
+                    "within {r} of {x:?} ({brute})"
+                );
+            }
+        }
         // Over the interior of the height field the sign says above or below the surface.
         if x.x.abs() < 0.45 && x.y.abs() < 0.35 && c.distance_m > 1e-3 {
             let surface = 0.05 * (3.0 * x.x).sin() * (2.0 * x.y).cos();

@@ -263,10 +263,16 @@ fn material_error_experiment_continues_corrects_and_halts() {
         }
         // The force-implied material error is close to the true 10 %.
         let first = r[0]["material_error_estimate"].as_f64().unwrap().abs();
-        assert!((first - 0.1).abs() < 0.03, "{dir}: estimate {first}");
-        // 20 %: halt.
+        assert!((first - 0.1).abs() < 0.02, "{dir}: estimate {first}");
+        // 20 %: halt, with the estimate (refined by re-simulation beyond the tolerance) close
+        // to the true 20 %.
         let r = run(0.2, dir);
         assert_eq!(r.last().unwrap()["decision"], "halt", "{r:?}");
+        let est = r.last().unwrap()["material_error_estimate"]
+            .as_f64()
+            .unwrap()
+            .abs();
+        assert!((est - 0.2).abs() < 0.02, "{dir}: estimate {est}");
         assert!(
             r.last().unwrap()["reason"]
                 .as_str()

@@ -58,6 +58,10 @@ struct MaterialArgs {
     /// JSON on stdout instead of the table.
     #[arg(long)]
     json: bool,
+    /// Keep the in-process server's database here (e.g. `sqlite://experiment.db`) instead of a
+    /// temporary one: a later run with the same job text reuses the plan stored there.
+    #[arg(long)]
+    db: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<(), Failure> {
@@ -107,6 +111,14 @@ pub fn run(args: Args) -> Result<(), Failure> {
     Ok(())
 }
 
+/// FNV-1a, 64 bit: a stable fingerprint of the job text (std's hasher is not stable across
+/// releases).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
 fn grasps_of(job: &Job, s: &[f64], poses: &[proto::Pose]) -> Result<Vec<Grasp>, Failure> {
     s.iter()
         .zip(poses)
@@ -134,7 +146,10 @@ async fn experiment(
     let config = crate::service::config::Config {
         http: "127.0.0.1:0".parse().expect("address"),
         grpc: "127.0.0.1:0".parse().expect("address"),
-        db: format!("sqlite://{}/experiment.db", dir.display()),
+        db: a
+            .db
+            .clone()
+            .unwrap_or_else(|| format!("sqlite://{}/experiment.db", dir.display())),
         workers: 1,
         mold_dir: a.job.parent().map(|p| {
             if p.as_os_str().is_empty() {
@@ -182,7 +197,12 @@ async fn drive(
     let submitted = c
         .submit_job(proto::SubmitJobRequest {
             job_json: text.to_string(),
-            idempotency_key: String::new(),
+            // With a kept database, the same job text finds its stored job (and plan) again.
+            idempotency_key: if a.db.is_some() {
+                format!("experiment-{:016x}", fnv1a(text.as_bytes()))
+            } else {
+                String::new()
+            },
             priority: 0,
         })
         .await

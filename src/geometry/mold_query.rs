@@ -144,6 +144,14 @@ impl MoldQuery {
         nv(self.mesh.project_local_point(pv(p), false).point).metric_distance(p)
     }
 
+    /// Whether `p` lies within `r` (m) of the mold. Cheaper than [`Self::distance`] for points
+    /// far from it: the hierarchy is searched only within `r`.
+    pub fn is_within(&self, p: &Point3, r: f64) -> bool {
+        self.mesh
+            .project_local_point_with_max_dist(pv(p), false, r)
+            .is_some_and(|q| nv(q.point).metric_distance(p) <= r)
+    }
+
     /// Smallest distance (m) from the triangle (a, b, c) to the mold, considering only mold
     /// triangles within `max_distance_m` of its bounding box; `None` when there is none that close.
     pub fn triangle_distance(

@@ -7,6 +7,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
+use super::voxel::{voxel_centroids, voxel_of};
 use crate::geometry::{MoldQuery, Point3};
 use crate::robot::Pose;
 
@@ -182,19 +183,8 @@ impl PointGrid {
     }
 }
 
-/// The voxel of `p` packed into 21 bits per axis (±1 million cells: ±5 km at 5 mm).
-fn packed_key(p: &Point3, cell: f64) -> u64 {
-    let (x, y, z) = key(p, cell);
-    let b = |c: i64| (c.clamp(-(1 << 20), (1 << 20) - 1) + (1 << 20)) as u64;
-    (b(x) << 42) | (b(y) << 21) | b(z)
-}
-
 fn key(p: &Point3, cell: f64) -> (i64, i64, i64) {
-    (
-        (p.x / cell).floor() as i64,
-        (p.y / cell).floor() as i64,
-        (p.z / cell).floor() as i64,
-    )
+    voxel_of(p, cell)
 }
 
 fn finite_pose(p: &Pose) -> bool {
@@ -248,86 +238,29 @@ pub fn process(
         )
     });
 
-    // Transform, drop non-finite, crop, and voxel-downsample in one pass (voxel centroids),
-    // in parallel chunks whose voxel maps are merged.
+    // Transform, drop non-finite, crop, and voxel-downsample (voxel centroids).
     let debug = std::env::var_os("LAYUP_DEBUG_MONITOR").is_some();
     let t0 = std::time::Instant::now();
     let v = params.voxel_m;
-    #[derive(Default)]
-    struct Acc {
-        voxels: FastMap<u64, (Point3, usize)>,
-        non_finite: usize,
-        outside: usize,
-    }
-    let merge = |a: Acc, b: Acc| {
-        if a.voxels.len() < b.voxels.len() {
-            return merge_into(b, a);
-        }
-        merge_into(a, b)
-    };
-    fn merge_into(mut a: Acc, b: Acc) -> Acc {
-        for (k, (s, n)) in b.voxels {
-            let e = a.voxels.entry(k).or_insert((Point3::zeros(), 0));
-            e.0 += s;
-            e.1 += n;
-        }
-        a.non_finite += b.non_finite;
-        a.outside += b.outside;
-        a
-    }
-    let acc = clouds
-        .par_iter()
-        .flat_map(|c| {
-            c.points
-                .par_chunks(65_536)
-                .map(move |chunk| (c.sensor_to_cell, chunk))
-        })
-        .fold(Acc::default, |mut a, (pose, chunk)| {
-            for q in chunk {
-                if !q.iter().all(|x| x.is_finite()) {
-                    a.non_finite += 1;
-                    continue;
-                }
-                let p = pose.transform_point(&Point3::new(q[0] as f64, q[1] as f64, q[2] as f64));
-                if (0..3).any(|k| p[k] < lo[k] || p[k] > hi[k]) {
-                    a.outside += 1;
-                    continue;
-                }
-                if a.voxels.is_empty() {
-                    a.voxels.reserve(chunk.len() / 4);
-                }
-                let e = a
-                    .voxels
-                    .entry(packed_key(&p, v))
-                    .or_insert((Point3::zeros(), 0));
-                e.0 += p;
-                e.1 += 1;
-            }
-            a
-        })
-        .reduce(Acc::default, merge);
+    let voxels = voxel_centroids(clouds, &lo, &hi, v);
+    stats.non_finite = voxels.non_finite;
+    stats.outside_workspace = voxels.outside;
+    stats.after_voxel = voxels.cells.len();
+    let cells = voxels.cells;
     let t_acc = t0.elapsed();
-    stats.non_finite = acc.non_finite;
-    stats.outside_workspace = acc.outside;
-    let voxels = acc.voxels;
-    let mut cells: Vec<(u64, (Point3, usize))> = voxels.into_iter().collect();
-    cells.par_sort_unstable_by_key(|c| c.0);
-    let points: Vec<Point3> = cells.iter().map(|(_, (s, n))| s / *n as f64).collect();
-    stats.after_voxel = points.len();
-    let t_sort = t0.elapsed();
 
     // The mold (and sheet lying on it) first: it is most of what the sensors see, and the
-    // neighbour statistics below then run on the sheet alone.
-    let off_mold: Vec<bool> = points
+    // neighbour statistics below then run on the sheet alone. The search for the closest mold
+    // point stops at the band, so voxels far from the mold cost little.
+    let band = params.mold_band_m;
+    let mut off: Vec<(u64, Point3)> = cells
         .par_iter()
-        .map(|p| mold.distance(p) > params.mold_band_m)
+        .filter_map(|&(k, p)| (!mold.is_within(&p, band)).then_some((k, p)))
         .collect();
-    let points: Vec<Point3> = points
-        .iter()
-        .zip(&off_mold)
-        .filter(|(_, k)| **k)
-        .map(|(p, _)| *p)
-        .collect();
+    // Voxel order (the map's is arbitrary): the same clouds give the same points in the same
+    // order, hence the same statistics to the last bit.
+    off.sort_unstable_by_key(|c| c.0);
+    let points: Vec<Point3> = off.into_iter().map(|(_, p)| p).collect();
     stats.on_mold = stats.after_voxel - points.len();
     let t_mold = t0.elapsed();
 
@@ -392,9 +325,10 @@ pub fn process(
     stats.kept = kept.len();
     if debug {
         eprintln!(
-            "cloud: accumulate {t_acc:?}, voxel sort {:?}, mold {:?}, outliers {:?}",
-            t_sort - t_acc,
-            t_mold - t_sort,
+            "cloud: voxels {t_acc:?} ({} of {}), mold + sort {:?}, outliers {:?}",
+            stats.after_voxel,
+            stats.input,
+            t_mold - t_acc,
             t0.elapsed() - t_mold
         );
     }

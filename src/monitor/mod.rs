@@ -10,6 +10,7 @@ pub mod measure;
 pub mod sensor_sim;
 pub mod session;
 pub mod shape;
+pub mod voxel;
 
 pub use cloud::{CloudError, CloudParams, CloudStats, SensorCloud, decode_xyz_f32, encode_xyz_f32};
 pub use decision::{

@@ -179,7 +179,12 @@ impl MonitorSession {
 
     /// Re-simulates a stage at `grasps` with `job`'s model.
     pub fn resimulate_with(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
-        resimulate_job(job, &self.positions[stage], stage, grasps)
+        let t = std::time::Instant::now();
+        let r = resimulate_job(job, &self.positions[stage], stage, grasps);
+        if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
+            eprintln!("monitor: re-simulation {:?}", t.elapsed());
+        }
+        r
     }
 }
 
@@ -358,11 +363,15 @@ impl MonitorSession {
             observed.values.push((kind, *value));
         }
         let reference = self.reference[stage].clone();
-        let estimated = self.estimate_material(stage, &grasps, &reference, &mut observed);
+        let estimate = self.estimate_material(stage, &grasps, &reference, &mut observed);
+        let (estimated, forces_now) = match estimate {
+            Some((job, forces)) => (Some(job), forces),
+            None => (None, None),
+        };
         let boundary = &part.boundary;
-        let fix = estimated
-            .as_ref()
-            .and_then(|est| self.restore_forces(est, stage, &grasps, &reference));
+        let fix = estimated.as_ref().and_then(|est| {
+            self.restore_forces(est, stage, &grasps, &reference, forces_now.as_deref())
+        });
         let believed = self.model_of(stage);
         let validate = |g: &[Grasp]| match &estimated {
             Some(est) => self.resimulate_with(est, stage, g),
@@ -418,20 +427,32 @@ impl MonitorSession {
 
 /// Relative material perturbation of the force-sensitivity simulations.
 const PROBE: f64 = 0.05;
+/// First probe of the force-restoring secant, m.
+const RESTORE_PROBE_M: f64 = 1e-4;
+/// Largest secant step of the force-restoring search, m.
+const RESTORE_STEP_M: f64 = 0.003;
+/// Secant re-simulations at most when refining a material estimate beyond the tolerance.
+const REFINE_STEPS: usize = 3;
+/// A refined estimate is accepted when it explains the observed force change to within this
+/// share (0.03 = 3 %).
+const REFINE_SHARE_TOL: f64 = 0.03;
+/// The largest material error the refinement considers (relative; 0.9 = 90 %).
+const MAX_MATERIAL_ERROR: f64 = 0.9;
 
 impl MonitorSession {
     /// Estimates the material error the gripper forces imply: the measured force change is
     /// fitted to the simulated force sensitivity to a material error in either shape-changing
     /// direction (softer + heavier, stiffer + lighter). Sets `observed.material_error` and the
     /// explained forces; returns the job with the material so estimated when it is beyond the
-    /// tolerance (for the correction and its validation).
+    /// tolerance (for the correction and its validation), with its simulated gripper forces at
+    /// `grasps` when the refinement computed them.
     fn estimate_material(
         &self,
         stage: usize,
         grasps: &[Grasp],
         reference: &Reference,
         observed: &mut Observed,
-    ) -> Option<Job> {
+    ) -> Option<(Job, Option<Vec<Vector3<f64>>>)> {
         let measured: Vec<usize> = (0..observed.forces.len())
             .filter(|&r| observed.forces[r].is_some() && r < reference.forces.len())
             .collect();
@@ -488,33 +509,85 @@ impl MonitorSession {
         let stiff = per(&sens.stiff);
         let (a, ra) = fit(&soft);
         let (b, rb) = fit(&stiff);
-        let (err, d) = if ra <= rb { (a, &soft) } else { (-b, &stiff) };
+        let (err, d, probe) = if ra <= rb {
+            (a, &soft, &sens.soft)
+        } else {
+            (-b, &stiff, &sens.stiff)
+        };
         let mut explained = reference.forces.clone();
         for (i, &k) in measured.iter().enumerate() {
             explained[k] = sens.base[k] + d[i] * err.abs();
+        }
+        observed.material_error = Some(err);
+        observed.explained_forces = Some(explained.clone());
+        if err.abs() <= self.params.material_tolerance_rel {
+            return None;
+        }
+        // Beyond the tolerance the estimate matters (it decides between a correction and a
+        // halt, and the correction is simulated with it), and far from the ±5 % probe the force
+        // response is not linear: refine the magnitude along the fitted direction by secant
+        // steps on the re-simulated response, measured as the share of the observed force
+        // change it explains (1 = all of it).
+        let sign = err.signum();
+        let along = |m: f64| perturbed_from(&model, -sign * m, sign * m);
+        let dd: f64 = delta.iter().map(|e| e.norm_squared()).sum();
+        let share = |f: &[Vector3<f64>]| -> f64 {
+            measured
+                .iter()
+                .zip(&delta)
+                .map(|(&k, e)| (f[k] - sens.base[k]).dot(e))
+                .sum::<f64>()
+                / dd.max(1e-300)
+        };
+        let (mut m0, mut s0) = (PROBE, share(probe));
+        let mut m1 = err.abs();
+        let mut best: Option<(f64, f64, Job, Vec<Vector3<f64>>)> = None;
+        for _ in 0..REFINE_STEPS {
+            let Some(job) = along(m1) else { break };
+            let Some(r) = self.resimulate_with(&job, stage, grasps) else {
+                break;
+            };
+            let s1 = share(&r.forces);
+            if best
+                .as_ref()
+                .is_none_or(|b| (s1 - 1.0).abs() < (b.1 - 1.0).abs())
+            {
+                best = Some((m1, s1, job, r.forces));
+            }
+            if (s1 - 1.0).abs() <= REFINE_SHARE_TOL || (s1 - s0).abs() < 1e-9 {
+                break;
+            }
+            let m2 = (m1 + (1.0 - s1) * (m1 - m0) / (s1 - s0)).clamp(0.0, MAX_MATERIAL_ERROR);
+            (m0, s0) = (m1, s1);
+            m1 = m2;
+        }
+        let Some((m, _, job, forces)) = best else {
+            // The refinement could not simulate: keep the linear estimate.
+            return along(err.abs()).map(|j| (j, None));
+        };
+        let err = sign * m;
+        for &k in &measured {
+            explained[k] = forces[k];
         }
         observed.material_error = Some(err);
         observed.explained_forces = Some(explained);
         if err.abs() <= self.params.material_tolerance_rel {
             return None;
         }
-        let e = err.abs();
-        if err > 0.0 {
-            perturbed_from(&model, -e, e)
-        } else {
-            perturbed_from(&model, e, -e)
-        }
+        Some((job, Some(forces)))
     }
 
     /// Grasps that bring the gripper forces back to the reference under the estimated material:
     /// every gripper moves along its own pull direction by a common distance found by secant
-    /// steps on the re-simulated mean force magnitude.
+    /// steps on the re-simulated mean force magnitude. `at_grasps`: the forces already simulated
+    /// under `est` at `grasps`, if any.
     fn restore_forces(
         &self,
         est: &Job,
         stage: usize,
         grasps: &[Grasp],
         reference: &Reference,
+        at_grasps: Option<&[Vector3<f64>]>,
     ) -> Option<Vec<Grasp>> {
         let target: f64 =
             reference.forces.iter().map(|f| f.norm()).sum::<f64>() / reference.forces.len() as f64;
@@ -540,27 +613,62 @@ impl MonitorSession {
                 })
                 .collect()
         };
+        let mean = |f: &[Vector3<f64>]| f.iter().map(|f| f.norm()).sum::<f64>() / f.len() as f64;
         let gap = |d: f64| -> Option<f64> {
             let r = self.resimulate_with(est, stage, &moved(d))?;
-            Some(r.forces.iter().map(|f| f.norm()).sum::<f64>() / r.forces.len() as f64 - target)
+            if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
+                eprintln!(
+                    "monitor: restore d = {d:.5} m: gap {:.4} N",
+                    mean(&r.forces) - target
+                );
+            }
+            Some(mean(&r.forces) - target)
         };
         let max = self.params.max_correction_m;
-        let (mut d0, mut g0) = (0.0, gap(0.0)?);
-        let mut d1 = if g0 > 0.0 { -0.003 } else { 0.003 };
-        let mut g1 = gap(d1)?;
-        for _ in 0..5 {
-            if (g1 - g0).abs() < 1e-12 {
+        let g0 = match at_grasps {
+            Some(f) if !f.is_empty() => mean(f) - target,
+            _ => gap(0.0)?,
+        };
+        let (mut d0, g0) = (0.0, g0);
+        // A small first probe: a taut sheet (nearly inextensible prepreg) changes its pull by
+        // tens of newtons per 0.1 mm, a slack one by little. The pull against the move has a
+        // kink where the sheet goes taut, where secant steps overshoot: they extrapolate (by at
+        // most `RESTORE_STEP_M` a step) only until the target is bracketed, then the bracket
+        // is narrowed by false position (Illinois), never left.
+        let d1 = if g0 > 0.0 {
+            -RESTORE_PROBE_M
+        } else {
+            RESTORE_PROBE_M
+        };
+        let mut a = (d0, g0);
+        let mut b = (d1, gap(d1)?);
+        let mut best = if b.1.abs() < a.1.abs() { b } else { a };
+        let tol = 0.01 * target.max(1e-9);
+        for _ in 0..6 {
+            if best.1.abs() < tol || (b.1 - a.1).abs() < 1e-12 {
                 break;
             }
-            let d2 = (d1 - g1 * (d1 - d0) / (g1 - g0)).clamp(-max, max);
-            (d0, g0) = (d1, g1);
-            d1 = d2;
-            g1 = gap(d1)?;
-            if g1.abs() < 0.01 * target.max(1e-9) {
-                break;
+            let bracketed = a.1.signum() != b.1.signum();
+            let secant = -b.1 * (b.0 - a.0) / (b.1 - a.1);
+            let d = if bracketed {
+                b.0 + secant
+            } else {
+                b.0 + secant.clamp(-RESTORE_STEP_M, RESTORE_STEP_M)
             }
+            .clamp(-max, max);
+            let c = (d, gap(d)?);
+            if c.1.abs() < best.1.abs() {
+                best = c;
+            }
+            if bracketed && c.1.signum() == b.1.signum() {
+                a.1 *= 0.5;
+            } else {
+                a = b;
+            }
+            b = c;
         }
-        Some(moved(d1))
+        d0 = best.0;
+        Some(moved(d0))
     }
 }
 

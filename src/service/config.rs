@@ -50,6 +50,9 @@ pub struct Config {
     pub tls: Option<TlsConfig>,
     /// Most points per monitoring observation over all its clouds (default 5,000,000).
     pub monitor_max_points: usize,
+    /// Scheduling niceness of the planning threads, 0–19 (default 10): planning yields the
+    /// cores to monitoring decisions and API requests when they compete (Linux).
+    pub planner_nice: i32,
     /// Directory that `mold.file` paths in submitted jobs are resolved in (default: none, and
     /// jobs must reference an uploaded mold or give it inline).
     pub mold_dir: Option<PathBuf>,
@@ -77,6 +80,7 @@ impl Default for Config {
             tokens: Vec::new(),
             tls: None,
             monitor_max_points: 5_000_000,
+            planner_nice: 10,
             mold_dir: None,
             log: "info".into(),
         }
@@ -187,6 +191,7 @@ impl Config {
         take!("LAYUP_BACKOFF_BASE_S", self.backoff_base_s);
         take!("LAYUP_BACKOFF_MAX_S", self.backoff_max_s);
         take!("LAYUP_MONITOR_MAX_POINTS", self.monitor_max_points);
+        take!("LAYUP_PLANNER_NICE", self.planner_nice);
         if let Some(v) = env("LAYUP_DB") {
             self.db = v;
         }
@@ -257,6 +262,12 @@ impl Config {
         }
         if self.monitor_max_points == 0 {
             return Err(("monitor_max_points".into(), "must be positive".into()));
+        }
+        if !(0..=19).contains(&self.planner_nice) {
+            return Err((
+                "planner_nice".into(),
+                format!("must be 0..=19, got {}", self.planner_nice),
+            ));
         }
         if self.max_mold_triangles == 0 {
             return Err(("max_mold_triangles".into(), "must be positive".into()));
@@ -394,6 +405,12 @@ key = "/etc/layup/key.pem"
         )
         .unwrap_err();
         assert!(e.reason.contains("LAYUP_TLS_KEY"));
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_PLANNER_NICE", "20")]),
+        )
+        .unwrap_err();
+        assert_eq!(e.setting, "planner_nice");
     }
 
     #[test]

@@ -313,7 +313,7 @@ pub async fn judge(
     };
     let joined = tokio::task::spawn_blocking(move || {
         let mut s = session;
-        let r = s.observe(&input);
+        let r = crate::service::threads::monitor_pool().install(|| s.observe(&input));
         (s, r)
     })
     .await;

@@ -67,6 +67,10 @@ pub async fn run(
         }
         None => None,
     };
+    crate::service::memory::keep_freed_memory();
+    if !crate::service::threads::init_planner_pool(config.planner_nice) {
+        info!("the planning thread pool already exists: planner_nice not applied");
+    }
     let store = Store::open(&config.db)
         .await
         .with_context(|| format!("db: {}", config.db))?;
