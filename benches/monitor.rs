@@ -71,8 +71,12 @@ fn main() {
     let pool = layup::service::threads::monitor_pool();
     let judge = |s: &mut MonitorSession, o: &proto::Observation| {
         let t = Instant::now();
-        let input = observation(o, s.robots(), s.cloud.max_points).unwrap();
-        let out = pool.install(|| s.observe(&input)).unwrap();
+        let out = pool
+            .install(|| {
+                let input = observation(o, s.robots(), s.cloud.max_points).unwrap();
+                s.observe(&input)
+            })
+            .unwrap();
         let d = decision(o, &out, t.elapsed().as_secs_f64());
         (t.elapsed().as_secs_f64() * 1e3, out, d)
     };

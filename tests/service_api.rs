@@ -583,6 +583,11 @@ async fn batches_molds_and_monitoring() {
             obs(1, 1, droop),
             obs(2, 1, limit + 0.1),
             obs(3, 7, droop),
+            obs(4, 1, droop),
+            proto::Observation {
+                job_id: "no-such-job".into(),
+                ..obs(5, 1, droop)
+            },
         ]))
         .await
         .unwrap()
@@ -595,8 +600,21 @@ async fn batches_molds_and_monitoring() {
     assert_eq!(d2.case, proto::DecisionCase::Halt as i32);
     assert!(d2.reason.contains("droop"));
     assert!((d2.errors[0].error - (limit + 0.1 - droop)).abs() < 1e-12);
+    // A bad observation is refused on the stream, naming the field; the stream goes on.
+    let d3 = out.message().await.unwrap().unwrap();
+    assert_eq!(d3.case, proto::DecisionCase::Rejected as i32);
+    assert_eq!(d3.rejected_field, "stage");
+    assert_eq!(d3.sequence, 3);
+    assert!(d3.reason.contains("stage"), "{}", d3.reason);
+    let d4 = out.message().await.unwrap().unwrap();
+    assert_eq!(d4.case, proto::DecisionCase::Continue as i32);
+    assert_eq!(d4.sequence, 4);
+    // A job that does not exist ends the stream.
     let e = out.message().await.unwrap_err();
-    assert_eq!(e.code(), Code::InvalidArgument);
+    assert_eq!(e.code(), Code::NotFound);
+    // Refusals are not stored: the job's history has the three judged observations.
+    let (_, hist) = get_json(&s, &format!("/v1/jobs/{id}/decisions")).await;
+    assert_eq!(hist["decisions"].as_array().unwrap().len(), 3, "{hist}");
 }
 
 #[tokio::test(flavor = "multi_thread")]

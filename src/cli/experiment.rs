@@ -327,6 +327,12 @@ async fn drive(
                 let case = match DecisionCase::try_from(d.case) {
                     Ok(DecisionCase::Continue) => Case::Continue,
                     Ok(DecisionCase::Correct) => Case::Correct,
+                    Ok(DecisionCase::Rejected) => {
+                        return Err(Failure::other(format!(
+                            "stage {stage}: the observation was refused: {}",
+                            d.reason
+                        )));
+                    }
                     _ => Case::Halt,
                 };
                 let find = |n: &str| d.errors.iter().find(|e| e.name == n);

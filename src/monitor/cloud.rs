@@ -7,6 +7,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
+use super::mold_band::MoldBandCache;
 use super::voxel::{voxel_centroids, voxel_of};
 use crate::geometry::{MoldQuery, Point3};
 use crate::robot::Pose;
@@ -90,7 +91,7 @@ pub enum CloudError {
     BadPose { index: usize },
 }
 
-/// Decodes packed little-endian float32 x, y, z.
+/// Decodes packed little-endian float32 x, y, z (in parallel on the current rayon pool).
 pub fn decode_xyz_f32(index: usize, bytes: &[u8]) -> Result<Vec<[f32; 3]>, CloudError> {
     if bytes.len() % 12 != 0 {
         return Err(CloudError::Ragged {
@@ -99,7 +100,8 @@ pub fn decode_xyz_f32(index: usize, bytes: &[u8]) -> Result<Vec<[f32; 3]>, Cloud
         });
     }
     Ok(bytes
-        .chunks_exact(12)
+        .par_chunks_exact(12)
+        .with_min_len(16_384)
         .map(|c| {
             let f = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
             [f(0), f(4), f(8)]
@@ -200,6 +202,16 @@ pub fn process(
     mold: &MoldQuery,
     params: &CloudParams,
 ) -> Result<SheetCloud, CloudError> {
+    process_with(clouds, mold, params, &mut MoldBandCache::new())
+}
+
+/// [`process`] with the mold-band answers of earlier observations of the same mold.
+pub fn process_with(
+    clouds: &[SensorCloud],
+    mold: &MoldQuery,
+    params: &CloudParams,
+    cache: &mut MoldBandCache,
+) -> Result<SheetCloud, CloudError> {
     if clouds.is_empty() {
         return Err(CloudError::Empty);
     }
@@ -252,10 +264,11 @@ pub fn process(
     // The mold (and sheet lying on it) first: it is most of what the sensors see, and the
     // neighbour statistics below then run on the sheet alone. The search for the closest mold
     // point stops at the band, so voxels far from the mold cost little.
-    let band = params.mold_band_m;
+    let on = cache.on_mold(mold, &cells, v, params.mold_band_m);
     let mut off: Vec<(u64, Point3)> = cells
-        .par_iter()
-        .filter_map(|&(k, p)| (!mold.is_within(&p, band)).then_some((k, p)))
+        .into_iter()
+        .zip(on)
+        .filter_map(|(c, on)| (!on).then_some(c))
         .collect();
     // Voxel order (the map's is arbitrary): the same clouds give the same points in the same
     // order, hence the same statistics to the last bit.

@@ -7,6 +7,7 @@ pub mod cloud_file;
 pub mod decision;
 pub mod experiment;
 pub mod measure;
+pub mod mold_band;
 pub mod sensor_sim;
 pub mod session;
 pub mod shape;

@@ -7,9 +7,10 @@ use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-use super::cloud::{CloudParams, CloudStats, SensorCloud, process};
+use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
 use super::decision::{Intervention, MonitorParams, Observed, Reference, Resim, decide};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
+use super::mold_band::MoldBandCache;
 use super::shape::{ShapeParams, estimate};
 use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
 use crate::geometry::Point3;
@@ -88,6 +89,8 @@ pub struct MonitorSession {
     sensitivity: std::sync::Mutex<Vec<Option<Sensitivity>>>,
     /// Per stage: the job with the material estimate a validated correction was made with.
     belief: Vec<Option<Arc<Job>>>,
+    /// Which voxels of the cell lie on the mold, from earlier observations.
+    mold_band: MoldBandCache,
 }
 
 #[derive(Clone)]
@@ -124,6 +127,7 @@ impl MonitorSession {
             shape: ShapeParams::default(),
             sensitivity: std::sync::Mutex::new(vec![None; n]),
             belief: vec![None; n],
+            mold_band: MoldBandCache::new(),
         }
     }
 
@@ -302,7 +306,12 @@ impl MonitorSession {
         let part = &self.job.part;
         if !input.clouds.is_empty() {
             let t0 = std::time::Instant::now();
-            let sheet = process(&input.clouds, &part.mold_query, &self.cloud)?;
+            let sheet = process_with(
+                &input.clouds,
+                &part.mold_query,
+                &self.cloud,
+                &mut self.mold_band,
+            )?;
             let t1 = t0.elapsed();
             let supports = self.supports(stage, &grasps)?;
             let free = free_mask(&supports);

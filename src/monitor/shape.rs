@@ -5,6 +5,8 @@
 //! one, so observed − archived compares like with like. Also the cloud-to-predicted-surface
 //! deviation.
 
+use rayon::prelude::*;
+
 use super::cloud::{PointGrid, SheetCloud};
 use crate::geometry::{Mold, MoldLimits, MoldQuery, Point3};
 
@@ -88,29 +90,30 @@ pub fn estimate(
     let rt = params.tangent_radius_edges * mean_edge_m;
     let r = (params.normal_range_m.powi(2) + rt.powi(2)).sqrt();
     let grid = PointGrid::new(pts, r.max(1e-3));
-    let mut near = Vec::new();
-    let mut offset = vec![f64::NAN; n];
-    let mut observed = vec![false; n];
-    for v in 0..n {
-        if !free[v] {
-            continue;
-        }
-        grid.near(pts, &predicted[v], r, &mut near);
-        let mut dn: Vec<f64> = near
-            .iter()
-            .filter_map(|&i| {
-                let d = pts[i] - predicted[v];
-                let a = d.dot(&normals[v]);
-                let t = (d - normals[v] * a).norm();
-                (t <= rt && a.abs() <= params.normal_range_m).then_some(a)
+    let seen: Vec<Option<f64>> = (0..n)
+        .into_par_iter()
+        .map_init(Vec::new, |near, v| {
+            if !free[v] {
+                return None;
+            }
+            grid.near(pts, &predicted[v], r, near);
+            let mut dn: Vec<f64> = near
+                .iter()
+                .filter_map(|&i| {
+                    let d = pts[i] - predicted[v];
+                    let a = d.dot(&normals[v]);
+                    let t = (d - normals[v] * a).norm();
+                    (t <= rt && a.abs() <= params.normal_range_m).then_some(a)
+                })
+                .collect();
+            (dn.len() >= params.min_points).then(|| {
+                dn.sort_by(f64::total_cmp);
+                dn[dn.len() / 2]
             })
-            .collect();
-        if dn.len() >= params.min_points {
-            dn.sort_by(f64::total_cmp);
-            offset[v] = dn[dn.len() / 2];
-            observed[v] = true;
-        }
-    }
+        })
+        .collect();
+    let observed: Vec<bool> = seen.iter().map(Option::is_some).collect();
+    let mut offset: Vec<f64> = seen.iter().map(|o| o.unwrap_or(f64::NAN)).collect();
     // Unseen free vertices: diffuse the offsets of seen neighbours over the mesh.
     let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
     for t in triangles {
@@ -171,7 +174,7 @@ pub fn estimate(
     ) {
         Ok(m) => {
             let q = MoldQuery::new(&m);
-            let d: Vec<f64> = pts.iter().map(|p| q.distance(p)).collect();
+            let d: Vec<f64> = pts.par_iter().map(|p| q.distance(p)).collect();
             let mean = d.iter().sum::<f64>() / d.len().max(1) as f64;
             (mean, percentile(d, 0.95))
         }

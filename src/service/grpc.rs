@@ -315,8 +315,18 @@ impl Planner for PlannerService {
                     },
                 };
                 let id = obs.job_id.clone();
+                let (stage, sequence) = (obs.stage, obs.sequence);
                 let (back, d) = monitor::judge(&app, s, obs, "grpc", t0).await;
-                session = back.map(|s| (id, s));
+                let kept = back.is_some();
+                session = back.map(|s| (id.clone(), s));
+                // A refused observation (bad data, a stage that does not exist) is answered on
+                // the stream, which goes on with its session; anything else ends it.
+                let d = match d {
+                    Err(e) if kept && e.status.is_client_error() => {
+                        Ok(monitor::rejection(&id, stage, sequence, &e, t0))
+                    }
+                    other => other,
+                };
                 let fatal = d.is_err();
                 if tx.send(d.map_err(|e| e.to_status())).await.is_err() || fatal {
                     return;

@@ -1,5 +1,6 @@
 //! Prometheus metrics (`GET /metrics`): queue depth and jobs by state (read from the store at
-//! scrape time), plan and state-solve durations, jobs submitted and finished, HTTP requests.
+//! scrape time), plan and state-solve durations, jobs submitted and finished, monitoring
+//! decisions and their latency, HTTP requests.
 
 use std::sync::OnceLock;
 
@@ -28,6 +29,12 @@ impl Metrics {
                         b.set_buckets_for_metric(
                             Matcher::Full("layup_state_solve_seconds".into()),
                             &[0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 30.0],
+                        )
+                    })
+                    .and_then(|b| {
+                        b.set_buckets_for_metric(
+                            Matcher::Full("layup_monitor_decision_seconds".into()),
+                            &[0.01, 0.025, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 5.0],
                         )
                     })
                     .and_then(|b| {
@@ -76,6 +83,13 @@ impl Metrics {
         if seconds > 0.0 {
             metrics::histogram!("layup_state_solve_seconds").record(seconds);
         }
+    }
+
+    /// A monitoring observation answered with `case` (continue, correct, halt, rejected),
+    /// `seconds` after it was received.
+    pub fn monitor_decision(&self, case: &'static str, seconds: f64) {
+        metrics::counter!("layup_monitor_decisions_total", "case" => case).increment(1);
+        metrics::histogram!("layup_monitor_decision_seconds", "case" => case).record(seconds);
     }
 
     pub fn http_request(&self, method: &str, status: u16, seconds: f64) {

@@ -237,6 +237,7 @@ pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto:
             .map(|g| pose_msg(&g.pose))
             .collect(),
         corrected_boundary_s_m: i.corrected.iter().flatten().map(|g| g.at.s_m).collect(),
+        rejected_field: String::new(),
         errors: i
             .errors
             .iter()
@@ -297,6 +298,32 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
     })
 }
 
+/// The stream's answer to a refused observation: case REJECTED with the field at fault.
+pub fn rejection(
+    job_id: &str,
+    stage: u32,
+    sequence: u64,
+    e: &ApiError,
+    started: std::time::Instant,
+) -> proto::Decision {
+    let seconds = started.elapsed().as_secs_f64();
+    crate::service::metrics::Metrics::get().monitor_decision("rejected", seconds);
+    tracing::info!(job = %job_id, stage, sequence, "observation refused: {}", e.detail);
+    proto::Decision {
+        job_id: job_id.to_string(),
+        stage,
+        sequence,
+        case: proto::DecisionCase::Rejected as i32,
+        reason: match &e.field {
+            Some(f) => format!("{f}: {}", e.detail),
+            None => e.detail.clone(),
+        },
+        rejected_field: e.field.clone().unwrap_or_default(),
+        latency_s: seconds,
+        ..Default::default()
+    }
+}
+
 /// Judges one observation on a blocking thread (the session moves there and back; `None` back
 /// when that thread failed) and stores the decision.
 pub async fn judge(
@@ -306,19 +333,18 @@ pub async fn judge(
     source: &str,
     started: std::time::Instant,
 ) -> (Option<MonitorSession>, Result<proto::Decision, ApiError>) {
-    let robots = session.robots();
-    let input = match observation(&obs, robots, session.cloud.max_points) {
-        Ok(i) => i,
-        Err(e) => return (Some(session), Err(e)),
-    };
+    // Decoding the clouds is part of the work: it runs on the monitor pool too.
     let joined = tokio::task::spawn_blocking(move || {
         let mut s = session;
-        let r = crate::service::threads::monitor_pool().install(|| s.observe(&input));
-        (s, r)
+        let r = crate::service::threads::monitor_pool().install(|| {
+            observation(&obs, s.robots(), s.cloud.max_points).map(|input| s.observe(&input))
+        });
+        (s, obs, r)
     })
     .await;
-    let (session, result) = match joined {
-        Ok(x) => x,
+    let (session, obs, result) = match joined {
+        Ok((s, o, Ok(r))) => (s, o, r),
+        Ok((s, _, Err(e))) => return (Some(s), Err(e)),
         Err(e) => {
             // The session is lost with the panicked thread; the caller reopens one.
             return (
@@ -342,6 +368,8 @@ pub async fn judge(
         }
     };
     let d = decision(&obs, &out, started.elapsed().as_secs_f64());
+    app.metrics
+        .monitor_decision(case_name(out.intervention.case), d.latency_s);
     let detail = decision_json(&d);
     if let Err(e) = app
         .store
