@@ -264,6 +264,16 @@ fn material_error_experiment_continues_corrects_and_halts() {
         // The force-implied material error is close to the true 10 %.
         let first = r[0]["material_error_estimate"].as_f64().unwrap().abs();
         assert!((first - 0.1).abs() < 0.02, "{dir}: estimate {first}");
+        // Later stages start from the material the first correction estimated and still
+        // judge against the plan's (nominal) reference: they read the same 10 %.
+        for c in r.iter().filter(|x| x["decision"] == "correct") {
+            let e = c["material_error_estimate"].as_f64().unwrap().abs();
+            assert!(
+                (e - 0.1).abs() < 0.025,
+                "{dir} stage {}: estimate {e}",
+                c["stage"]
+            );
+        }
         // 20 %: halt, with the estimate (refined by re-simulation beyond the tolerance) close
         // to the true 20 %.
         let r = run(0.2, dir);

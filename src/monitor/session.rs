@@ -87,8 +87,13 @@ pub struct MonitorSession {
     /// Per stage: the grasps the force sensitivities were simulated at, and the simulated forces
     /// of the model and of the two probe materials (re-used while the grasps stay the same).
     sensitivity: std::sync::Mutex<Vec<Option<Sensitivity>>>,
-    /// Per stage: the job with the material estimate a validated correction was made with.
+    /// Per stage: the job with the material the last validated material correction estimated
+    /// (at that stage or an earlier one: the sheet's material does not change between stages).
     belief: Vec<Option<Arc<Job>>>,
+    /// Per stage: the believed material error against the job's (signed: + softer and heavier,
+    /// relative, first order), and that of the model the stage's reference was simulated with.
+    belief_offset: Vec<f64>,
+    reference_offset: Vec<f64>,
     /// Which voxels of the cell lie on the mold, from earlier observations.
     mold_band: MoldBandCache,
 }
@@ -127,6 +132,8 @@ impl MonitorSession {
             shape: ShapeParams::default(),
             sensitivity: std::sync::Mutex::new(vec![None; n]),
             belief: vec![None; n],
+            belief_offset: vec![0.0; n],
+            reference_offset: vec![0.0; n],
             mold_band: MoldBandCache::new(),
         }
     }
@@ -373,9 +380,9 @@ impl MonitorSession {
         }
         let reference = self.reference[stage].clone();
         let estimate = self.estimate_material(stage, &grasps, &reference, &mut observed);
-        let (estimated, forces_now) = match estimate {
-            Some((job, forces)) => (Some(job), forces),
-            None => (None, None),
+        let (estimated, forces_now, offset) = match estimate {
+            Some(e) => (Some(e.job), e.forces, Some(e.offset)),
+            None => (None, None, None),
         };
         let boundary = &part.boundary;
         let fix = estimated.as_ref().and_then(|est| {
@@ -420,8 +427,17 @@ impl MonitorSession {
                     }
                 }
             }
-            if let Some(est) = &estimated {
-                self.belief[stage] = Some(Arc::new(est.clone()));
+            if let (Some(est), Some(offset)) = (&estimated, offset) {
+                // The material is the sheet's: this and every later stage believe it now.
+                let est = Arc::new(est.clone());
+                let mut cache = self.sensitivity.lock().expect("sensitivity lock");
+                for t in stage..self.belief.len() {
+                    self.belief[t] = Some(Arc::clone(&est));
+                    self.belief_offset[t] = offset;
+                    cache[t] = None;
+                }
+                drop(cache);
+                self.reference_offset[stage] = offset;
             }
             self.reference[stage] = Reference { report, forces };
             self.grasps[stage] = g.clone();
@@ -436,6 +452,21 @@ impl MonitorSession {
 
 /// Relative material perturbation of the force-sensitivity simulations.
 const PROBE: f64 = 0.05;
+
+/// A material estimate beyond the tolerance.
+struct Estimate {
+    /// The job with the material as estimated.
+    job: Job,
+    /// Its gripper forces at the executed grasps, when the estimate simulated them.
+    forces: Option<Vec<Vector3<f64>>>,
+    /// The estimated material error against the job's (signed, first order).
+    offset: f64,
+}
+
+/// `model` off by the signed relative error `err` (+: softer and heavier).
+fn along_belief(model: &Job, err: f64) -> Option<Job> {
+    perturbed_from(model, -err, err)
+}
 /// First probe of the force-restoring secant, m.
 const RESTORE_PROBE_M: f64 = 1e-4;
 /// Largest secant step of the force-restoring search, m.
@@ -461,7 +492,7 @@ impl MonitorSession {
         grasps: &[Grasp],
         reference: &Reference,
         observed: &mut Observed,
-    ) -> Option<(Job, Option<Vec<Vector3<f64>>>)> {
+    ) -> Option<Estimate> {
         let measured: Vec<usize> = (0..observed.forces.len())
             .filter(|&r| observed.forces[r].is_some() && r < reference.forces.len())
             .collect();
@@ -527,10 +558,21 @@ impl MonitorSession {
         for (i, &k) in measured.iter().enumerate() {
             explained[k] = sens.base[k] + d[i] * err.abs();
         }
-        observed.material_error = Some(err);
+        // The error is judged against the model the stage's reference was simulated with
+        // (the job's, or a correction's estimate); the fit is against the believed one.
+        let against = self.belief_offset[stage] - self.reference_offset[stage];
+        observed.material_error = Some(against + err);
         observed.explained_forces = Some(explained.clone());
-        if err.abs() <= self.params.material_tolerance_rel {
+        if (against + err).abs() <= self.params.material_tolerance_rel {
             return None;
+        }
+        if err.abs() <= PROBE {
+            // Within the probe the linear fit is as good as a refinement.
+            return along_belief(&model, err).map(|job| Estimate {
+                job,
+                forces: None,
+                offset: self.belief_offset[stage] + err,
+            });
         }
         // Beyond the tolerance the estimate matters (it decides between a correction and a
         // halt, and the correction is simulated with it), and far from the ±5 % probe the force
@@ -572,18 +614,26 @@ impl MonitorSession {
         }
         let Some((m, _, job, forces)) = best else {
             // The refinement could not simulate: keep the linear estimate.
-            return along(err.abs()).map(|j| (j, None));
+            return along(err.abs()).map(|job| Estimate {
+                job,
+                forces: None,
+                offset: self.belief_offset[stage] + err,
+            });
         };
         let err = sign * m;
         for &k in &measured {
             explained[k] = forces[k];
         }
-        observed.material_error = Some(err);
+        observed.material_error = Some(against + err);
         observed.explained_forces = Some(explained);
-        if err.abs() <= self.params.material_tolerance_rel {
+        if (against + err).abs() <= self.params.material_tolerance_rel {
             return None;
         }
-        Some((job, Some(forces)))
+        Some(Estimate {
+            job,
+            forces: Some(forces),
+            offset: self.belief_offset[stage] + err,
+        })
     }
 
     /// Grasps that bring the gripper forces back to the reference under the estimated material:
