@@ -476,6 +476,8 @@ const REFINE_STEPS: usize = 3;
 /// A refined estimate is accepted when it explains the observed force change to within this
 /// share (0.03 = 3 %).
 const REFINE_SHARE_TOL: f64 = 0.03;
+/// A refined estimate is used only within this factor of the linear one.
+const REFINE_RATIO: f64 = 2.0;
 /// The largest material error the refinement considers (relative; 0.9 = 90 %).
 const MAX_MATERIAL_ERROR: f64 = 0.9;
 
@@ -612,8 +614,15 @@ impl MonitorSession {
             (m0, s0) = (m1, s1);
             m1 = m2;
         }
+        // A refinement far from the linear estimate means the forces do not respond to the
+        // material in one way along this path (a sheet that goes taut or sticks differently):
+        // the linear estimate is kept then, so that a large error is never talked down.
+        let best = best.filter(|b| {
+            let ratio = b.0 / err.abs();
+            (1.0 / REFINE_RATIO..=REFINE_RATIO).contains(&ratio)
+        });
         let Some((m, _, job, forces)) = best else {
-            // The refinement could not simulate: keep the linear estimate.
+            // The refinement could not simulate or did not agree: keep the linear estimate.
             return along(err.abs()).map(|job| Estimate {
                 job,
                 forces: None,
