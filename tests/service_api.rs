@@ -697,3 +697,28 @@ async fn health_reflection_openapi_and_metrics() {
     assert!(m.contains("layup_jobs{status=\"queued\"}"), "{m}");
     assert!(m.contains("layup_jobs_submitted_total 1"), "{m}");
 }
+
+/// Planning runs on threads at `planner_nice`; the monitor's own pool keeps normal priority.
+#[cfg(target_os = "linux")]
+#[tokio::test(flavor = "multi_thread")]
+async fn planner_threads_run_at_the_configured_niceness() {
+    let s = Server::start(1, &[("LAYUP_PLANNER_NICE", "7")]);
+    let (_, j) = submit(&s, &table_job(), None).await;
+    let id = j["id"].as_str().unwrap().to_string();
+    wait_job(&s, &id, Duration::from_secs(120), status_is("succeeded")).await;
+    let mut nice = Vec::new();
+    for t in std::fs::read_dir(format!("/proc/{}/task", s.pid())).unwrap() {
+        let t = t.unwrap().path();
+        let comm = std::fs::read_to_string(t.join("comm")).unwrap_or_default();
+        if !comm.starts_with("layup-plan-") {
+            continue;
+        }
+        let stat = std::fs::read_to_string(t.join("stat")).unwrap();
+        // Fields after the parenthesised name start at field 3 (state); nice is field 19.
+        let rest = &stat[stat.rfind(')').unwrap() + 1..];
+        let v: i64 = rest.split_whitespace().nth(16).unwrap().parse().unwrap();
+        nice.push(v);
+    }
+    assert!(!nice.is_empty(), "no planner threads found");
+    assert!(nice.iter().all(|&n| n == 7), "{nice:?}");
+}

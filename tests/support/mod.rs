@@ -40,6 +40,11 @@ impl Server {
         s
     }
 
+    /// The server's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().expect("running").id()
+    }
+
     pub fn db_path(&self) -> PathBuf {
         self.dir.path().join("layup.db")
     }
