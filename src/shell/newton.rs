@@ -62,6 +62,7 @@ pub struct Workspace {
     delta: Vec<Vector3<f64>>,
     rhs: Vec<f64>,
     trial: Vec<Point3>,
+    trial_grad: Vec<Vector3<f64>>,
     /// Numeric factorisations performed so far (for benchmarks).
     pub factorisations: usize,
     /// When set and true, a running solve stops at its next Newton iteration with
@@ -81,6 +82,7 @@ impl Workspace {
             delta: vec![Vector3::zeros(); n],
             rhs: vec![0.0; 3 * n],
             trial: vec![Point3::zeros(); n],
+            trial_grad: vec![Vector3::zeros(); n],
             factorisations: 0,
             interrupt: None,
         }
@@ -613,8 +615,10 @@ fn newton(
             }
             if e.is_finite() && (e - phi0).abs() <= 1e3 * slack {
                 // Energy change at round-off level: accept if the residual force drops.
-                model.gradient(&ws.trial, g, &bc.sup, &mut ws.coupling);
-                if free_residual(&ws.coupling, &bc.fixed) < residual {
+                // Into its own buffer: `ws.coupling` still holds H_fc·δ for a retry with more
+                // damping.
+                model.gradient(&ws.trial, g, &bc.sup, &mut ws.trial_grad);
+                if free_residual(&ws.trial_grad, &bc.fixed) < residual {
                     gain = 1.0;
                     accepted = true;
                     break;
