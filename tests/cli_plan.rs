@@ -114,6 +114,14 @@ fn an_infeasible_job_exits_1_with_the_account() {
         .unwrap();
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("search.fraction"));
+    job["search"] = serde_json::json!({"chord_ratio": 1.2});
+    std::fs::write(&path, job.to_string()).unwrap();
+    let r = layup()
+        .args(["plan", path.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("search.chord_ratio"));
     std::fs::remove_file(&path).ok();
 }
 

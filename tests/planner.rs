@@ -204,3 +204,33 @@ fn progress_is_reported_and_cancellation_stops_the_search() {
     let cancelled = plan(&job, &|_| {}, &Arc::new(AtomicBool::new(true)));
     assert!(matches!(cancelled, Err(PlanError::Cancelled)));
 }
+
+#[test]
+fn chord_ratio_sets_how_taut_the_candidate_grasps_hold_the_sheet() {
+    // On the flat part the chord from the drape-line point behind a grasp to its TCP is the
+    // chord ratio × the free rest length between them (SPEC §5: Ψ on the near-taut arc).
+    let job = small_job(false);
+    for ratio in [0.995, 0.9, 0.7] {
+        let search = SearchParams {
+            chord_ratio: ratio,
+            ..job.search.clone()
+        };
+        for stage in 0..job.part.zones.len() {
+            let (_, candidates) =
+                layup::planner::stage_candidates(&job.part, &job.robots, stage, &search);
+            assert!(!candidates.is_empty());
+            let v = job.part.zones[stage].direction;
+            let line = job.part.drape_line_position(stage);
+            for c in &candidates {
+                for (g, start) in c.grasps.iter().zip(&c.chord_start) {
+                    let free = g.at.point.dot(&v) - line;
+                    let chord = (g.pose.translation - start).norm();
+                    assert!(
+                        (chord - ratio * free).abs() < 1e-9,
+                        "ratio {ratio}, stage {stage}: chord {chord} m, free {free} m"
+                    );
+                }
+            }
+        }
+    }
+}

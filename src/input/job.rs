@@ -231,6 +231,12 @@ pub struct SearchDoc {
     /// 0.25, 0.4, 0.55).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lift_fractions: Option<Vec<f64>>,
+    /// Straight-line distance from the drape line to each grasp as a fraction of the free sheet
+    /// length between them, in [0.5, 1] (default 0.995: nearly taut). Lower it for molds curved
+    /// across the draping direction (hat stringers, domes): the sheet between the grippers keeps
+    /// the drape line's curved section, and a near-taut grasp stretches it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chord_ratio: Option<f64>,
     /// Drop the bounding heuristic (all boundary edges, no symmetry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exhaustive: Option<bool>,
@@ -556,6 +562,9 @@ pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
     }
     if let Some(v) = positive("impedance", doc.impedance, 1.0, 1e9)? {
         p.impedance_n_m = v;
+    }
+    if let Some(v) = positive("chord_ratio", doc.chord_ratio, 0.5, 1.0)? {
+        p.chord_ratio = v;
     }
     if let Some(l) = &doc.lift_fractions {
         if l.is_empty()
