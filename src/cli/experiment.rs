@@ -303,7 +303,9 @@ async fn drive(
             let mut grasps = grasps_of(job, &s, &poses)?;
             let mut warm: Option<Vec<crate::geometry::Point3>> = predicted.get(stage).cloned();
             for round in 0..a.rounds.max(1) {
+                // From the expected shape, else from the flat sheet (a cold solve).
                 let Some((sheet, forces)) = simulate_real(&real, stage, &grasps, warm.as_deref())
+                    .or_else(|| simulate_real(&real, stage, &grasps, None))
                 else {
                     rows.push(
                         json!({"error": level, "direction": direction, "stage": stage,

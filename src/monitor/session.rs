@@ -563,6 +563,18 @@ impl MonitorSession {
         // The error is judged against the model the stage's reference was simulated with
         // (the job's, or a correction's estimate); the fit is against the believed one.
         let against = self.belief_offset[stage] - self.reference_offset[stage];
+        if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
+            let dd: f64 = delta.iter().map(|e| e.norm_squared()).sum();
+            let sn: f64 = d.iter().map(|e| e.norm_squared()).sum::<f64>().sqrt();
+            eprintln!(
+                "monitor: stage {stage} linear err {err:+.4} |delta| {:.4} N |dF/dm| {sn:.3} N \
+                 residual share {:.3} against {against:+.4} base {:?} observed {:?}",
+                dd.sqrt(),
+                ra.min(rb) / dd.max(1e-300),
+                sens.base,
+                observed.forces
+            );
+        }
         observed.material_error = Some(against + err);
         observed.explained_forces = Some(explained.clone());
         if (against + err).abs() <= self.params.material_tolerance_rel {
@@ -630,6 +642,9 @@ impl MonitorSession {
             });
         };
         let err = sign * m;
+        if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
+            eprintln!("monitor: stage {stage} refined err {err:+.4}");
+        }
         for &k in &measured {
             explained[k] = forces[k];
         }
@@ -724,7 +739,18 @@ impl MonitorSession {
                 b.0 + secant.clamp(-RESTORE_STEP_M, RESTORE_STEP_M)
             }
             .clamp(-max, max);
-            let c = (d, gap(d)?);
+            // A trial the FEM cannot settle (a stretched or wrinkled sheet) ends neither the
+            // search nor the correction: the step is halved back towards the last good point.
+            let c = match gap(d) {
+                Some(g) => (d, g),
+                None => {
+                    let half = 0.5 * (b.0 + d);
+                    match gap(half) {
+                        Some(g) => (half, g),
+                        None => break,
+                    }
+                }
+            };
             if c.1.abs() < best.1.abs() {
                 best = c;
             }
