@@ -104,24 +104,24 @@ fn an_infeasible_job_exits_1_with_the_account() {
     assert_eq!(b.as_array().unwrap().len(), 3);
     assert!(b[0]["rejected_by"]["manipulability"].as_u64().unwrap() > 0);
     assert!(String::from_utf8_lossy(&r.stderr).contains("no feasible plan"));
-    // Bad search settings are bad input.
+    // Bad search settings are bad input, named by their field.
     job["limits"] = serde_json::json!({});
-    job["search"]["fraction"] = serde_json::json!(2.0);
-    std::fs::write(&path, job.to_string()).unwrap();
-    let r = layup()
-        .args(["plan", path.to_str().unwrap(), "-q"])
-        .output()
-        .unwrap();
-    assert_eq!(r.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("search.fraction"));
-    job["search"] = serde_json::json!({"chord_ratio": 1.2});
-    std::fs::write(&path, job.to_string()).unwrap();
-    let r = layup()
-        .args(["plan", path.to_str().unwrap(), "-q"])
-        .output()
-        .unwrap();
-    assert_eq!(r.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("search.chord_ratio"));
+    for (search, field) in [
+        (serde_json::json!({"fraction": 2.0}), "search.fraction"),
+        (
+            serde_json::json!({"chord_ratio": 1.2}),
+            "search.chord_ratio",
+        ),
+    ] {
+        job["search"] = search;
+        std::fs::write(&path, job.to_string()).unwrap();
+        let r = layup()
+            .args(["plan", path.to_str().unwrap(), "-q"])
+            .output()
+            .unwrap();
+        assert_eq!(r.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&r.stderr).contains(field));
+    }
     std::fs::remove_file(&path).ok();
 }
 
