@@ -94,6 +94,9 @@ pub struct MonitorSession {
     /// relative, first order), and that of the model the stage's reference was simulated with.
     belief_offset: Vec<f64>,
     reference_offset: Vec<f64>,
+    /// Per stage: whether a correction has been validated there (its reference and grasps are
+    /// no longer the plan's).
+    corrected: Vec<bool>,
     /// Which voxels of the cell lie on the mold, from earlier observations.
     mold_band: MoldBandCache,
 }
@@ -134,6 +137,7 @@ impl MonitorSession {
             belief: vec![None; n],
             belief_offset: vec![0.0; n],
             reference_offset: vec![0.0; n],
+            corrected: vec![false; n],
             mold_band: MoldBandCache::new(),
         }
     }
@@ -428,10 +432,19 @@ impl MonitorSession {
                 }
             }
             if let (Some(est), Some(offset)) = (&estimated, offset) {
-                // The material is the sheet's: this and every later stage believe it now.
+                // The material is the sheet's: this and every later stage believe it now —
+                // when it was read at the plan's grasps. A reading at grasps already corrected
+                // at this stage informs this stage only: those states are chosen to restore the
+                // forces, can hold the sheet near taut, where the forces respond to where the
+                // sheet settles more than to its material, and chained readings there drift.
                 let est = Arc::new(est.clone());
                 let mut cache = self.sensitivity.lock().expect("sensitivity lock");
-                for t in stage..self.belief.len() {
+                let last = if self.corrected[stage] {
+                    stage + 1
+                } else {
+                    self.belief.len()
+                };
+                for t in stage..last {
                     self.belief[t] = Some(Arc::clone(&est));
                     self.belief_offset[t] = offset;
                     cache[t] = None;
@@ -440,6 +453,7 @@ impl MonitorSession {
                 self.reference_offset[stage] = offset;
             }
             self.reference[stage] = Reference { report, forces };
+            self.corrected[stage] = true;
             self.grasps[stage] = g.clone();
             self.positions[stage] = resim.positions.clone();
         } else {
