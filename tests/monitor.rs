@@ -312,6 +312,77 @@ fn table_session() -> layup::monitor::MonitorSession {
 }
 
 #[test]
+fn forces_that_tell_the_grippers_position_more_than_the_material_do_not_correct() {
+    use layup::monitor::{Case, ObservationInput};
+    let stage = 0;
+    let mut s = table_session();
+    let grasps = s.grasps(stage).to_vec();
+    // The "real" sheet 10 % softer and heavier, held exactly at the plan's grasps.
+    let real = s.perturbed(-0.1, 0.1).unwrap();
+    let forces = s.resimulate_with(&real, stage, &grasps).unwrap().forces;
+    let obs = ObservationInput {
+        stage,
+        forces: forces.iter().copied().map(Some).collect(),
+        ..ObservationInput::default()
+    };
+    // Commanded poses taken as exact (the default): a material error, corrected.
+    let out = s.observe(&obs).unwrap();
+    assert_eq!(
+        out.intervention.case,
+        Case::Correct,
+        "{}",
+        out.intervention.reason
+    );
+    // With the robots' repeatability set, the material band widens by twice the force change
+    // 0.1 mm of gripper travel along the pulls makes, over the force change per unit material
+    // error (both re-simulated here independently).
+    let u = 1e-4;
+    let mut s = table_session();
+    s.params.grasp_position_uncertainty_m = u;
+    let base = s.resimulate(stage, &grasps).unwrap().forces;
+    let pulled: Vec<_> = grasps
+        .iter()
+        .zip(&base)
+        .map(|(g, f)| {
+            let mut g = *g;
+            g.pose.translation += f.normalize() * u;
+            g
+        })
+        .collect();
+    let moved = s.resimulate(stage, &pulled).unwrap().forces;
+    let soft = s
+        .resimulate_with(&s.perturbed(-0.05, 0.05).unwrap(), stage, &grasps)
+        .unwrap()
+        .forces;
+    let norm = |a: &[nalgebra::Vector3<f64>], b: &[nalgebra::Vector3<f64>]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).norm_squared())
+            .sum::<f64>()
+            .sqrt()
+    };
+    let sigma = norm(&moved, &base) / (norm(&soft, &base) / 0.05);
+    // On the table job's near-taut chord the pulls change by far more than 10 % of material
+    // would change them.
+    assert!(sigma > 0.1, "σ {sigma}");
+    let out = s.observe(&obs).unwrap();
+    let i = &out.intervention;
+    assert_eq!(i.case, Case::Continue, "{}", i.reason);
+    let m = i
+        .errors
+        .iter()
+        .find(|e| e.name == "material_error")
+        .unwrap();
+    assert!((m.observed - 0.1).abs() < 0.02, "{}", m.observed);
+    let expected = s.params.material_tolerance_rel + 2.0 * sigma;
+    assert!(
+        (m.tolerance - expected).abs() < 1e-6 * expected,
+        "{} vs {expected}",
+        m.tolerance
+    );
+}
+
+#[test]
 fn more_droop_than_predicted_spreads_the_grippers_along_the_edge() {
     use layup::monitor::{Case, ObservationInput};
     let mut s = table_session();
@@ -481,13 +552,19 @@ fn the_jobs_monitor_section_sets_tolerances_and_is_checked() {
         .err()
         .unwrap();
     assert_eq!(e.field, "monitor.halt_factor");
-    v["monitor"] = serde_json::json!({"material_halt_rel": 0.01});
-    let e = JobDoc::from_json(&v.to_string())
-        .unwrap()
-        .build(mold)
-        .err()
-        .unwrap();
-    assert_eq!(e.field, "monitor.material_halt_rel");
+    for (field, bad) in [
+        ("material_halt_rel", serde_json::json!(0.01)),
+        ("grasp_position_uncertainty_m", serde_json::json!(-1e-4)),
+        ("grasp_position_uncertainty_m", serde_json::json!(0.5)),
+    ] {
+        v["monitor"] = serde_json::json!({ field: bad });
+        let e = JobDoc::from_json(&v.to_string())
+            .unwrap()
+            .build(mold.clone())
+            .err()
+            .unwrap();
+        assert_eq!(e.field, format!("monitor.{field}"));
+    }
     v["monitor"] = serde_json::json!({"tolerance_drop_m": 0.05});
     assert!(JobDoc::from_json(&v.to_string()).is_err());
 }

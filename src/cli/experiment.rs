@@ -292,6 +292,7 @@ async fn drive(
             .map_err(err)?
             .into_inner();
         let mut seq = 0u64;
+        let mut last_real: Option<Vec<crate::geometry::Point3>> = None;
         'stages: for st in &plan.stages {
             let stage = st.stage as usize;
             let s: Vec<f64> = st.grasps.iter().map(|g| g.boundary_s_m).collect();
@@ -303,8 +304,14 @@ async fn drive(
             let mut grasps = grasps_of(job, &s, &poses)?;
             let mut warm: Option<Vec<crate::geometry::Point3>> = predicted.get(stage).cloned();
             for round in 0..a.rounds.max(1) {
-                // From the expected shape, else from the flat sheet (a cold solve).
+                // From the expected shape, else from where the real sheet was last (the way a
+                // real sheet gets there), else from the flat sheet (a cold solve).
                 let Some((sheet, forces)) = simulate_real(&real, stage, &grasps, warm.as_deref())
+                    .or_else(|| {
+                        last_real
+                            .as_deref()
+                            .and_then(|x| simulate_real(&real, stage, &grasps, Some(x)))
+                    })
                     .or_else(|| simulate_real(&real, stage, &grasps, None))
                 else {
                     rows.push(
@@ -313,6 +320,7 @@ async fn drive(
                     );
                     break 'stages;
                 };
+                last_real = Some(sheet.clone());
                 let clouds = observe_clouds(job, &sheet, &sensors, &mut rng);
                 let forces = noisy_forces(&forces, a.force_noise, &mut rng);
                 seq += 1;

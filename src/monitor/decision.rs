@@ -36,6 +36,15 @@ pub struct MonitorParams {
     pub force_tolerance_rel: f64,
     pub force_halt_rel: f64,
     pub force_floor_n: f64,
+    /// How far a gripper may really be from where it was commanded, m (default 0: the commanded
+    /// poses are taken as exact; a cell sets its robots' repeatability, e.g. 1e-4). The monitor
+    /// re-simulates the grippers this far apart along their pulls and widens the material and
+    /// force bands by twice the force change it sees, so that a reading where the forces say
+    /// more about the grippers' position than about the material neither halts nor corrects.
+    /// A nearly inextensible sheet held on a near-taut chord changes its pull by tens of
+    /// newtons per 0.1 mm (the table job: ~55 N), a material error of 10 % by tenths of a
+    /// newton: there, a nonzero setting leaves the forces no say on the material.
+    pub grasp_position_uncertainty_m: f64,
     /// Cloud-to-predicted-surface deviation, 95th percentile: tolerance 0.02 m, halt 0.06 m.
     pub deviation_tolerance_m: f64,
     pub deviation_halt_m: f64,
@@ -64,6 +73,7 @@ impl Default for MonitorParams {
             force_tolerance_rel: 0.2,
             force_halt_rel: 0.5,
             force_floor_n: 0.2,
+            grasp_position_uncertainty_m: 0.0,
             deviation_tolerance_m: 0.02,
             deviation_halt_m: 0.06,
             min_coverage: 0.2,
@@ -103,6 +113,13 @@ impl MonitorParams {
         ];
         if let Some((k, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return Some((k, format!("must be a positive number, got {v}")));
+        }
+        let u = self.grasp_position_uncertainty_m;
+        if !(u.is_finite() && (0.0..=0.01).contains(&u)) {
+            return Some((
+                "grasp_position_uncertainty_m",
+                format!("must be a number in [0, 0.01], got {u}"),
+            ));
         }
         if !(self.halt_factor.is_finite() && self.halt_factor >= 1.0) {
             return Some((
@@ -218,6 +235,10 @@ pub struct Observed {
     /// force errors are judged against these instead of the reference.
     pub material_error: Option<f64>,
     pub explained_forces: Option<Vec<Vector3<f64>>>,
+    /// What the grasp position uncertainty alone makes of the readings: the standard uncertainty
+    /// of the material error (relative) and of each gripper's force (N), when estimated.
+    pub material_uncertainty: Option<f64>,
+    pub force_uncertainty_n: Option<Vec<f64>>,
     /// From a cloud: the deviation's 95th percentile (m) and the coverage of the free sheet.
     pub deviation_p95_m: Option<f64>,
     pub coverage: Option<f64>,
@@ -302,8 +323,14 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             band,
         });
     }
+    // Two standard uncertainties widen a band: an error that large is not evidence.
+    let allowance = |u: Option<f64>| 2.0 * u.filter(|u| u.is_finite()).unwrap_or(0.0);
     if let Some(m) = observed.material_error {
-        let (tol, halt) = (p.material_tolerance_rel, p.material_halt_rel);
+        let widen = allowance(observed.material_uncertainty);
+        let (tol, halt) = (
+            p.material_tolerance_rel + widen,
+            p.material_halt_rel + widen,
+        );
         out.push(QuantityError {
             name: "material_error".into(),
             observed: m,
@@ -332,7 +359,16 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             .and_then(|x| x.get(r))
             .unwrap_or(fr);
         let e = (f - expected).norm();
-        let (tol, halt) = (p.force_tolerance_rel * scale, p.force_halt_rel * scale);
+        let widen = allowance(
+            observed
+                .force_uncertainty_n
+                .as_ref()
+                .and_then(|u| u.get(r).copied()),
+        );
+        let (tol, halt) = (
+            p.force_tolerance_rel * scale + widen,
+            p.force_halt_rel * scale + widen,
+        );
         out.push(QuantityError {
             name: format!("force[{r}]"),
             observed: f.norm(),
@@ -570,6 +606,7 @@ mod tests {
             explained_forces: Some(vec![Vector3::new(0.0, 0.0, 2.1)]),
             deviation_p95_m: Some(0.07),
             coverage: Some(0.9),
+            ..Observed::default()
         };
         let e = errors(&reference(), &obs, &p);
         assert_eq!(e.len(), 5);
@@ -582,6 +619,33 @@ mod tests {
         assert_eq!(e[3].band, Band::Beyond);
         assert!((e[3].error - 0.5).abs() < 1e-12);
         assert_eq!(e[4].band, Band::Halt); // deviation 0.07 > 0.06
+    }
+
+    #[test]
+    fn uncertain_readings_widen_their_bands_by_two_standard_uncertainties() {
+        let p = MonitorParams::default();
+        let obs = |mu: Option<f64>, fu: Option<Vec<f64>>| Observed {
+            forces: vec![Some(Vector3::new(0.0, 0.0, 2.55))],
+            material_error: Some(0.2),
+            explained_forces: Some(vec![Vector3::new(0.0, 0.0, 2.0)]),
+            material_uncertainty: mu,
+            force_uncertainty_n: fu,
+            ..Observed::default()
+        };
+        // Certain: 20 % > the 15 % halt; 0.55 N of 2 N = 27.5 % > 20 %.
+        let e = errors(&reference(), &obs(None, None), &p);
+        assert_eq!((e[0].band, e[1].band), (Band::Halt, Band::Beyond));
+        // σ = 3 %: bands 5 + 6 = 11 % and 15 + 6 = 21 % → beyond, not halt.
+        let e = errors(&reference(), &obs(Some(0.03), None), &p);
+        assert_eq!(e[0].band, Band::Beyond);
+        assert!((e[0].tolerance - 0.11).abs() < 1e-12 && (e[0].halt - 0.21).abs() < 1e-12);
+        // σ = 8 %: tolerance 21 % → within. Forces σ = 0.1 N: 0.55 N ≤ 0.4 + 0.2 N → within.
+        let e = errors(&reference(), &obs(Some(0.08), Some(vec![0.1])), &p);
+        assert_eq!((e[0].band, e[1].band), (Band::Within, Band::Within));
+        assert!((e[1].tolerance - 0.6).abs() < 1e-12);
+        // An unknown (infinite) uncertainty widens nothing rather than everything.
+        let e = errors(&reference(), &obs(Some(f64::INFINITY), None), &p);
+        assert_eq!(e[0].band, Band::Halt);
     }
 
     #[test]

@@ -107,6 +107,13 @@ struct Sensitivity {
     base: Vec<Vector3<f64>>,
     soft: Vec<Vector3<f64>>,
     stiff: Vec<Vector3<f64>>,
+    /// The model's forces with every gripper moved the grasp position uncertainty along its
+    /// pull (None: no allowance, or the state did not settle there).
+    pulled: Option<Vec<Vector3<f64>>>,
+    /// After a correction: the model's forces settled the other way the sheet can have got
+    /// there (from the plan's shape of the stage, as the real sheet moved from the plan's grasps)
+    /// — how well the model reproduces its own forces at these grasps.
+    other_path: Option<Vec<Vector3<f64>>>,
 }
 
 fn jaws(job: &Job) -> Vec<Jaw> {
@@ -477,6 +484,21 @@ struct Estimate {
     offset: f64,
 }
 
+/// `grasps` with every gripper moved `by_m` along the pull of its force on the sheet (`forces`).
+fn pulled_apart(grasps: &[Grasp], forces: &[Vector3<f64>], by_m: f64) -> Vec<Grasp> {
+    grasps
+        .iter()
+        .zip(forces)
+        .map(|(g, f)| {
+            let mut g = *g;
+            if f.norm() > 0.0 {
+                g.pose.translation += f.normalize() * by_m;
+            }
+            g
+        })
+        .collect()
+}
+
 /// `model` off by the signed relative error `err` (+: softer and heavier).
 fn along_belief(model: &Job, err: f64) -> Option<Job> {
     perturbed_from(model, -err, err)
@@ -522,12 +544,28 @@ impl MonitorSession {
         let sens = match cached {
             Some(c) => c,
             None => {
-                let forces = |job: &Job| self.resimulate_with(job, stage, grasps).map(|r| r.forces);
+                let forces =
+                    |job: &Job, g: &[Grasp]| self.resimulate_with(job, stage, g).map(|r| r.forces);
+                let base = forces(&model, grasps)?;
+                let u = self.params.grasp_position_uncertainty_m;
+                let pulled = if u > 0.0 {
+                    forces(&model, &pulled_apart(grasps, &base, u))
+                } else {
+                    None
+                };
+                let other_path = if self.corrected[stage] {
+                    resimulate_job(&model, &self.archive[stage].positions, stage, grasps)
+                        .map(|r| r.forces)
+                } else {
+                    None
+                };
                 let c = Sensitivity {
+                    other_path,
                     grasps: grasps.to_vec(),
-                    base: forces(&model)?,
-                    soft: forces(&perturbed_from(&model, -PROBE, PROBE)?)?,
-                    stiff: forces(&perturbed_from(&model, PROBE, -PROBE)?)?,
+                    soft: forces(&perturbed_from(&model, -PROBE, PROBE)?, grasps)?,
+                    stiff: forces(&perturbed_from(&model, PROBE, -PROBE)?, grasps)?,
+                    base,
+                    pulled,
                 };
                 self.sensitivity.lock().expect("sensitivity lock")[stage] = Some(c.clone());
                 c
@@ -574,6 +612,32 @@ impl MonitorSession {
         for (i, &k) in measured.iter().enumerate() {
             explained[k] = sens.base[k] + d[i] * err.abs();
         }
+        // How uncertain the forces are at these grasps: what the grasp position uncertainty
+        // makes of them, and (after a correction) how far the model's own forces depend on the
+        // way the sheet got there; and what that makes of the reading fitted to them (as if the
+        // whole change were along the material's: the grippers may be off in any direction).
+        let change = |other: &Option<Vec<Vector3<f64>>>, k: usize| {
+            other
+                .as_ref()
+                .filter(|o| k < o.len() && k < sens.base.len())
+                .map_or(0.0, |o| (o[k] - sens.base[k]).norm())
+        };
+        let force_u: Option<Vec<f64>> =
+            (sens.pulled.is_some() || sens.other_path.is_some()).then(|| {
+                (0..reference.forces.len())
+                    .map(|k| change(&sens.pulled, k).hypot(change(&sens.other_path, k)))
+                    .collect()
+            });
+        let material_u = force_u.as_ref().map(|u| {
+            let du: f64 = measured.iter().map(|&k| u[k] * u[k]).sum::<f64>().sqrt();
+            let dm: f64 = d.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
+            if dm > 0.0 { du / dm } else { f64::INFINITY }
+        });
+        // A band widened by two standard uncertainties (as `decision::errors` judges it).
+        let tolerance = self.params.material_tolerance_rel
+            + 2.0 * material_u.filter(|u| u.is_finite()).unwrap_or(0.0);
+        observed.material_uncertainty = material_u;
+        observed.force_uncertainty_n = force_u;
         // The error is judged against the model the stage's reference was simulated with
         // (the job's, or a correction's estimate); the fit is against the believed one.
         let against = self.belief_offset[stage] - self.reference_offset[stage];
@@ -582,16 +646,18 @@ impl MonitorSession {
             let sn: f64 = d.iter().map(|e| e.norm_squared()).sum::<f64>().sqrt();
             eprintln!(
                 "monitor: stage {stage} linear err {err:+.4} |delta| {:.4} N |dF/dm| {sn:.3} N \
-                 residual share {:.3} against {against:+.4} base {:?} observed {:?}",
+                 residual share {:.3} against {against:+.4} uncertainty {material_u:?} forces \
+                 {:?} base {:?} observed {:?}",
                 dd.sqrt(),
                 ra.min(rb) / dd.max(1e-300),
+                observed.force_uncertainty_n,
                 sens.base,
                 observed.forces
             );
         }
         observed.material_error = Some(against + err);
         observed.explained_forces = Some(explained.clone());
-        if (against + err).abs() <= self.params.material_tolerance_rel {
+        if (against + err).abs() <= tolerance {
             return None;
         }
         if err.abs() <= PROBE {
@@ -664,7 +730,7 @@ impl MonitorSession {
         }
         observed.material_error = Some(against + err);
         observed.explained_forces = Some(explained);
-        if (against + err).abs() <= self.params.material_tolerance_rel {
+        if (against + err).abs() <= tolerance {
             return None;
         }
         Some(Estimate {
