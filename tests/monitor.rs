@@ -383,6 +383,83 @@ fn forces_that_tell_the_grippers_position_more_than_the_material_do_not_correct(
 }
 
 #[test]
+fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls() {
+    use layup::monitor::{Case, ObservationInput};
+    use nalgebra::Vector3;
+    let stage = 0;
+    let mut s = table_session();
+    let grasps = s.grasps(stage).to_vec();
+    let base = s.resimulate(stage, &grasps).unwrap().forces;
+    let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
+        let f = s
+            .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, &grasps)
+            .unwrap()
+            .forces;
+        f.iter().zip(&base).map(|(a, b)| a - b).collect()
+    };
+    let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
+        a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+    };
+    // Both grippers pulling harder along their own forces, with whatever either material
+    // direction would explain taken out (Gram-Schmidt): a change no material error explains.
+    let mut delta: Vec<Vector3<f64>> = base.clone();
+    let soft = dir(-0.05, 0.05);
+    let mut stiff = dir(0.05, -0.05);
+    let k = dot(&stiff, &soft) / dot(&soft, &soft);
+    for (x, y) in stiff.iter_mut().zip(&soft) {
+        *x -= y * k;
+    }
+    for d in [&soft, &stiff] {
+        let k = dot(&delta, d) / dot(d, d);
+        for (x, y) in delta.iter_mut().zip(d.iter()) {
+            *x -= y * k;
+        }
+    }
+    // Scaled so that gripper 0's force is 30 % of its reaction off: beyond the 20 % tolerance,
+    // within the 50 % halt.
+    let scale = 0.3 * base[0].norm() / delta[0].norm();
+    let observed: Vec<Vector3<f64>> = base
+        .iter()
+        .zip(&delta)
+        .map(|(b, d)| b + d * scale)
+        .collect();
+    assert!(delta[1].norm() * scale < 0.5 * base[1].norm());
+    let out = s
+        .observe(&ObservationInput {
+            stage,
+            forces: observed.iter().copied().map(Some).collect(),
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    let i = &out.intervention;
+    assert_eq!(i.case, Case::Correct, "{}", i.reason);
+    assert!(i.reason.contains("force[0]"), "{}", i.reason);
+    let m = i
+        .errors
+        .iter()
+        .find(|e| e.name == "material_error")
+        .unwrap();
+    assert!(m.error.abs() < 1e-6, "material {}", m.error);
+    // Each gripper moved along its pull, both by the same distance.
+    let after = i.corrected.as_ref().unwrap();
+    let moves: Vec<Vector3<f64>> = grasps
+        .iter()
+        .zip(after)
+        .map(|(b, a)| a.pose.translation - b.pose.translation)
+        .collect();
+    for (mv, f) in moves.iter().zip(&base) {
+        assert!(mv.norm() > 0.0);
+        assert!(mv.normalize().dot(&f.normalize()).abs() > 1.0 - 1e-9);
+    }
+    assert!((moves[0].norm() - moves[1].norm()).abs() < 1e-12);
+    // The model at the corrected grasps pulls less by the observed bias (mean magnitudes).
+    let mean = |f: &[Vector3<f64>]| f.iter().map(|f| f.norm()).sum::<f64>() / f.len() as f64;
+    let target = 2.0 * mean(&base) - mean(&observed);
+    let got = mean(&i.resim.as_ref().unwrap().forces);
+    assert!((got - target).abs() < 0.02 * target, "{got} vs {target}");
+}
+
+#[test]
 fn more_droop_than_predicted_spreads_the_grippers_along_the_edge() {
     use layup::monitor::{Case, ObservationInput};
     let mut s = table_session();

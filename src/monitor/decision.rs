@@ -3,7 +3,8 @@
 //! gripper's force against its simulated reaction (the elastic-energy proxy), and the cloud's
 //! deviation from the predicted surface. Case 1: every error within its tolerance and every
 //! limit held → continue. Case 3: an error beyond its halt limit, the sheet not seen, or no
-//! correction that validates → halt. Otherwise case 2: corrective grasps by rule — droop → move
+//! correction that validates → halt. Otherwise case 2: corrective grasps by rule — a material
+//! error or forces off → the caller's force-restoring grasps (moves along the pulls); droop → move
 //! the grippers towards the extremities of the grasped edge by gain × error (inwards when the
 //! sheet droops less than predicted); sheet too close to the mold → raise the grippers by
 //! gain × error — each validated by the caller's re-simulation before it is proposed.
@@ -417,9 +418,10 @@ fn corrections(
     scale: f64,
 ) -> Option<Vec<Grasp>> {
     // A material error beyond tolerance: start from the grasps that restore the planned forces.
-    let material = errs
-        .iter()
-        .any(|e| e.name == "material_error" && e.band != Band::Within);
+    // Or forces off that no material error explains: from the grasps that restore them.
+    let material = errs.iter().any(|e| {
+        (e.name == "material_error" || e.name.starts_with("force[")) && e.band != Band::Within
+    });
     let base: &[Grasp] = match (material, material_fix) {
         (true, Some(m)) => m,
         _ => grasps,

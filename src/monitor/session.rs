@@ -8,7 +8,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
-use super::decision::{Intervention, MonitorParams, Observed, Reference, Resim, decide};
+use super::decision::{Band, Intervention, MonitorParams, Observed, Reference, Resim, decide};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
 use super::shape::{ShapeParams, estimate};
@@ -94,11 +94,17 @@ pub struct MonitorSession {
     /// relative, first order), and that of the model the stage's reference was simulated with.
     belief_offset: Vec<f64>,
     reference_offset: Vec<f64>,
+    /// Per stage: the standard uncertainty of the believed material error (None: the job's
+    /// material, not read).
+    belief_sigma: Vec<Option<f64>>,
     /// Per stage: whether a correction has been validated there (its reference and grasps are
     /// no longer the plan's).
     corrected: Vec<bool>,
     /// Which voxels of the cell lie on the mold, from earlier observations.
     mold_band: MoldBandCache,
+    /// Per stage: the sheet's shape as last seen (the predicted shape moved onto the cloud),
+    /// where the model settles from when it does not from the predicted shape.
+    seen: Vec<Option<Vec<Point3>>>,
 }
 
 #[derive(Clone)]
@@ -144,8 +150,10 @@ impl MonitorSession {
             belief: vec![None; n],
             belief_offset: vec![0.0; n],
             reference_offset: vec![0.0; n],
+            belief_sigma: vec![None; n],
             corrected: vec![false; n],
             mold_band: MoldBandCache::new(),
+            seen: vec![None; n],
         }
     }
 
@@ -202,7 +210,13 @@ impl MonitorSession {
     /// Re-simulates a stage at `grasps` with `job`'s model.
     pub fn resimulate_with(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
         let t = std::time::Instant::now();
-        let r = resimulate_job(job, &self.positions[stage], stage, grasps);
+        // From the predicted shape; else from where the sheet was seen (the way the real sheet
+        // got there, when the model does not settle from the prediction).
+        let r = resimulate_job(job, &self.positions[stage], stage, grasps).or_else(|| {
+            self.seen[stage]
+                .as_deref()
+                .and_then(|seen| resimulate_job(job, seen, stage, grasps))
+        });
         if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
             eprintln!("monitor: re-simulation {:?}", t.elapsed());
         }
@@ -371,6 +385,7 @@ impl MonitorSession {
                     observed.values.push((k, v));
                 }
             }
+            self.seen[stage] = Some(shape.positions.clone());
             observed.deviation_p95_m = Some(shape.deviation_p95_m);
             observed.coverage = Some(shape.coverage);
             out.cloud = Some(sheet.stats);
@@ -392,14 +407,53 @@ impl MonitorSession {
         let reference = self.reference[stage].clone();
         let estimate = self.estimate_material(stage, &grasps, &reference, &mut observed);
         let (estimated, forces_now, offset) = match estimate {
-            Some(e) => (Some(e.job), e.forces, Some(e.offset)),
+            Some(e) => (Some(e.job), e.forces, Some((e.offset, e.sigma))),
             None => (None, None, None),
         };
         let boundary = &part.boundary;
-        let fix = estimated.as_ref().and_then(|est| {
-            self.restore_forces(est, stage, &grasps, &reference, forces_now.as_deref())
-        });
         let believed = self.model_of(stage);
+        let fix = match &estimated {
+            Some(est) => {
+                self.restore_forces(est, stage, &grasps, &reference, forces_now.as_deref(), 0.0)
+            }
+            None => {
+                // Forces off in a way no material error explains (or that the reading cannot
+                // tell): with the believed material, the grippers move along their pulls until
+                // the model's forces plus the observed bias against the model at these grasps
+                // are the reference's.
+                let off = super::decision::errors(&reference, &observed, &self.params)
+                    .iter()
+                    .any(|e| e.name.starts_with("force[") && e.band == Band::Beyond);
+                let base = self.sensitivity.lock().expect("sensitivity lock")[stage]
+                    .as_ref()
+                    .filter(|c| c.grasps == grasps)
+                    .map(|c| c.base.clone());
+                match base {
+                    Some(base) if off => {
+                        let robots = reference.forces.len().max(1) as f64;
+                        let bias = (0..reference.forces.len())
+                            .filter_map(|r| {
+                                let o = observed.forces.get(r).copied().flatten()?;
+                                Some(o.norm() - base.get(r)?.norm())
+                            })
+                            .sum::<f64>()
+                            / robots;
+                        // Moves along the pulls change the pulls' magnitudes only: a force
+                        // off across them has no such correction.
+                        self.restore_forces(
+                            &believed,
+                            stage,
+                            &grasps,
+                            &reference,
+                            Some(&base),
+                            bias,
+                        )
+                        .filter(|g| *g != grasps)
+                    }
+                    _ => None,
+                }
+            }
+        };
         let validate = |g: &[Grasp]| match &estimated {
             Some(est) => self.resimulate_with(est, stage, g),
             None => self.resimulate_with(&believed, stage, g),
@@ -438,7 +492,7 @@ impl MonitorSession {
                     }
                 }
             }
-            if let (Some(est), Some(offset)) = (&estimated, offset) {
+            if let (Some(est), Some((offset, sigma))) = (&estimated, offset) {
                 // The material is the sheet's: this and every later stage believe it now —
                 // when it was read at the plan's grasps. A reading at grasps already corrected
                 // at this stage informs this stage only: those states are chosen to restore the
@@ -454,6 +508,7 @@ impl MonitorSession {
                 for t in stage..last {
                     self.belief[t] = Some(Arc::clone(&est));
                     self.belief_offset[t] = offset;
+                    self.belief_sigma[t] = Some(sigma);
                     cache[t] = None;
                 }
                 drop(cache);
@@ -482,6 +537,8 @@ struct Estimate {
     forces: Option<Vec<Vector3<f64>>>,
     /// The estimated material error against the job's (signed, first order).
     offset: f64,
+    /// Its standard uncertainty (relative).
+    sigma: f64,
 }
 
 /// `grasps` with every gripper moved `by_m` along the pull of its force on the sheet (`forces`).
@@ -603,15 +660,16 @@ impl MonitorSession {
         let stiff = per(&sens.stiff);
         let (a, ra) = fit(&soft);
         let (b, rb) = fit(&stiff);
-        let (err, d, probe) = if ra <= rb {
-            (a, &soft, &sens.soft)
+        let (err, d, probe, residual) = if ra <= rb {
+            (a, &soft, &sens.soft, ra)
         } else {
-            (-b, &stiff, &sens.stiff)
+            (-b, &stiff, &sens.stiff, rb)
         };
         let mut explained = reference.forces.clone();
         for (i, &k) in measured.iter().enumerate() {
             explained[k] = sens.base[k] + d[i] * err.abs();
         }
+        let dm: f64 = d.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
         // How uncertain the forces are at these grasps: what the grasp position uncertainty
         // makes of them, and (after a correction) how far the model's own forces depend on the
         // way the sheet got there; and what that makes of the reading fitted to them (as if the
@@ -628,45 +686,81 @@ impl MonitorSession {
                     .map(|k| change(&sens.pulled, k).hypot(change(&sens.other_path, k)))
                     .collect()
             });
-        let material_u = force_u.as_ref().map(|u| {
+        let state_u = force_u.as_ref().map_or(0.0, |u| {
             let du: f64 = measured.iter().map(|&k| u[k] * u[k]).sum::<f64>().sqrt();
-            let dm: f64 = d.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
-            if dm > 0.0 { du / dm } else { f64::INFINITY }
+            if dm > 0.0 { du / dm } else { 0.0 }
         });
-        // A band widened by two standard uncertainties (as `decision::errors` judges it).
-        let tolerance = self.params.material_tolerance_rel
-            + 2.0 * material_u.filter(|u| u.is_finite()).unwrap_or(0.0);
-        observed.material_uncertainty = material_u;
+        // The fit's own standard error: the force change the material does not explain, per
+        // degree of freedom, over the force change per unit material error.
+        let components = 3 * measured.len();
+        let fit_u = if dm > 0.0 && components > 1 {
+            (residual / (components - 1) as f64).sqrt() / dm
+        } else {
+            0.0
+        };
+        let reading_u = fit_u.hypot(state_u);
         observed.force_uncertainty_n = force_u;
         // The error is judged against the model the stage's reference was simulated with
         // (the job's, or a correction's estimate); the fit is against the believed one.
         let against = self.belief_offset[stage] - self.reference_offset[stage];
         if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
             let dd: f64 = delta.iter().map(|e| e.norm_squared()).sum();
-            let sn: f64 = d.iter().map(|e| e.norm_squared()).sum::<f64>().sqrt();
             eprintln!(
-                "monitor: stage {stage} linear err {err:+.4} |delta| {:.4} N |dF/dm| {sn:.3} N \
-                 residual share {:.3} against {against:+.4} uncertainty {material_u:?} forces \
-                 {:?} base {:?} observed {:?}",
+                "monitor: stage {stage} linear err {err:+.4} |delta| {:.4} N |dF/dm| {dm:.3} N \
+                 residual share {:.3} against {against:+.4} uncertainty fit {fit_u:.4} state \
+                 {state_u:.4} forces {:?} base {:?} observed {:?}",
                 dd.sqrt(),
-                ra.min(rb) / dd.max(1e-300),
+                residual / dd.max(1e-300),
                 observed.force_uncertainty_n,
                 sens.base,
                 observed.forces
             );
         }
-        observed.material_error = Some(against + err);
+        // The reading (absolute: against the job's material) and, at grasps already corrected
+        // at this stage, its weighted mean with the reading the correction was made with (the
+        // sheet's material does not change; each weighs by the inverse of its variance).
+        let judge = |reading: f64| -> (f64, f64) {
+            let own = self.belief_offset[stage] + reading;
+            match self.belief_sigma[stage] {
+                Some(sb) if self.corrected[stage] => {
+                    let (w0, w1) = (
+                        1.0 / sb.max(1e-4).powi(2),
+                        1.0 / reading_u.max(1e-4).powi(2),
+                    );
+                    (
+                        (w0 * self.belief_offset[stage] + w1 * own) / (w0 + w1),
+                        (w0 + w1).sqrt().recip(),
+                    )
+                }
+                _ => (own, reading_u),
+            }
+        };
+        let within = |(m, u): (f64, f64)| {
+            (m - self.reference_offset[stage]).abs() <= self.params.material_tolerance_rel + 2.0 * u
+        };
+        let record = |observed: &mut Observed, (m, u): (f64, f64)| {
+            observed.material_error = Some(m - self.reference_offset[stage]);
+            observed.material_uncertainty = Some(u);
+        };
+        let combined = judge(err);
         observed.explained_forces = Some(explained.clone());
-        if (against + err).abs() <= tolerance {
+        record(observed, combined);
+        if within(combined) {
             return None;
         }
-        if err.abs() <= PROBE {
-            // Within the probe the linear fit is as good as a refinement.
-            return along_belief(&model, err).map(|job| Estimate {
+        // An estimate the reading alone does not carry (a mean with an earlier one): the job at
+        // the mean, its forces to be simulated.
+        let at_mean = |(m, u): (f64, f64)| {
+            along_belief(&model, m - self.belief_offset[stage]).map(|job| Estimate {
                 job,
                 forces: None,
-                offset: self.belief_offset[stage] + err,
-            });
+                offset: m,
+                sigma: u,
+            })
+        };
+        if err.abs() <= PROBE || combined.0 != self.belief_offset[stage] + err {
+            // Within the probe the linear fit is as good as a refinement.
+            return at_mean(combined);
         }
         // Beyond the tolerance the estimate matters (it decides between a correction and a
         // halt, and the correction is simulated with it), and far from the ±5 % probe the force
@@ -715,11 +809,7 @@ impl MonitorSession {
         });
         let Some((m, _, job, forces)) = best else {
             // The refinement could not simulate or did not agree: keep the linear estimate.
-            return along(err.abs()).map(|job| Estimate {
-                job,
-                forces: None,
-                offset: self.belief_offset[stage] + err,
-            });
+            return at_mean(combined);
         };
         let err = sign * m;
         if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
@@ -728,22 +818,25 @@ impl MonitorSession {
         for &k in &measured {
             explained[k] = forces[k];
         }
-        observed.material_error = Some(against + err);
+        let refined = judge(err);
         observed.explained_forces = Some(explained);
-        if (against + err).abs() <= tolerance {
+        record(observed, refined);
+        if within(refined) {
             return None;
         }
         Some(Estimate {
             job,
             forces: Some(forces),
-            offset: self.belief_offset[stage] + err,
+            offset: refined.0,
+            sigma: refined.1,
         })
     }
 
     /// Grasps that bring the gripper forces back to the reference under the estimated material:
     /// every gripper moves along its own pull direction by a common distance found by secant
     /// steps on the re-simulated mean force magnitude. `at_grasps`: the forces already simulated
-    /// under `est` at `grasps`, if any.
+    /// under `est` at `grasps`, if any; `bias_n`: how much more the real sheet pulls than `est`
+    /// at `grasps` (mean magnitude, N), kept at the corrected grasps.
     fn restore_forces(
         &self,
         est: &Job,
@@ -751,9 +844,11 @@ impl MonitorSession {
         grasps: &[Grasp],
         reference: &Reference,
         at_grasps: Option<&[Vector3<f64>]>,
+        bias_n: f64,
     ) -> Option<Vec<Grasp>> {
-        let target: f64 =
-            reference.forces.iter().map(|f| f.norm()).sum::<f64>() / reference.forces.len() as f64;
+        let target: f64 = reference.forces.iter().map(|f| f.norm()).sum::<f64>()
+            / reference.forces.len() as f64
+            - bias_n;
         let dirs: Vec<Vector3<f64>> = reference
             .forces
             .iter()
