@@ -304,15 +304,15 @@ async fn drive(
             let mut grasps = grasps_of(job, &s, &poses)?;
             let mut warm: Option<Vec<crate::geometry::Point3>> = predicted.get(stage).cloned();
             for round in 0..a.rounds.max(1) {
-                // From the expected shape, else from where the real sheet was last (the way a
-                // real sheet gets there), else from the flat sheet (a cold solve).
+                // From the expected shape, else from the flat sheet (a cold solve), else from
+                // where the real sheet was last (the way a real sheet gets there).
                 let Some((sheet, forces)) = simulate_real(&real, stage, &grasps, warm.as_deref())
+                    .or_else(|| simulate_real(&real, stage, &grasps, None))
                     .or_else(|| {
                         last_real
                             .as_deref()
                             .and_then(|x| simulate_real(&real, stage, &grasps, Some(x)))
                     })
-                    .or_else(|| simulate_real(&real, stage, &grasps, None))
                 else {
                     rows.push(
                         json!({"error": level, "direction": direction, "stage": stage,
