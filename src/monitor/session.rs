@@ -541,16 +541,20 @@ struct Estimate {
     sigma: f64,
 }
 
-/// `grasps` with every gripper moved `by_m` along the pull of its force on the sheet (`forces`).
+/// `grasps` with every gripper moved `by_m` along the pull of its force on the sheet (`forces`;
+/// up where a gripper feels no force).
 fn pulled_apart(grasps: &[Grasp], forces: &[Vector3<f64>], by_m: f64) -> Vec<Grasp> {
     grasps
         .iter()
         .zip(forces)
         .map(|(g, f)| {
+            let u = if f.norm() > 0.0 {
+                f.normalize()
+            } else {
+                Vector3::z()
+            };
             let mut g = *g;
-            if f.norm() > 0.0 {
-                g.pose.translation += f.normalize() * by_m;
-            }
+            g.pose.translation += u * by_m;
             g
         })
         .collect()
@@ -849,28 +853,7 @@ impl MonitorSession {
         let target: f64 = reference.forces.iter().map(|f| f.norm()).sum::<f64>()
             / reference.forces.len() as f64
             - bias_n;
-        let dirs: Vec<Vector3<f64>> = reference
-            .forces
-            .iter()
-            .map(|f| {
-                if f.norm() > 0.0 {
-                    f.normalize()
-                } else {
-                    Vector3::z()
-                }
-            })
-            .collect();
-        let moved = |d: f64| -> Vec<Grasp> {
-            grasps
-                .iter()
-                .zip(&dirs)
-                .map(|(g, u)| {
-                    let mut g = *g;
-                    g.pose.translation += u * d;
-                    g
-                })
-                .collect()
-        };
+        let moved = |d: f64| pulled_apart(grasps, &reference.forces, d);
         let mean = |f: &[Vector3<f64>]| f.iter().map(|f| f.norm()).sum::<f64>() / f.len() as f64;
         let gap = |d: f64| -> Option<f64> {
             let r = self.resimulate_with(est, stage, &moved(d))?;
