@@ -160,8 +160,14 @@ fn main() {
         },
     )
     .unwrap();
-    let (sheet, forces) =
-        simulate_real(&real, stage, &predicted.grasps, Some(&predicted.positions)).unwrap();
+    let (sheet, forces) = simulate_real(
+        &real,
+        stage,
+        &predicted.grasps,
+        Some(&predicted.positions),
+        Some(&predicted.positions),
+    )
+    .unwrap();
     let real_obs: Vec<_> = (0..5)
         .map(|_| make_obs(&sheet, &forces, &mut rng))
         .collect();

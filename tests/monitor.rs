@@ -460,6 +460,52 @@ fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls(
 }
 
 #[test]
+fn a_stage_the_model_cannot_settle_halts_saying_so() {
+    use layup::monitor::{Case, ObservationInput};
+    let stage = 0;
+    let mut s = table_session();
+    let reference = s.resimulate(stage, s.grasps(stage)).unwrap().forces;
+    // Grippers commanded 10 cm apart along their pulls: the nearly inextensible sheet
+    // stretched 10 cm is a state the FEM does not settle (checked first: the test is about what
+    // the monitor says then).
+    let commanded: Vec<_> = s
+        .grasps(stage)
+        .iter()
+        .zip(&reference)
+        .map(|(g, f)| {
+            let mut pose = g.pose;
+            pose.translation += f.normalize() * 0.1;
+            pose
+        })
+        .collect();
+    let mut at = s.grasps(stage).to_vec();
+    for (g, p) in at.iter_mut().zip(&commanded) {
+        g.pose = *p;
+    }
+    assert!(
+        s.resimulate(stage, &at).is_none(),
+        "the model settles this state now: pick one it does not"
+    );
+    // Forces 30 % over the plan's: beyond the 20 % tolerance, within the 50 % halt.
+    let out = s
+        .observe(&ObservationInput {
+            stage,
+            forces: reference.iter().map(|f| Some(f * 1.3)).collect(),
+            commanded: Some(commanded),
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    let i = &out.intervention;
+    assert_eq!(i.case, Case::Halt, "{}", i.reason);
+    assert!(
+        i.reason.starts_with("the model could not be re-simulated"),
+        "{}",
+        i.reason
+    );
+    assert!(i.reason.contains("force[0]"), "{}", i.reason);
+}
+
+#[test]
 fn more_droop_than_predicted_spreads_the_grippers_along_the_edge() {
     use layup::monitor::{Case, ObservationInput};
     let mut s = table_session();

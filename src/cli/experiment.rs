@@ -306,13 +306,16 @@ async fn drive(
             for round in 0..a.rounds.max(1) {
                 // From the expected shape, else from the flat sheet (a cold solve), else from
                 // where the real sheet was last (the way a real sheet gets there).
-                let Some((sheet, forces)) = simulate_real(&real, stage, &grasps, warm.as_deref())
-                    .or_else(|| simulate_real(&real, stage, &grasps, None))
-                    .or_else(|| {
-                        last_real
-                            .as_deref()
-                            .and_then(|x| simulate_real(&real, stage, &grasps, Some(x)))
-                    })
+                // Tacked where the plan has the sheet tacked, and further where it comes down.
+                let tacked = predicted.get(stage).map(Vec::as_slice);
+                let Some((sheet, forces)) =
+                    simulate_real(&real, stage, &grasps, warm.as_deref(), tacked)
+                        .or_else(|| simulate_real(&real, stage, &grasps, None, tacked))
+                        .or_else(|| {
+                            last_real
+                                .as_deref()
+                                .and_then(|x| simulate_real(&real, stage, &grasps, Some(x), tacked))
+                        })
                 else {
                     rows.push(
                         json!({"error": level, "direction": direction, "stage": stage,

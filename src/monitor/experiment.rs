@@ -9,7 +9,7 @@ use super::cloud::SensorCloud;
 use super::sensor_sim::{DepthSensor, Rng, render, trimesh};
 use crate::geometry::Point3;
 use crate::input::{InputError, Job, JobDoc};
-use crate::part::{Grasp, SettleParams, settle, stage_supports};
+use crate::part::{Grasp, SettleParams, settle, stage_supports, with_tack_of};
 use crate::robot::Jaw;
 use crate::shell::Workspace;
 
@@ -34,16 +34,23 @@ pub fn real_job(doc: &JobDoc, model: &Job, err: MaterialError) -> Result<Job, In
 }
 
 /// The real sheet at a stage held by `grasps`: positions (m) and the force of each gripper on
-/// the sheet (N); None when the solve does not converge.
+/// the sheet (N); None when the solve does not converge. `tacked`: a settled shape of the stage
+/// whose tack the real sheet has too (the drape tool presses the sheet where the plan says; a
+/// sheet that comes down further tacks further).
 pub fn simulate_real(
     real: &Job,
     stage: usize,
     grasps: &[Grasp],
     warm: Option<&[Point3]>,
+    tacked: Option<&[Point3]>,
 ) -> Option<(Vec<Point3>, Vec<Vector3<f64>>)> {
     let part = &real.part;
     let jaws: Vec<Jaw> = real.robots.iter().map(|r| r.jaw).collect();
     let supports = stage_supports(part, stage, grasps, &jaws).ok()?;
+    let supports = match tacked {
+        Some(shape) => with_tack_of(part, supports, shape),
+        None => supports,
+    };
     let mut ws = Workspace::new(&part.model);
     let params = SettleParams {
         gravity: real.gravity,

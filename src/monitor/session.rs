@@ -8,14 +8,16 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
-use super::decision::{Band, Intervention, MonitorParams, Observed, Reference, Resim, decide};
+use super::decision::{
+    Band, Case, Intervention, MonitorParams, Observed, Reference, Resim, decide,
+};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
 use super::shape::{ShapeParams, estimate};
 use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
 use crate::geometry::Point3;
 use crate::input::Job;
-use crate::part::{Grasp, SettleParams, StageSupports, settle, stage_supports};
+use crate::part::{Grasp, SettleParams, StageSupports, settle, stage_supports, with_tack_of};
 use crate::robot::{Jaw, Pose};
 use crate::shell::Workspace;
 
@@ -211,11 +213,14 @@ impl MonitorSession {
     pub fn resimulate_with(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Option<Resim> {
         let t = std::time::Instant::now();
         // From the predicted shape; else from where the sheet was seen (the way the real sheet
-        // got there, when the model does not settle from the prediction).
-        let r = resimulate_job(job, &self.positions[stage], stage, grasps).or_else(|| {
+        // got there, when the model does not settle from the prediction). Either way with the
+        // sheet tacked where the predicted shape has it: a re-simulation at the plan's grasps
+        // and material then reproduces the plan's state.
+        let predicted = &self.positions[stage];
+        let r = resimulate_job(job, predicted, predicted, stage, grasps).or_else(|| {
             self.seen[stage]
                 .as_deref()
-                .and_then(|seen| resimulate_job(job, seen, stage, grasps))
+                .and_then(|seen| resimulate_job(job, seen, predicted, stage, grasps))
         });
         if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
             eprintln!("monitor: re-simulation {:?}", t.elapsed());
@@ -242,12 +247,20 @@ fn perturbed_from(job: &Job, bending: f64, density: f64) -> Option<Job> {
     }
 }
 
-/// Re-simulates a stage of `job` at `grasps`, warm-started from `warm`.
-fn resimulate_job(job: &Job, warm: &[Point3], stage: usize, grasps: &[Grasp]) -> Option<Resim> {
+/// Re-simulates a stage of `job` at `grasps`, warm-started from `warm`, with the sheet tacked
+/// onto the mold where `tacked` (a settled shape of the stage) has it.
+fn resimulate_job(
+    job: &Job,
+    warm: &[Point3],
+    tacked: &[Point3],
+    stage: usize,
+    grasps: &[Grasp],
+) -> Option<Resim> {
     {
         let part = &job.part;
         let reach = reachability(&job.robots, grasps, &job.limits, &job.search.ik, None);
         let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
+        let supports = with_tack_of(part, supports, tacked);
         let mut ws = Workspace::new(&part.model);
         let params = SettleParams {
             gravity: job.gravity,
@@ -522,6 +535,20 @@ impl MonitorSession {
             self.grasps[stage] = grasps;
         }
         out.intervention = intervention;
+        let forces_read = observed.forces.iter().any(Option::is_some);
+        if out.intervention.case == Case::Halt
+            && out.intervention.reason.starts_with("no correction")
+            && forces_read
+            && observed.material_error.is_none()
+        {
+            // Why no rule could act: the forces were never read as a material error.
+            out.intervention.reason = format!(
+                "the model could not be re-simulated at the executed grasps, so the gripper \
+                 forces could not be read as a material error (a plan stored by an earlier \
+                 build may need re-planning); {}",
+                out.intervention.reason
+            );
+        }
         Ok(out)
     }
 }
@@ -615,8 +642,8 @@ impl MonitorSession {
                     None
                 };
                 let other_path = if self.corrected[stage] {
-                    resimulate_job(&model, &self.archive[stage].positions, stage, grasps)
-                        .map(|r| r.forces)
+                    let archived = &self.archive[stage].positions;
+                    resimulate_job(&model, archived, archived, stage, grasps).map(|r| r.forces)
                 } else {
                     None
                 };

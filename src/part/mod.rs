@@ -10,5 +10,5 @@ mod stage;
 pub use boundary::{BoundaryLoop, BoundaryPoint};
 pub use grasp::{Grasp, grasp_frame_pose, jaw_vertices};
 pub use layup_part::{Part, PartError, PartOptions};
-pub use settle::{SettleParams, Settled, settle};
+pub use settle::{SettleParams, Settled, settle, with_tack_of};
 pub use stage::{StageError, StageSupports, stage_supports};

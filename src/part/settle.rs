@@ -55,16 +55,7 @@ pub fn settle(
     params: &SettleParams,
 ) -> Settled {
     let model = &part.model;
-    let mesh = model.mesh();
-    let h = model.material().thickness_m();
-    let n = mesh.rest.len();
-    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for t in &mesh.triangles {
-        for k in 0..3 {
-            adj[t[k]].push(t[(k + 1) % 3]);
-            adj[t[(k + 1) % 3]].push(t[k]);
-        }
-    }
+    let adj = adjacency(part);
     let mut report = solve_with(
         model,
         ws,
@@ -77,35 +68,12 @@ pub fn settle(
     let mut solves = 1;
     let mut iterations = report.iterations;
     let has_draped = supports.draped.iter().any(|&d| d);
-    let zone = &part.assignment.zone_of_vertex;
-    let stage = supports.stage;
     while has_draped && report.converged() && solves <= params.max_passes {
-        let x = &report.positions;
-        let touching: Vec<bool> = (0..n)
-            .map(|v| {
-                zone[v] <= stage
-                    && !supports.draped[v]
-                    && !supports.held[v]
-                    && part.mold_query.closest(&x[v]).signed_distance_m < h
-            })
-            .collect();
-        // Flood from the draped region through touching vertices.
-        let mut stack: Vec<usize> = (0..n).filter(|&v| supports.draped[v]).collect();
-        let mut reached = vec![false; n];
-        let mut new = Vec::new();
-        while let Some(v) = stack.pop() {
-            for &w in &adj[v] {
-                if touching[w] && !reached[w] {
-                    reached[w] = true;
-                    new.push(w);
-                    stack.push(w);
-                }
-            }
-        }
+        let h = model.material().thickness_m();
+        let new = touching(part, &supports, &adj, &report.positions, |d| d < h);
         if new.is_empty() {
             break;
         }
-        new.sort_unstable();
         add_tacked(part, &mut supports, &new, &report.positions);
         tacked.extend_from_slice(&new);
         let previous = report.positions.clone();
@@ -128,6 +96,82 @@ pub fn settle(
         solves,
         iterations,
     }
+}
+
+/// How close to the mold surface a vertex of a settled shape lies when it was tacked there, m
+/// (tacked vertices sit on their closest mold point; free sheet practically never this close).
+const ON_MOLD_M: f64 = 1e-9;
+
+/// `supports` with the sheet that `shape` (a settled state of the same stage, e.g. the plan's
+/// archived one) has tacked onto the mold fixed where it lies: re-settling the stage from that
+/// shape then starts from the tack the state was found with instead of freeing it and tacking
+/// again, which lands wherever the first solve drops the sheet (and makes the state jump with
+/// small changes of the material or the grasps).
+pub fn with_tack_of(
+    part: &Part,
+    mut supports: StageSupports,
+    shape: &[crate::geometry::Point3],
+) -> StageSupports {
+    if shape.len() != part.model.mesh().rest.len() || !supports.draped.iter().any(|&d| d) {
+        return supports;
+    }
+    let new = touching(part, &supports, &adjacency(part), shape, |d| {
+        d.abs() < ON_MOLD_M
+    });
+    if !new.is_empty() {
+        add_tacked(part, &mut supports, &new, shape);
+    }
+    supports
+}
+
+/// Vertex adjacency of the part's mesh.
+fn adjacency(part: &Part) -> Vec<Vec<usize>> {
+    let mesh = part.model.mesh();
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); mesh.rest.len()];
+    for t in &mesh.triangles {
+        for k in 0..3 {
+            adj[t[k]].push(t[(k + 1) % 3]);
+            adj[t[(k + 1) % 3]].push(t[k]);
+        }
+    }
+    adj
+}
+
+/// The free vertices of the zones draped so far whose signed distance to the mold at `x` is
+/// `near` and that connect to the draped region through such vertices, sorted.
+fn touching(
+    part: &Part,
+    supports: &StageSupports,
+    adj: &[Vec<usize>],
+    x: &[crate::geometry::Point3],
+    near: impl Fn(f64) -> bool,
+) -> Vec<usize> {
+    let n = x.len();
+    let zone = &part.assignment.zone_of_vertex;
+    let stage = supports.stage;
+    let touching: Vec<bool> = (0..n)
+        .map(|v| {
+            zone[v] <= stage
+                && !supports.draped[v]
+                && !supports.held[v]
+                && near(part.mold_query.closest(&x[v]).signed_distance_m)
+        })
+        .collect();
+    // Flood from the draped region through touching vertices.
+    let mut stack: Vec<usize> = (0..n).filter(|&v| supports.draped[v]).collect();
+    let mut reached = vec![false; n];
+    let mut new = Vec::new();
+    while let Some(v) = stack.pop() {
+        for &w in &adj[v] {
+            if touching[w] && !reached[w] {
+                reached[w] = true;
+                new.push(w);
+                stack.push(w);
+            }
+        }
+    }
+    new.sort_unstable();
+    new
 }
 
 /// Fixes `new` where they touch: on the mold point closest to their current position (prepreg

@@ -1,0 +1,66 @@
+//! Tack: sheet that comes down onto the mold next to the draped region sticks there, and a
+//! settled state's tack is recovered from its shape alone.
+
+mod common;
+
+use common::{flat_part, grasp_at, ur10_pair};
+use layup::part::{SettleParams, settle, stage_supports, with_tack_of};
+use layup::shell::Workspace;
+use nalgebra::Vector3;
+
+#[test]
+fn a_settled_states_tack_is_recovered_from_its_shape_and_re_settling_there_stays() {
+    let part = flat_part(0.04);
+    let stage = 1;
+    // The far edge held low and pushed in: the free sheet sags onto the table past the drape
+    // line.
+    let grasps: Vec<_> = [0.65, 0.85]
+        .into_iter()
+        .map(|s| grasp_at(&part, s, Vector3::new(-0.12, 0.0, 0.03), 0.0))
+        .collect();
+    let jaws: Vec<_> = ur10_pair().iter().map(|r| r.jaw).collect();
+    let sup = stage_supports(&part, stage, &grasps, &jaws).unwrap();
+    let draped = sup.draped.iter().filter(|&&d| d).count();
+    let params = SettleParams::default();
+    let mut ws = Workspace::new(&part.model);
+    let first = settle(&part, &mut ws, sup.clone(), None, &params);
+    assert!(first.report.converged(), "{:?}", first.report.status);
+    eprintln!("tacked {} solves {}", first.tacked.len(), first.solves);
+    assert!(!first.tacked.is_empty(), "the state tacks nothing");
+    assert!(
+        first.solves <= params.max_passes,
+        "the tack loop did not finish"
+    );
+    let shape = &first.report.positions;
+    // The tack from the shape: exactly the vertices the settle tacked.
+    let rebuilt = with_tack_of(&part, sup.clone(), shape);
+    let tacked: Vec<usize> = (0..shape.len())
+        .filter(|&v| rebuilt.draped[v] && !sup.draped[v])
+        .collect();
+    assert_eq!(tacked, first.tacked);
+    assert_eq!(
+        rebuilt.draped.iter().filter(|&&d| d).count(),
+        draped + tacked.len()
+    );
+    // Re-settled from the shape with that tack: already in equilibrium, nothing more tacks, the
+    // same gripper forces.
+    let again = settle(&part, &mut ws, rebuilt, Some(shape), &params);
+    assert!(again.report.converged());
+    assert!(again.tacked.is_empty(), "{:?}", again.tacked);
+    assert!(again.iterations <= 1, "{} iterations", again.iterations);
+    let forces = |s: &layup::part::Settled| -> Vec<Vector3<f64>> {
+        s.report.reactions[s.supports.first_grasp_set..]
+            .iter()
+            .map(|r| r.force_n)
+            .collect()
+    };
+    for (a, b) in forces(&again).iter().zip(&forces(&first)) {
+        assert!(
+            (a - b).norm() <= 1e-6 * b.norm().max(1e-3),
+            "{a:?} vs {b:?}"
+        );
+    }
+    // Without it, the first solve frees the tacked sheet and the state moves.
+    let freed = settle(&part, &mut ws, sup, Some(shape), &params);
+    assert!(freed.iterations > again.iterations);
+}
