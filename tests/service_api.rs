@@ -551,6 +551,50 @@ async fn batches_molds_and_monitoring() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!(batch["counts"]["succeeded"], 2, "{batch}");
+
+    // An MES retrying a batch POST with its Idempotency-Key gets the batch stored the first
+    // time (200), not a second copy; the same key with another request is a conflict.
+    let jobs_now = |list: &Value| list["jobs"].as_array().unwrap().len();
+    let (_, before) = get_json(&s, "/v1/jobs?limit=100").await;
+    let retry = json!({"name": "retried", "jobs": [table_job()]});
+    let post = |body: String| {
+        client()
+            .post(s.url("/v1/batches"))
+            .header("Idempotency-Key", "mes-night-42")
+            .header("content-type", "application/json")
+            .body(body)
+    };
+    let r = post(retry.to_string()).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let first: Value = r.json().await.unwrap();
+    // The same request re-serialised with other spacing is the same request.
+    let r = post(serde_json::to_string_pretty(&retry).unwrap())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let again: Value = r.json().await.unwrap();
+    assert_eq!(again["id"], first["id"]);
+    assert_eq!(again["total"], 1);
+    let (_, after) = get_json(&s, "/v1/jobs?limit=100").await;
+    assert_eq!(
+        jobs_now(&after),
+        jobs_now(&before) + 1,
+        "one batch job stored"
+    );
+    let r = post(json!({"name": "other", "jobs": [table_job()]}).to_string())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 409);
+    let e: Value = r.json().await.unwrap();
+    assert_eq!(e["field"], "Idempotency-Key", "{e}");
+    let (_, after) = get_json(&s, "/v1/jobs?limit=100").await;
+    assert_eq!(
+        jobs_now(&after),
+        jobs_now(&before) + 1,
+        "a conflict stores nothing"
+    );
     let (_, page) = get_json(&s, &format!("/v1/jobs?batch_id={bid}&limit=1")).await;
     assert_eq!(page["jobs"].as_array().unwrap().len(), 1);
     let cursor = page["next_cursor"].as_str().unwrap();

@@ -111,7 +111,7 @@ impl From<StoreError> for ApiError {
             StoreError::IdempotencyConflict(k) => Self::new(
                 StatusCode::CONFLICT,
                 "idempotency_conflict",
-                format!("Idempotency-Key `{k}` was already used for a different job body"),
+                format!("Idempotency-Key `{k}` was already used for a different request body"),
             )
             .field("Idempotency-Key"),
             e => Self::internal(e),

@@ -15,7 +15,7 @@ pub enum StoreError {
     Db(#[from] sqlx::Error),
     #[error("database migration: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
-    #[error("idempotency key `{0}` was used for a different job")]
+    #[error("idempotency key `{0}` was used for a different request")]
     IdempotencyConflict(String),
 }
 
@@ -185,31 +185,86 @@ impl Store {
         find_by_key_in(&mut conn, job).await
     }
 
-    /// Inserts a batch and its jobs atomically.
+    /// Inserts a batch and its jobs atomically. With an idempotency key already used, returns
+    /// the batch stored with it and `false` when the request (`request`, JSON text) is the same,
+    /// a conflict otherwise.
     pub async fn insert_batch(
         &self,
         name: &str,
         jobs: &[NewJob],
-    ) -> Result<(BatchRow, Vec<JobRow>), StoreError> {
+        key: Option<&str>,
+        request: &str,
+    ) -> Result<(BatchRow, bool), StoreError> {
+        if let Some(found) = self.find_batch_by_key(key, request).await? {
+            return Ok((found, false));
+        }
         let now = now_ms();
         let batch = BatchRow {
             id: new_id(),
             name: name.to_string(),
             created_at: now,
         };
-        let mut tx = self.pool.begin().await?;
-        sqlx::query("INSERT INTO batches (id, name, created_at) VALUES (?, ?, ?)")
+        let attempt = async {
+            let mut tx = self.pool.begin().await?;
+            sqlx::query(
+                "INSERT INTO batches (id, name, created_at, idempotency_key, request) \
+                 VALUES (?, ?, ?, ?, ?)",
+            )
             .bind(&batch.id)
             .bind(&batch.name)
             .bind(batch.created_at)
+            .bind(key)
+            .bind(key.map(|_| request))
             .execute(&mut *tx)
             .await?;
-        let mut rows = Vec::with_capacity(jobs.len());
-        for j in jobs {
-            rows.push(insert_job_in(&mut tx, j, Some(&batch.id)).await?.0);
+            for j in jobs {
+                insert_job_in(&mut tx, j, Some(&batch.id)).await?;
+            }
+            tx.commit().await?;
+            Ok::<_, StoreError>(())
+        };
+        match attempt.await {
+            Ok(()) => Ok((batch, true)),
+            // Two submits with the same new key raced: the other one won, answer with its batch.
+            Err(StoreError::Db(e))
+                if e.as_database_error()
+                    .is_some_and(|d| d.is_unique_violation()) =>
+            {
+                match self.find_batch_by_key(key, request).await? {
+                    Some(found) => Ok((found, false)),
+                    None => Err(StoreError::Db(e)),
+                }
+            }
+            Err(e) => Err(e),
         }
-        tx.commit().await?;
-        Ok((batch, rows))
+    }
+
+    /// The batch stored earlier with this idempotency key (conflict when its request differs).
+    pub async fn find_batch_by_key(
+        &self,
+        key: Option<&str>,
+        request: &str,
+    ) -> Result<Option<BatchRow>, StoreError> {
+        let Some(key) = key else {
+            return Ok(None);
+        };
+        let found: Option<(String, String, i64, Option<String>)> = sqlx::query_as(
+            "SELECT id, name, created_at, request FROM batches WHERE idempotency_key = ?",
+        )
+        .bind(key)
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some((id, name, created_at, stored)) = found else {
+            return Ok(None);
+        };
+        if !stored.is_some_and(|s| same_json(&s, request)) {
+            return Err(StoreError::IdempotencyConflict(key.to_string()));
+        }
+        Ok(Some(BatchRow {
+            id,
+            name,
+            created_at,
+        }))
     }
 
     pub async fn get_batch(&self, id: &str) -> Result<Option<BatchRow>, StoreError> {

@@ -13,11 +13,11 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::authorize;
-use super::jobs::{body, parse_body};
+use super::jobs::{body, idempotency_key, parse_body, utf8};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
-use crate::service::jobs::{SubmitOptions, validate};
+use crate::service::jobs::{SubmitOptions, check_options, validate};
 use crate::service::store::{JobFilter, now_ms};
 use crate::service::views::JobView;
 
@@ -92,14 +92,19 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
 }
 
 /// Submit a batch of jobs. Every job is validated first; one bad job refuses the batch (the
-/// error's `field` starts with `jobs[i]`) and nothing is stored.
+/// error's `field` starts with `jobs[i]`) and nothing is stored. With an `Idempotency-Key`
+/// already used for the same request, the batch stored then comes back (200).
 #[utoipa::path(
     post, path = "/v1/batches", tag = "batches",
+    params(("Idempotency-Key" = Option<String>, Header, description = "Re-submits with the same key return the same batch")),
     request_body = BatchRequest,
     responses(
-        (status = 202, body = BatchView),
+        (status = 202, description = "Queued", body = BatchView),
+        (status = 200, description = "Idempotent re-submit: the batch submitted before", body = BatchView),
         (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
-        (status = 403, body = ErrorBody), (status = 413, body = ErrorBody),
+        (status = 403, body = ErrorBody),
+        (status = 409, description = "Idempotency key used for another request", body = ErrorBody),
+        (status = 413, body = ErrorBody),
         (status = 422, body = ErrorBody),
     ),
     security(("bearer" = []))
@@ -110,8 +115,18 @@ pub async fn submit(
     b: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<BatchView>), ApiError> {
     authorize(&app, &headers, Access::Role(Role::Submit))?;
+    let key = idempotency_key(&headers)?;
+    check_options(&SubmitOptions {
+        idempotency_key: key.clone(),
+        ..SubmitOptions::default()
+    })?;
     let b = body(b)?;
     let req: BatchRequest = parse_body(&b, "invalid_batch")?;
+    let text = utf8(&b)?;
+    // A re-submit with a known key answers with the batch stored then, without re-validating.
+    if let Some(found) = app.store.find_batch_by_key(key.as_deref(), text).await? {
+        return Ok((StatusCode::OK, Json(view(&app, &found.id).await?)));
+    }
     if req.jobs.is_empty() || req.jobs.len() > 1000 {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -137,13 +152,21 @@ pub async fn submit(
         })?;
         new.push(n);
     }
-    let (batch, rows) = app.store.insert_batch(&req.name, &new).await?;
-    for r in &rows {
+    let (batch, created) = app
+        .store
+        .insert_batch(&req.name, &new, key.as_deref(), text)
+        .await?;
+    let view = view(&app, &batch.id).await?;
+    if !created {
+        // The same key and request raced in: the other submit stored it.
+        return Ok((StatusCode::OK, Json(view)));
+    }
+    for j in &view.jobs {
         app.metrics.job_submitted();
-        app.changed(&r.id);
+        app.changed(&j.id);
     }
     app.wake.notify_waiters();
-    Ok((StatusCode::ACCEPTED, Json(view(&app, &batch.id).await?)))
+    Ok((StatusCode::ACCEPTED, Json(view)))
 }
 
 /// A batch: counts by status and its jobs.
