@@ -461,31 +461,40 @@ fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls(
 
 #[test]
 fn a_stage_the_model_cannot_settle_halts_saying_so() {
-    use layup::monitor::{Case, ObservationInput};
+    use layup::monitor::{Case, MonitorSession, ObservationInput};
     let stage = 0;
-    let mut s = table_session();
+    let s = table_session();
     let reference = s.resimulate(stage, s.grasps(stage)).unwrap().forces;
-    // Grippers commanded 10 cm apart along their pulls: the nearly inextensible sheet
-    // stretched 10 cm is a state the FEM does not settle (checked first: the test is about what
-    // the monitor says then).
+    // The grippers commanded 5 cm apart along their pulls, and a solver budget of 3 Newton
+    // iterations per solve (the job's `max_newton_iterations`, which re-simulations share with
+    // the planner): held vertices move at most 5 mm per iteration, so the model cannot get
+    // there — what a state the FEM does not settle looks like to the monitor.
     let commanded: Vec<_> = s
         .grasps(stage)
         .iter()
         .zip(&reference)
         .map(|(g, f)| {
             let mut pose = g.pose;
-            pose.translation += f.normalize() * 0.1;
+            pose.translation += f.normalize() * 0.05;
             pose
         })
         .collect();
+    let mut job = (**s.job()).clone();
+    job.search.max_newton_iterations = 3;
+    let archive = (0..s.stages())
+        .map(|t| layup::monitor::StageArchive {
+            grasps: s.grasps(t).to_vec(),
+            positions: s.resimulate(t, s.grasps(t)).unwrap().positions,
+            report: Default::default(),
+            forces: s.resimulate(t, s.grasps(t)).unwrap().forces,
+        })
+        .collect();
+    let mut s = MonitorSession::new(std::sync::Arc::new(job), archive);
     let mut at = s.grasps(stage).to_vec();
     for (g, p) in at.iter_mut().zip(&commanded) {
         g.pose = *p;
     }
-    assert!(
-        s.resimulate(stage, &at).is_none(),
-        "the model settles this state now: pick one it does not"
-    );
+    assert!(s.resimulate(stage, &at).is_none());
     // Forces 30 % over the plan's: beyond the 20 % tolerance, within the 50 % halt.
     let out = s
         .observe(&ObservationInput {

@@ -262,10 +262,13 @@ fn resimulate_job(
         let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
         let supports = with_tack_of(part, supports, tacked);
         let mut ws = Workspace::new(&part.model);
-        let params = SettleParams {
+        // The plan's solver budget: a state the planner would not have accepted as settled is
+        // not a re-simulation either.
+        let mut params = SettleParams {
             gravity: job.gravity,
             ..SettleParams::default()
         };
+        params.newton.max_iterations = job.search.max_newton_iterations;
         let settled = settle(part, &mut ws, supports, Some(warm), &params);
         if !settled.report.converged() {
             return None;

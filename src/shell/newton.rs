@@ -445,12 +445,16 @@ fn magnitude(e: &Energies) -> f64 {
     e.membrane_j.abs() + e.bending_j.abs() + e.gravity_j.abs()
 }
 
+/// Step halvings along a rejected Newton direction before the damping is raised.
+const BACKTRACK_STEPS: usize = 3;
+
 /// Damped Newton (Levenberg–Marquardt on the potential) at fixed load: each step solves
 /// (H + μM)·d = −g with M the lumped masses, so a large μ gives a short, safe, gradient-like step
 /// (a pseudo-time step of a heavily damped dynamics) and μ → 0 gives pure Newton with quadratic
 /// convergence. μ follows Nielsen's gain-ratio rule after an accepted step and grows when a step
-/// fails to lower the energy; a Hessian that is not positive definite is first replaced by its
-/// PSD projection, then damped. Returns the status and the iterations used.
+/// fails to lower the energy — after up to `BACKTRACK_STEPS` halvings of the step along the same
+/// direction; a Hessian that is not positive definite is first replaced by its PSD projection,
+/// then damped. Returns the status and the iterations used.
 #[allow(clippy::too_many_arguments)]
 fn newton(
     model: &ShellModel,
@@ -624,11 +628,46 @@ fn newton(
                     break;
                 }
             }
+            if e.is_finite() {
+                // Backtracking along the same direction before more damping: the quadratic
+                // model is good but a full step overshoots along the soft (bending) modes, and
+                // more damping means a refactorisation and shorter steps for several
+                // iterations after.
+                let dmd: f64 = (0..n)
+                    .filter(|&v| !bc.fixed[v])
+                    .map(|v| masses[v] * d(v).norm_squared())
+                    .sum();
+                let mut alpha = 1.0;
+                for _ in 0..BACKTRACK_STEPS {
+                    alpha *= 0.5;
+                    for v in (0..n).filter(|&v| !bc.fixed[v]) {
+                        ws.trial[v] = x[v] + d(v) * alpha;
+                    }
+                    let e = model.energies(&ws.trial, g, &bc.sup).total_j();
+                    if e.is_finite() && e <= phi0 + 1e-4 * alpha * slope.min(0.0) + slack {
+                        // The quadratic model's decrease at α·d, with dᵀHd = −gᵀd − μ dᵀMd.
+                        let predicted = -alpha * slope + 0.5 * alpha * alpha * (slope + mu * dmd);
+                        gain = if predicted > 0.0 {
+                            (phi0 - e) / predicted
+                        } else {
+                            1.0
+                        };
+                        accepted = true;
+                        break;
+                    }
+                }
+                if accepted {
+                    break;
+                }
+            }
             mu = (mu * nu).max(1e-6 * mu_scale);
             nu *= 2.0;
         }
         if !accepted {
             return (SolveStatus::LineSearchFailed, it + 1);
+        }
+        if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+            eprintln!("  accepted: gain {gain:.3} projected {projected} mu {mu:.2e}");
         }
         x.copy_from_slice(&ws.trial);
         mu *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
