@@ -600,20 +600,26 @@ fn newton(
                 .filter(|&v| !bc.fixed[v])
                 .map(|v| ws.grad[v].dot(&d(v)))
                 .sum();
-            let e = model.energies(&ws.trial, g, &bc.sup).total_j();
-            if e.is_finite() && e <= phi0 + 1e-4 * slope.min(0.0) + slack {
-                // Gain ratio against the quadratic model's predicted decrease
-                // −½gᵀd + ½μ dᵀMd (Nielsen's damping update).
-                let dmd: f64 = (0..n)
-                    .filter(|&v| !bc.fixed[v])
-                    .map(|v| masses[v] * d(v).norm_squared())
-                    .sum();
-                let predicted = -0.5 * slope + 0.5 * mu * dmd;
-                gain = if predicted > 0.0 {
+            let dmd: f64 = (0..n)
+                .filter(|&v| !bc.fixed[v])
+                .map(|v| masses[v] * d(v).norm_squared())
+                .sum();
+            // Armijo at the step α·d; then the gain ratio against the quadratic model's
+            // decrease −α gᵀd − ½α² dᵀHd with dᵀHd = −gᵀd − μ dᵀMd (Nielsen's damping update).
+            let armijo_gain = |alpha: f64, e: f64| -> Option<f64> {
+                if !(e.is_finite() && e <= phi0 + 1e-4 * alpha * slope.min(0.0) + slack) {
+                    return None;
+                }
+                let predicted = -alpha * slope + 0.5 * alpha * alpha * (slope + mu * dmd);
+                Some(if predicted > 0.0 {
                     (phi0 - e) / predicted
                 } else {
                     1.0
-                };
+                })
+            };
+            let e = model.energies(&ws.trial, g, &bc.sup).total_j();
+            if let Some(r) = armijo_gain(1.0, e) {
+                gain = r;
                 accepted = true;
                 break;
             }
@@ -633,10 +639,6 @@ fn newton(
                 // model is good but a full step overshoots along the soft (bending) modes, and
                 // more damping means a refactorisation and shorter steps for several
                 // iterations after.
-                let dmd: f64 = (0..n)
-                    .filter(|&v| !bc.fixed[v])
-                    .map(|v| masses[v] * d(v).norm_squared())
-                    .sum();
                 let mut alpha = 1.0;
                 for _ in 0..BACKTRACK_STEPS {
                     alpha *= 0.5;
@@ -644,14 +646,8 @@ fn newton(
                         ws.trial[v] = x[v] + d(v) * alpha;
                     }
                     let e = model.energies(&ws.trial, g, &bc.sup).total_j();
-                    if e.is_finite() && e <= phi0 + 1e-4 * alpha * slope.min(0.0) + slack {
-                        // The quadratic model's decrease at α·d, with dᵀHd = −gᵀd − μ dᵀMd.
-                        let predicted = -alpha * slope + 0.5 * alpha * alpha * (slope + mu * dmd);
-                        gain = if predicted > 0.0 {
-                            (phi0 - e) / predicted
-                        } else {
-                            1.0
-                        };
+                    if let Some(r) = armijo_gain(alpha, e) {
+                        gain = r;
                         accepted = true;
                         break;
                     }
