@@ -2,7 +2,7 @@
 //! equilibrium of reactions, and cantilevers under self-weight.
 
 use layup::geometry::{MeshOptions, PlyMesh, Point3, Polygon, mesh_ply};
-use layup::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, solve};
+use layup::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, Supports, solve};
 use nalgebra::{Rotation3, Vector3};
 
 const G: f64 = 9.81;
@@ -162,20 +162,44 @@ fn assembled_gradient_and_hessian_match_finite_differences() {
             )
         })
         .collect();
-    let fixed: Vec<bool> = (0..n).map(|i| i % 7 == 0).collect();
-    let sup = model.supports(fixed.clone());
+    // Scattered held vertices; then the same plus a strip u < 0.03 m laid at x (its chords differ
+    // from the rest lengths there, so the laid rest shapes are in play).
+    let scattered: Vec<bool> = (0..n).map(|i| i % 7 == 0).collect();
+    check_against_finite_differences(&model, &x, &scattered, &model.supports(scattered.clone()));
+    let strip: Vec<usize> = (0..n).filter(|&i| model.mesh().rest[i].x < 0.03).collect();
+    let others: Vec<usize> = (0..n)
+        .filter(|&i| scattered[i] && !strip.contains(&i))
+        .collect();
+    let laid = FixedSet::at(strip.clone(), strip.iter().map(|&i| x[i]).collect()).laid_on_targets();
+    let held = FixedSet::at(others.clone(), others.iter().map(|&i| x[i]).collect());
+    let mut fixed = vec![false; n];
+    for &i in strip.iter().chain(&others) {
+        fixed[i] = true;
+    }
+    check_against_finite_differences(&model, &x, &fixed, &model.supports_for(&[laid, held]));
+}
+
+/// The assembled gradient against central differences of the energy, and Hessian-vector
+/// products on the free block against differences of the gradient, with the supports `sup`.
+fn check_against_finite_differences(
+    model: &ShellModel,
+    x: &[Point3],
+    fixed: &[bool],
+    sup: &Supports,
+) {
+    let n = model.vertex_count();
     let g = Vector3::new(0.0, 0.0, -G);
     let mut grad = vec![Vector3::zeros(); n];
-    model.gradient(&x, &g, &sup, &mut grad);
+    model.gradient(x, &g, sup, &mut grad);
     let h = 1e-7;
     for v in (0..n).step_by(3) {
         for k in 0..3 {
-            let mut xp = x.clone();
-            let mut xm = x.clone();
+            let mut xp = x.to_vec();
+            let mut xm = x.to_vec();
             xp[v][k] += h;
             xm[v][k] -= h;
-            let fd = (model.energies(&xp, &g, &sup).total_j()
-                - model.energies(&xm, &g, &sup).total_j())
+            let fd = (model.energies(&xp, &g, sup).total_j()
+                - model.energies(&xm, &g, sup).total_j())
                 / (2.0 * h);
             assert!(
                 (fd - grad[v][k]).abs() < 1e-5 * grad[v][k].abs().max(1e-3),
@@ -185,11 +209,9 @@ fn assembled_gradient_and_hessian_match_finite_differences() {
         }
     }
     // Hessian-vector products on the free block against gradient differences.
-    let nnz = layup::shell::Workspace::new(&model);
-    drop(nnz);
-    let mut values = vec![0.0; model_nnz(&model)];
+    let mut values = vec![0.0; model_nnz(model)];
     let mut g0 = vec![Vector3::zeros(); n];
-    model.hessian(&x, &g, &sup, false, &mut g0, &mut values, None);
+    model.hessian(x, &g, sup, false, &mut g0, &mut values, None);
     let dir: Vec<Vector3<f64>> = (0..n)
         .map(|i| {
             if fixed[i] {
@@ -199,13 +221,13 @@ fn assembled_gradient_and_hessian_match_finite_differences() {
             }
         })
         .collect();
-    let hv = upper_csc_times(&model, &values, &dir);
+    let hv = upper_csc_times(model, &values, &dir);
     let mut gp = vec![Vector3::zeros(); n];
     let mut gm = vec![Vector3::zeros(); n];
     let xp: Vec<Point3> = x.iter().zip(&dir).map(|(a, d)| a + d * h).collect();
     let xm: Vec<Point3> = x.iter().zip(&dir).map(|(a, d)| a - d * h).collect();
-    model.gradient(&xp, &g, &sup, &mut gp);
-    model.gradient(&xm, &g, &sup, &mut gm);
+    model.gradient(&xp, &g, sup, &mut gp);
+    model.gradient(&xm, &g, sup, &mut gm);
     let scale = hv.iter().map(|v| v.norm()).fold(0.0, f64::max);
     for i in (0..n).filter(|&i| !fixed[i]) {
         let fd = (gp[i] - gm[i]) / (2.0 * h);
@@ -415,4 +437,72 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
     assert!(diff < 1e-6, "warm and cold differ by {diff} m");
+}
+
+/// Sheet laid onto a mold stores no strain of its own (`FixedSet::laid`): a strip wrapped
+/// isometrically around a cylinder of radius 3 cm (axis along u) has every edge with a v-component
+/// shortened to its chord — about 1.8 % for a 2 cm edge, chord/arc = sin(θ/2)/(θ/2) with θ = h/R —
+/// which a plain clamp stores as membrane energy; laid, each triangle's rest shape is its wrapped
+/// shape, so the membrane energy is zero. A laid set moved rigidly keeps every rest length, so it
+/// is the same as a plain one.
+#[test]
+fn a_laid_set_takes_its_target_lengths_as_rest_lengths() {
+    let model = ShellModel::new(
+        strip_mesh(0.1, 0.08, 0.02),
+        Material::new(
+            0.3,
+            3e-4,
+            Membrane::Isotropic {
+                young_pa: 1e6 / 3e-4,
+                poisson: 0.3,
+            },
+            1e-3,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let n = model.vertex_count();
+    let r = 0.03;
+    let wrapped: Vec<Point3> = model
+        .mesh()
+        .rest
+        .iter()
+        .map(|p| Point3::new(p.x, r * (p.y / r).sin(), r * (1.0 - (p.y / r).cos())))
+        .collect();
+    let all: Vec<usize> = (0..n).collect();
+    let g = Vector3::zeros();
+    let plain = model.supports_for(&[FixedSet::at(all.clone(), wrapped.clone())]);
+    let laid = model.supports_for(&[FixedSet::at(all.clone(), wrapped.clone()).laid_on_targets()]);
+    let e_plain = model.energies(&wrapped, &g, &plain).membrane_j;
+    let e_laid = model.energies(&wrapped, &g, &laid).membrane_j;
+    // Lower bound from theory: the shortest edge with a v-component over the bend is strained
+    // by at least (1 − sin(θ/2)/(θ/2)) for θ of a few mm over 3 cm; the whole strip stores far
+    // more than a millijoule at E·h = 1e6 N/m.
+    assert!(e_plain > 1e-3, "plain clamp stores {e_plain} J");
+    assert!(e_laid < 1e-12, "laid sheet stores {e_laid} J");
+    let free = vec![true; n];
+    let (em, _) = model.elastic_energy_of(&wrapped, &free, &laid);
+    assert!(em < 1e-12, "elastic energy of the laid sheet {em} J");
+
+    // Rigid: identical to a plain set, energy and forces.
+    let rot = Rotation3::from_scaled_axis(Vector3::new(0.3, -0.2, 0.5));
+    let t = Vector3::new(0.2, 0.1, 0.4);
+    let half: Vec<usize> = (0..n).filter(|&i| model.mesh().rest[i].x < 0.05).collect();
+    let rigid = FixedSet::rigid(model.mesh(), half, &rot, &t);
+    // Free vertices bent away from the rigid placement so the elements next to the set strain.
+    let x: Vec<Point3> = model
+        .flat()
+        .iter()
+        .map(|p| rot * Point3::new(p.x, p.y, 0.2 * (p.x - 0.05).max(0.0).powi(2)) + t)
+        .collect();
+    let a = model.supports_for(std::slice::from_ref(&rigid));
+    let b = model.supports_for(&[rigid.laid_on_targets()]);
+    let (mut ga, mut gb) = (vec![Vector3::zeros(); n], vec![Vector3::zeros(); n]);
+    let ea = model.gradient(&x, &g, &a, &mut ga);
+    let eb = model.gradient(&x, &g, &b, &mut gb);
+    assert!(ea.membrane_j > 0.0);
+    assert!((ea.membrane_j - eb.membrane_j).abs() <= 1e-12 * ea.membrane_j);
+    for (p, q) in ga.iter().zip(&gb) {
+        assert!((p - q).norm() <= 1e-9 * (1.0 + p.norm()), "{p} vs {q}");
+    }
 }

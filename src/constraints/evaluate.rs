@@ -44,7 +44,9 @@ pub fn evaluate(
     // vertex that is not on the mold (the draped part's energy of lying on a curved mold is not
     // a deformation the grasp causes).
     let undraped: Vec<bool> = sup.draped.iter().map(|d| !d).collect();
-    let (em, eb) = part.model.elastic_energy_of(x, &undraped);
+    let (em, eb) = part
+        .model
+        .elastic_energy_of(x, &undraped, &part.model.supports_for(&sup.sets));
     r.set(
         K::ElasticEnergy,
         ConstraintValue::judge(K::ElasticEnergy, em + eb, limits.max_elastic_energy_j)

@@ -284,9 +284,11 @@ fn resimulate_job(
         );
         // The elastic energy from the solver's own energies (judge_shape sees shapes only).
         let undraped: Vec<bool> = settled.supports.draped.iter().map(|d| !d).collect();
-        let (em, eb) = part
-            .model
-            .elastic_energy_of(&settled.report.positions, &undraped);
+        let (em, eb) = part.model.elastic_energy_of(
+            &settled.report.positions,
+            &undraped,
+            &part.model.supports_for(&settled.supports.sets),
+        );
         report.set(
             ConstraintKind::ElasticEnergy,
             crate::constraints::ConstraintValue::judge(

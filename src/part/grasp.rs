@@ -60,6 +60,7 @@ impl Grasp {
             vertices,
             targets,
             reference_point: self.pose.translation,
+            laid: false,
         }
     }
 }

@@ -190,7 +190,9 @@ fn add_tacked(
         .map(|&v| part.mold_query.closest(&x[v]).point)
         .collect();
     if supports.first_grasp_set == 0 {
-        supports.sets.insert(0, FixedSet::at(new.to_vec(), targets));
+        supports
+            .sets
+            .insert(0, FixedSet::at(new.to_vec(), targets).laid_on_targets());
         supports.first_grasp_set = 1;
     } else {
         let set = &mut supports.sets[0];

@@ -74,7 +74,7 @@ pub fn stage_supports(
             .iter()
             .map(|&v| part.draping.targets[v])
             .collect();
-        sets.push(FixedSet::at(draped_vertices, targets));
+        sets.push(FixedSet::at(draped_vertices, targets).laid_on_targets());
     }
     let first_grasp_set = sets.len();
     let mut held_by = vec![usize::MAX; n];

@@ -12,6 +12,12 @@ pub struct FixedSet {
     pub vertices: Vec<usize>,
     pub targets: Vec<Point3>,
     pub reference_point: Point3,
+    /// The sheet is laid onto these targets without strain (sheet pressed onto a mold): a mesh
+    /// edge between two vertices of the set takes its target length as its rest length, so the
+    /// chord of a coarse edge across a tight mold bend, or the shear of a kinematic drape, is not
+    /// stored as membrane strain in the elements next to the set. False for a clamp or a jaw,
+    /// which hold the sheet as it is (a stretched clamp stretches the sheet).
+    pub laid: bool,
 }
 
 impl FixedSet {
@@ -32,6 +38,7 @@ impl FixedSet {
             vertices,
             targets,
             reference_point,
+            laid: false,
         }
     }
 
@@ -42,7 +49,14 @@ impl FixedSet {
             vertices,
             targets,
             reference_point,
+            laid: false,
         }
+    }
+
+    /// The same set with the sheet laid onto its targets without strain (see [`Self::laid`]).
+    pub fn laid_on_targets(mut self) -> Self {
+        self.laid = true;
+        self
     }
 }
 

@@ -3,10 +3,12 @@
 //! symbolic Cholesky factorisation — plus the assembly of energy, gradient and Hessian.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 use super::bending::{self, BendingStencil};
+use super::boundary::FixedSet;
 use super::gravity;
 use super::material::Material;
 use super::membrane::MembraneElement;
@@ -80,6 +82,9 @@ pub struct Supports {
     pub(crate) bending_extras: Vec<(usize, f64)>,
     /// Multiplier on the membrane stiffness (1 = physical; smaller during continuation).
     pub(crate) membrane_factor: f64,
+    /// The membrane elements with the rest lengths of laid sets applied (see
+    /// [`FixedSet::laid`]); `None`: the model's own.
+    pub(crate) membrane: Option<Arc<[MembraneElement]>>,
 }
 
 impl ShellModel {
@@ -221,14 +226,93 @@ impl ShellModel {
         (&self.pattern.col_ptr, &self.pattern.row_idx)
     }
 
-    /// The supports for a set of held vertices (`fixed[v]`).
+    /// The supports for a set of held vertices (`fixed[v]`), every element at its flat rest shape.
     pub fn supports(&self, fixed: Vec<bool>) -> Supports {
         let bending_extras = bending::rigid_side_extras(&self.bending, &self.mesh, &fixed);
         Supports {
             fixed,
             bending_extras,
             membrane_factor: 1.0,
+            membrane: None,
         }
+    }
+
+    /// The supports of the Dirichlet sets `sets` (every vertex index < the vertex count): their
+    /// vertices held, and the rest lengths of the edges within a laid set taken from its targets.
+    pub fn supports_for(&self, sets: &[FixedSet]) -> Supports {
+        let n = self.vertex_count();
+        let mut fixed = vec![false; n];
+        let mut laid_at: Vec<Option<Point3>> = vec![None; n];
+        for s in sets {
+            for (&v, t) in s.vertices.iter().zip(&s.targets) {
+                fixed[v] = true;
+                laid_at[v] = s.laid.then_some(*t);
+            }
+        }
+        let mut sup = self.supports(fixed);
+        sup.membrane = self.laid_membrane(&laid_at);
+        sup
+    }
+
+    /// The membrane elements with two or three vertices laid at `laid_at`: the rest length of an
+    /// edge between two laid vertices becomes their distance there, the other edges keep theirs,
+    /// the direction of a laid edge in the material frame is kept. An element whose new lengths
+    /// make no triangle keeps its rest shape. `None` when no element changes.
+    fn laid_membrane(&self, laid_at: &[Option<Point3>]) -> Option<Arc<[MembraneElement]>> {
+        if laid_at.iter().all(Option::is_none) {
+            return None;
+        }
+        let angle = self.material.frame_angle_rad();
+        let (c, s) = (angle.cos(), angle.sin());
+        let to_material = Matrix2::new(c, s, -s, c);
+        let mut elements = self.membrane.clone();
+        let mut changed = false;
+        for e in elements.iter_mut() {
+            let laid = e.v.map(|v| laid_at[v]);
+            let count = laid.iter().filter(|p| p.is_some()).count();
+            if count < 2 {
+                continue;
+            }
+            let rest: [Vector2<f64>; 3] = e.v.map(|v| to_material * self.mesh.rest[v]);
+            // Edge k runs from local vertex k to k + 1.
+            let length = |k: usize| match (laid[k], laid[(k + 1) % 3]) {
+                (Some(a), Some(b)) => (a - b).norm(),
+                _ => (rest[(k + 1) % 3] - rest[k]).norm(),
+            };
+            let k = (0..3)
+                .find(|&k| laid[k].is_some() && laid[(k + 1) % 3].is_some())
+                .unwrap_or(0);
+            let (a, b, cc) = (k, (k + 1) % 3, (k + 2) % 3);
+            let (l_ab, l_bc, l_ca) = (length(a), length(b), length(cc));
+            let unchanged = (0..3).all(|k| {
+                let r = (rest[(k + 1) % 3] - rest[k]).norm();
+                (length(k) - r).abs() <= 1e-12 * r
+            });
+            if unchanged || l_ab <= 0.0 {
+                continue;
+            }
+            // Vertex c at l_ca from a and l_bc from b, on the left of a → b (counter-clockwise).
+            let along = (l_ca * l_ca - l_bc * l_bc + l_ab * l_ab) / (2.0 * l_ab);
+            let height2 = l_ca * l_ca - along * along;
+            if height2.is_nan() || height2 <= 0.0 {
+                continue;
+            }
+            let dir = (rest[b] - rest[a]) / (rest[b] - rest[a]).norm();
+            let normal = Vector2::new(-dir.y, dir.x);
+            let mut new_rest = rest;
+            new_rest[b] = rest[a] + dir * l_ab;
+            new_rest[cc] = rest[a] + dir * along + normal * height2.sqrt();
+            if let Some(new) = MembraneElement::new(e.v, new_rest) {
+                *e = new;
+                changed = true;
+            }
+        }
+        changed.then(|| Arc::from(elements))
+    }
+
+    /// The membrane elements a solve with `sup` uses.
+    fn membrane_of<'a>(&'a self, sup: &'a Supports) -> &'a [MembraneElement] {
+        sup.membrane.as_deref().unwrap_or(&self.membrane)
     }
     /// Size of the flat sheet (rest bounding-box diagonal), m.
     pub fn extent_m(&self) -> f64 {
@@ -258,7 +342,7 @@ impl ShellModel {
     pub fn energies(&self, x: &[Point3], g: &Vector3<f64>, sup: &Supports) -> Energies {
         let c = &(self.stiffness * sup.membrane_factor);
         Energies {
-            membrane_j: self.membrane.iter().map(|e| e.energy(x, c)).sum(),
+            membrane_j: self.membrane_of(sup).iter().map(|e| e.energy(x, c)).sum(),
             bending_j: bending::energy(
                 &self.bending,
                 &sup.bending_extras,
@@ -278,11 +362,11 @@ impl ShellModel {
     /// Membrane and bending energy (J) of the elements (triangles, bending edges) with at least one
     /// vertex where `free[v]` — the elastic energy of the undraped sheet (SPEC §4 constraint 1),
     /// without the energy the draped part stores by lying on a curved mold. Full membrane
-    /// stiffness, no clamp corrections.
-    pub fn elastic_energy_of(&self, x: &[Point3], free: &[bool]) -> (f64, f64) {
+    /// stiffness, the rest lengths of `sup`'s laid sets, no clamp corrections.
+    pub fn elastic_energy_of(&self, x: &[Point3], free: &[bool], sup: &Supports) -> (f64, f64) {
         let c = &self.stiffness;
         let membrane = self
-            .membrane
+            .membrane_of(sup)
             .iter()
             .filter(|e| e.v.iter().any(|&v| free[v]))
             .map(|e| e.energy(x, c))
@@ -310,7 +394,7 @@ impl ShellModel {
         }
         let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
-        for e in &self.membrane {
+        for e in self.membrane_of(sup) {
             let (en, ge) = e.gradient(x, c);
             membrane_j += en;
             for k in 0..3 {
@@ -382,7 +466,7 @@ impl ShellModel {
         // Membrane.
         let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
-        for (e, blocks) in self.membrane.iter().zip(&self.membrane_blocks) {
+        for (e, blocks) in self.membrane_of(sup).iter().zip(&self.membrane_blocks) {
             let t = e.hessian(x, c, project);
             membrane_j += t.energy;
             for k in 0..3 {

@@ -107,7 +107,7 @@ impl Bc {
                 target[v] = *t;
             }
         }
-        let sup = model.supports(fixed.clone());
+        let sup = model.supports_for(sets);
         Self { fixed, target, sup }
     }
 }
