@@ -506,3 +506,52 @@ fn a_laid_set_takes_its_target_lengths_as_rest_lengths() {
         assert!((p - q).norm() <= 1e-9 * (1.0 + p.norm()), "{p} vs {q}");
     }
 }
+
+/// The membrane-stiffness continuation of a cold solve carries an intermediate stage's last
+/// iterate on even when that stage runs out of its iterations: with 2 iterations per intermediate
+/// stage and no load-stepping fallback, the cold solve still reaches the equilibrium the default
+/// settings find.
+#[test]
+fn a_capped_intermediate_continuation_stage_still_leads_to_the_equilibrium() {
+    let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
+    let mesh = mesh_ply(
+        &rect(-c, 0.0, l, w),
+        &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
+        &MeshOptions {
+            edge_length_m: 0.01,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (model, clamped) = strip_model(mesh, 0.3, b);
+    let g = Vector3::new(0.0, 0.0, -G);
+    let rot = Rotation3::from_scaled_axis(Vector3::new(0.0, 0.3, 0.0));
+    let s = FixedSet::rigid(model.mesh(), clamped, &rot, &Vector3::new(0.0, 0.0, 0.1));
+    let reference = solve(
+        &model,
+        std::slice::from_ref(&s),
+        &g,
+        None,
+        &NewtonParams::default(),
+    );
+    let capped = solve(
+        &model,
+        &[s],
+        &g,
+        None,
+        &NewtonParams {
+            direct_iterations: 2,
+            load_stepping: false,
+            ..NewtonParams::default()
+        },
+    );
+    assert!(reference.converged(), "{:?}", reference.status);
+    assert!(capped.converged(), "{:?}", capped.status);
+    let diff = capped
+        .positions
+        .iter()
+        .zip(&reference.positions)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(diff < 1e-6, "capped and default differ by {diff} m");
+}

@@ -265,9 +265,12 @@ fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Residual tolerance of an intermediate continuation stage, as a multiple of the solve's.
+const INTERMEDIATE_TOLERANCE: f64 = 1e3;
+
 /// Newton solves with the membrane stiffness scaled by each of `factors` in turn (the last should
-/// be 1), each from the previous solution; the last stage gets the rest of `budget`. Returns the
-/// status of the last stage run, the iterations and the stages.
+/// be 1), each from the previous stage's last iterate (converged or not); the last stage gets the
+/// rest of `budget`. Returns the status of the last stage run, the iterations and the stages.
 #[allow(clippy::too_many_arguments)]
 fn continuation(
     model: &ShellModel,
@@ -290,13 +293,25 @@ fn continuation(
         } else {
             params.direct_iterations.min(left)
         };
-        let (st, it) = newton(model, ws, &soft, gravity, x, cap, tol, params);
+        let last = k + 1 == factors.len();
+        // An intermediate stage only provides the next one's start: a looser tolerance, and
+        // its last accepted iterate is used even when it did not settle within its cap.
+        let stage_tol = if last {
+            tol
+        } else {
+            INTERMEDIATE_TOLERANCE * tol
+        };
+        let (st, it) = newton(model, ws, &soft, gravity, x, cap, stage_tol, params);
         iterations += it;
         stages += 1;
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
             eprintln!("continuation factor {factor}: {st:?} after {it}");
         }
-        if st != SolveStatus::Converged {
+        let usable = matches!(
+            st,
+            SolveStatus::Converged | SolveStatus::MaxIterations | SolveStatus::LineSearchFailed
+        ) && x.iter().all(|p| p.iter().all(|c| c.is_finite()));
+        if last || !usable {
             return (st, iterations, stages);
         }
     }
