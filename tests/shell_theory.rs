@@ -1,6 +1,8 @@
 //! The thin-shell FEM against theory (SPEC §3 accuracy bars): membrane tension, rigid motions,
 //! equilibrium of reactions, and cantilevers under self-weight.
 
+mod common;
+
 use layup::geometry::{MeshOptions, PlyMesh, Point3, Polygon, mesh_ply};
 use layup::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, Supports, solve};
 use nalgebra::{Rotation3, Vector3};
@@ -389,11 +391,10 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     assert!((angle - 41.49).abs() < 0.5, "chord angle {angle}°");
 }
 
-/// A warm start from a neighbouring solution (clamp moved 2 cm and tilted) reaches the same
-/// equilibrium as a cold solve of the moved state.
-#[test]
-fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
-    let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
+/// A 0.2 m × 0.05 m strip (1 cm mesh, 0.3 kg/m², B = 1e-3 N·m) with a 2 cm clamp tab at u < 0:
+/// the model and the tab's vertices.
+fn clamped_strip_0_2m() -> (ShellModel, Vec<usize>) {
+    let (l, w, c) = (0.2, 0.05, 0.02);
     let mesh = mesh_ply(
         &rect(-c, 0.0, l, w),
         &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
@@ -403,7 +404,14 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
         },
     )
     .unwrap();
-    let (model, clamped) = strip_model(mesh, 0.3, b);
+    strip_model(mesh, 0.3, 1e-3)
+}
+
+/// A warm start from a neighbouring solution (clamp moved 2 cm and tilted) reaches the same
+/// equilibrium as a cold solve of the moved state.
+#[test]
+fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
+    let (model, clamped) = clamped_strip_0_2m();
     let g = Vector3::new(0.0, 0.0, -G);
     let p = NewtonParams::default();
     let s0 = FixedSet::rigid(
@@ -447,20 +455,7 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
 /// is the same as a plain one.
 #[test]
 fn a_laid_set_takes_its_target_lengths_as_rest_lengths() {
-    let model = ShellModel::new(
-        strip_mesh(0.1, 0.08, 0.02),
-        Material::new(
-            0.3,
-            3e-4,
-            Membrane::Isotropic {
-                young_pa: 1e6 / 3e-4,
-                poisson: 0.3,
-            },
-            1e-3,
-        )
-        .unwrap(),
-    )
-    .unwrap();
+    let model = ShellModel::new(strip_mesh(0.1, 0.08, 0.02), common::prepreg()).unwrap();
     let n = model.vertex_count();
     let r = 0.03;
     let wrapped: Vec<Point3> = model
@@ -513,17 +508,7 @@ fn a_laid_set_takes_its_target_lengths_as_rest_lengths() {
 /// settings find.
 #[test]
 fn a_capped_intermediate_continuation_stage_still_leads_to_the_equilibrium() {
-    let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
-    let mesh = mesh_ply(
-        &rect(-c, 0.0, l, w),
-        &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
-        &MeshOptions {
-            edge_length_m: 0.01,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let (model, clamped) = strip_model(mesh, 0.3, b);
+    let (model, clamped) = clamped_strip_0_2m();
     let g = Vector3::new(0.0, 0.0, -G);
     let rot = Rotation3::from_scaled_axis(Vector3::new(0.0, 0.3, 0.0));
     let s = FixedSet::rigid(model.mesh(), clamped, &rot, &Vector3::new(0.0, 0.0, 0.1));
