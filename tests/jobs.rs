@@ -278,3 +278,14 @@ fn json_schema_describes_the_job_format() {
         }
     }
 }
+
+#[test]
+fn search_warm_start_within_is_checked() {
+    let mut j = base_job();
+    j["search"]["warm_start_within"] = serde_json::json!(-0.01);
+    let e = build(&j).unwrap_err();
+    assert_eq!(e.field, "search.warm_start_within", "{e}");
+    let mut j = base_job();
+    j["search"]["warm_start_within"] = serde_json::json!(0.05);
+    assert!(build(&j).is_ok());
+}

@@ -234,3 +234,45 @@ fn chord_ratio_sets_how_taut_the_candidate_grasps_hold_the_sheet() {
         }
     }
 }
+
+/// A warm start is only a starting point: solving every state cold (`warm_start_within_m` = 0)
+/// or warm from its nearest solved neighbour however far (10 m) judges every state alike — on a
+/// job whose stages are all infeasible (so every state of every stage is solved) the same states
+/// are solved, rejected by the same constraints, with the same closest states — while the Newton
+/// iterations spent differ (the setting takes effect).
+#[test]
+fn warm_starts_change_the_work_but_not_the_judgement() {
+    let with = |within: f64| {
+        let mut job = small_job(false);
+        job.limits.max_draping_distance_m = 0.001;
+        job.search.warm_start_within_m = within;
+        match run(&job) {
+            Err(PlanError::NoPlan(np)) => np,
+            other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+        }
+    };
+    let cold = with(0.0);
+    let warm = with(10.0);
+    assert!(
+        cold.counts.states_solved > cold.counts.per_stage.len(),
+        "some stage must solve more than one state for warm starts to happen"
+    );
+    assert_eq!(cold.counts.states_solved, warm.counts.states_solved);
+    for (a, b) in cold.counts.per_stage.iter().zip(&warm.counts.per_stage) {
+        assert_eq!(a.solved, b.solved, "stage {}", a.stage);
+        assert_eq!(a.rejected_by, b.rejected_by, "stage {}", a.stage);
+    }
+    for (a, b) in cold.blocking.iter().zip(&warm.blocking) {
+        let (ca, cb) = (a.closest.as_ref().unwrap(), b.closest.as_ref().unwrap());
+        let kind = layup::constraints::ConstraintKind::DrapingDistance;
+        let da = ca.constraints.get(kind).unwrap().value.unwrap();
+        let db = cb.constraints.get(kind).unwrap().value.unwrap();
+        // Within 0.1 mm: the tack passes from another start can stick a vertex a few tens of
+        // micrometres elsewhere.
+        assert!((da - db).abs() < 1e-4, "stage {}: {da} vs {db} m", a.stage);
+    }
+    assert_ne!(
+        cold.counts.mean_newton_iterations,
+        warm.counts.mean_newton_iterations
+    );
+}

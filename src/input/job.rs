@@ -237,6 +237,10 @@ pub struct SearchDoc {
     /// the drape line's curved section, and a near-taut grasp stretches it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub chord_ratio: Option<f64>,
+    /// Warm-start a state from the nearest solved state of its stage only when every robot's TCP
+    /// is within this distance of its position there, m (default 0.02; 0: always cold).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_start_within: Option<f64>,
     /// Drop the bounding heuristic (all boundary edges, no symmetry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exhaustive: Option<bool>,
@@ -565,6 +569,9 @@ pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
     }
     if let Some(v) = positive("chord_ratio", doc.chord_ratio, 0.5, 1.0)? {
         p.chord_ratio = v;
+    }
+    if let Some(v) = positive("warm_start_within", doc.warm_start_within, 0.0, 10.0)? {
+        p.warm_start_within_m = v;
     }
     if let Some(l) = &doc.lift_fractions {
         if l.is_empty()

@@ -32,6 +32,12 @@ pub struct SearchParams {
     /// Newton iterations allowed per FEM solve of a state; a state that does not converge is
     /// rejected. Default 250.
     pub max_newton_iterations: usize,
+    /// A state is warm-started from the nearest solved state of its stage only when no robot's
+    /// TCP is farther than this from its position there (m); otherwise it is solved cold. Default
+    /// 0.02: a neighbour one discretisation step away (4 cm on a 1 m ply) is a worse start than
+    /// the flat sheet (part A: 73 vs 60 Newton iterations per solve, BENCHMARKS.md) — the held
+    /// vertices move at most 5 mm per Newton iteration and the sheet crawls after them.
+    pub warm_start_within_m: f64,
     /// Drop the bounding heuristic: every outline edge, every pair of grasp points, no symmetry.
     pub exhaustive: bool,
     pub ik: IkParams,
@@ -50,6 +56,7 @@ impl Default for SearchParams {
             jaw_span_m: 0.06,
             chord_clearance_m: 0.01,
             max_newton_iterations: 250,
+            warm_start_within_m: 0.02,
             exhaustive: false,
             ik: IkParams::default(),
         }

@@ -94,6 +94,16 @@ fn node(s: &EvaluatedState) -> GraphNode {
     }
 }
 
+/// The largest distance between the TCPs of the same robot in two states (m).
+fn largest_tcp_move(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
+    a.candidate
+        .grasps
+        .iter()
+        .zip(&b.candidate.grasps)
+        .map(|(x, y)| (x.pose.translation - y.pose.translation).norm())
+        .fold(0.0, f64::max)
+}
+
 /// Squared distance between the TCP sets of two states (m²): "nearest state" for warm starts.
 fn pose_distance(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
     a.candidate
@@ -114,6 +124,7 @@ pub fn plan(
     let start = Instant::now();
     let part = &job.part;
     let params = &job.search;
+    let warm_within = params.warm_start_within_m;
     let n = part.zone_count();
 
     // Candidates and cheap checks of every stage.
@@ -149,8 +160,9 @@ pub fn plan(
     let solve_batch = |states: &mut Vec<Vec<EvaluatedState>>,
                        batch: Vec<(usize, usize)>|
      -> Result<(), PlanError> {
-        // Warm start: the nearest already solved state of the same stage (chosen before the batch
-        // runs, so the result does not depend on thread timing).
+        // Warm start: the nearest already solved state of the same stage whose TCPs are all
+        // within `warm_start_within_m` (chosen before the batch runs, so the result does not
+        // depend on thread timing); none: a cold solve.
         let jobs: Vec<(
             usize,
             usize,
@@ -162,7 +174,7 @@ pub fn plan(
                 let me = &states[l][i];
                 let warm = states[l]
                     .iter()
-                    .filter(|s| s.positions.is_some())
+                    .filter(|s| s.positions.is_some() && largest_tcp_move(s, me) <= warm_within)
                     .min_by(|a, b| pose_distance(a, me).total_cmp(&pose_distance(b, me)))
                     .and_then(|s| s.positions.clone());
                 (l, i, me.clone(), warm)
