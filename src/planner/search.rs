@@ -94,24 +94,23 @@ fn node(s: &EvaluatedState) -> GraphNode {
     }
 }
 
-/// The largest distance between the TCPs of the same robot in two states (m).
-fn largest_tcp_move(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
+/// The distance each robot's TCP moves between two states (m), in robot order.
+fn tcp_moves<'a>(a: &'a EvaluatedState, b: &'a EvaluatedState) -> impl Iterator<Item = f64> + 'a {
     a.candidate
         .grasps
         .iter()
         .zip(&b.candidate.grasps)
         .map(|(x, y)| (x.pose.translation - y.pose.translation).norm())
-        .fold(0.0, f64::max)
+}
+
+/// The largest distance between the TCPs of the same robot in two states (m).
+fn largest_tcp_move(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
+    tcp_moves(a, b).fold(0.0, f64::max)
 }
 
 /// Squared distance between the TCP sets of two states (m²): "nearest state" for warm starts.
 fn pose_distance(a: &EvaluatedState, b: &EvaluatedState) -> f64 {
-    a.candidate
-        .grasps
-        .iter()
-        .zip(&b.candidate.grasps)
-        .map(|(x, y)| (x.pose.translation - y.pose.translation).norm_squared())
-        .sum()
+    tcp_moves(a, b).map(|d| d * d).sum()
 }
 
 /// Plans `job`. `progress` is called after every solved state; `cancel` is checked between states
