@@ -460,6 +460,158 @@ fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls(
 }
 
 #[test]
+fn a_later_stage_reading_is_averaged_with_the_estimate_an_earlier_correction_made() {
+    use layup::monitor::{Case, ObservationInput};
+    let mut s = table_session();
+    let material = |i: &layup::monitor::Intervention| -> (f64, f64) {
+        let m = i
+            .errors
+            .iter()
+            .find(|e| e.name == "material_error")
+            .unwrap();
+        (m.observed, m.tolerance)
+    };
+    let forces_of = |s: &layup::monitor::MonitorSession, stage: usize, err: f64| {
+        let real = s.perturbed(-err, err).unwrap();
+        s.resimulate_with(&real, stage, s.grasps(stage))
+            .unwrap()
+            .forces
+            .into_iter()
+            .map(Some)
+            .collect::<Vec<_>>()
+    };
+    // Stage 0: the sheet 10 % softer and heavier, read and corrected.
+    let forces = forces_of(&s, 0, 0.1);
+    let out = s
+        .observe(&ObservationInput {
+            stage: 0,
+            forces,
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    assert_eq!(
+        out.intervention.case,
+        Case::Correct,
+        "{}",
+        out.intervention.reason
+    );
+    let (m0, tol0) = material(&out.intervention);
+    assert!((m0 - 0.1).abs() < 0.02, "{m0}");
+    // Stage 1: forces made with 16 % (a stage whose forces read more than the sheet has).
+    let forces = forces_of(&s, 1, 0.16);
+    let out = s
+        .observe(&ObservationInput {
+            stage: 1,
+            forces,
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    let i = &out.intervention;
+    assert_ne!(i.case, Case::Halt, "{}", i.reason);
+    let (m1, tol1) = material(i);
+    // Each tolerance is the 5 % band plus twice the reading's standard uncertainty; the
+    // stage-1 value is the inverse-variance mean of the stage-0 estimate and a stage-1 reading
+    // r with uncertainty u: 1/u1² = 1/u0² + 1/u², m1 = u1² (m0/u0² + r/u²). Solved for r, it
+    // must be the 16 % the forces were made with.
+    let band = s.params.material_tolerance_rel;
+    let (u0, u1) = ((tol0 - band) / 2.0, (tol1 - band) / 2.0);
+    assert!(u1 < u0, "u1 {u1} not below u0 {u0}");
+    let w = 1.0 / (u1 * u1) - 1.0 / (u0 * u0);
+    let r = (m1 / (u1 * u1) - m0 / (u0 * u0)) / w;
+    assert!((r - 0.16).abs() < 0.025, "reading {r} (m0 {m0}, m1 {m1})");
+    assert!(m1 > m0 && m1 < r, "{m0} < {m1} < {r}");
+}
+
+#[test]
+fn forces_off_in_opposite_senses_move_each_gripper_by_its_own_distance() {
+    use layup::monitor::{Case, ObservationInput};
+    use nalgebra::Vector3;
+    let stage = 0;
+    let mut s = table_session();
+    let grasps = s.grasps(stage).to_vec();
+    let base = s.resimulate(stage, &grasps).unwrap().forces;
+    let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
+        let f = s
+            .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, &grasps)
+            .unwrap()
+            .forces;
+        f.iter().zip(&base).map(|(a, b)| a - b).collect()
+    };
+    let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
+        a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+    };
+    // Gripper 0 pulling harder along its force and gripper 1 less along its own, with whatever
+    // either material direction would explain taken out (Gram-Schmidt).
+    let mut delta: Vec<Vector3<f64>> = vec![base[0], -base[1]];
+    let soft = dir(-0.05, 0.05);
+    let mut stiff = dir(0.05, -0.05);
+    let k = dot(&stiff, &soft) / dot(&soft, &soft);
+    for (x, y) in stiff.iter_mut().zip(&soft) {
+        *x -= y * k;
+    }
+    for d in [&soft, &stiff] {
+        let k = dot(&delta, d) / dot(d, d);
+        for (x, y) in delta.iter_mut().zip(d.iter()) {
+            *x -= y * k;
+        }
+    }
+    let observed: Vec<Vector3<f64>> = {
+        // Scaled so that the larger force error is 30 % of its reaction: beyond the 20 %
+        // tolerance, within the 50 % halt.
+        let rel = (delta[0].norm() / base[0].norm()).max(delta[1].norm() / base[1].norm());
+        base.iter()
+            .zip(&delta)
+            .map(|(b, d)| b + d * (0.3 / rel))
+            .collect()
+    };
+    let sense: Vec<f64> = observed
+        .iter()
+        .zip(&base)
+        .map(|(o, b)| o.norm() - b.norm())
+        .collect();
+    assert!(sense[0] > 0.0 && sense[1] < 0.0, "{sense:?}");
+    let out = s
+        .observe(&ObservationInput {
+            stage,
+            forces: observed.iter().copied().map(Some).collect(),
+            ..ObservationInput::default()
+        })
+        .unwrap();
+    let i = &out.intervention;
+    assert_eq!(i.case, Case::Correct, "{}", i.reason);
+    // Each gripper moved along its own pull: gripper 0 gives, gripper 1 pulls further.
+    let after = i.corrected.as_ref().unwrap();
+    for (k, ((b, a), f)) in grasps.iter().zip(after).zip(&base).enumerate() {
+        let mv = a.pose.translation - b.pose.translation;
+        assert!(mv.norm() > 0.0, "gripper {k} did not move");
+        let along = mv.normalize().dot(&f.normalize());
+        assert!(along.abs() > 1.0 - 1e-9, "gripper {k}: {along}");
+        assert_eq!(along > 0.0, sense[k] < 0.0, "gripper {k}: {along}");
+    }
+    // Each gripper's target: the reference pull less what the real sheet pulls more than the
+    // model did at the executed grasps. The table job holds its sheet as a chord between the
+    // two grippers, whose pulls go up and down together (0.1 mm of either one changes both by
+    // newtons), so the targets are not reachable there (the largest relative gap goes from
+    // 0.34 to 0.30); the correction must bring that gap down, and the search's own convergence
+    // to the exact answer of a coupled response is tested in `monitor::restore`.
+    let got = &i.resim.as_ref().unwrap().forces;
+    let target: Vec<f64> = (0..2)
+        .map(|k| 2.0 * base[k].norm() - observed[k].norm())
+        .collect();
+    let gap = |f: &[Vector3<f64>]| -> f64 {
+        (0..2)
+            .map(|k| (f[k].norm() - target[k]).abs() / target[k])
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        gap(got) < gap(&base),
+        "gap {} at the correction vs {} at the executed grasps",
+        gap(got),
+        gap(&base)
+    );
+}
+
+#[test]
 fn a_stage_the_model_cannot_settle_halts_saying_so() {
     use layup::monitor::{Case, MonitorSession, ObservationInput};
     let stage = 0;

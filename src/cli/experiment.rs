@@ -93,17 +93,23 @@ pub fn run(args: Args) -> Result<(), Failure> {
             "{:>7} {:<16} {:>5} {:>5} {:<8} {:>10} {:>10} {:>9}  reason",
             "error", "direction", "stage", "round", "decision", "droop err", "material", "dev p95"
         );
+        // A quantity not measured in a round (e.g. no material reading: a probe re-simulation
+        // did not settle) prints as "-".
+        let cell = |v: Option<f64>, scale: f64, digits: usize, unit: &str, width: usize| match v {
+            Some(x) if x.is_finite() => format!("{:>w$.digits$}{unit}", scale * x, w = width),
+            _ => format!("{:>w$}{unit}", "-", w = width),
+        };
         for r in &rows {
             println!(
-                "{:>6.0}% {:<16} {:>5} {:>5} {:<8} {:>9.4}m {:>9.1}% {:>8.4}m  {}",
+                "{:>6.0}% {:<16} {:>5} {:>5} {:<8} {} {} {}  {}",
                 100.0 * r["error"].as_f64().unwrap_or(0.0),
                 r["direction"].as_str().unwrap_or(""),
                 r["stage"],
                 r["round"],
                 r["decision"].as_str().unwrap_or(""),
-                r["droop_error_m"].as_f64().unwrap_or(f64::NAN),
-                100.0 * r["material_error_estimate"].as_f64().unwrap_or(f64::NAN),
-                r["deviation_p95_m"].as_f64().unwrap_or(f64::NAN),
+                cell(r["droop_error_m"].as_f64(), 1.0, 4, "m", 9),
+                cell(r["material_error_estimate"].as_f64(), 100.0, 1, "%", 9),
+                cell(r["deviation_p95_m"].as_f64(), 1.0, 4, "m", 8),
                 r["reason"].as_str().unwrap_or("")
             );
         }

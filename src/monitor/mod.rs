@@ -8,6 +8,7 @@ pub mod decision;
 pub mod experiment;
 pub mod measure;
 pub mod mold_band;
+pub mod restore;
 pub mod sensor_sim;
 pub mod session;
 pub mod shape;

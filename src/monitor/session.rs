@@ -9,10 +9,11 @@ use nalgebra::Vector3;
 
 use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
 use super::decision::{
-    Band, Case, Intervention, MonitorParams, Observed, Reference, Resim, decide,
+    Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
+use super::restore::{RestoreEach, moved_each, restore_each};
 use super::shape::{ShapeParams, estimate};
 use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
 use crate::geometry::Point3;
@@ -439,7 +440,8 @@ impl MonitorSession {
                 // tell): with the believed material, the grippers move along their pulls until
                 // the model's forces plus the observed bias against the model at these grasps
                 // are the reference's.
-                let off = super::decision::errors(&reference, &observed, &self.params)
+                let errs = super::decision::errors(&reference, &observed, &self.params);
+                let off = errs
                     .iter()
                     .any(|e| e.name.starts_with("force[") && e.band == Band::Beyond);
                 let base = self.sensitivity.lock().expect("sensitivity lock")[stage]
@@ -447,6 +449,24 @@ impl MonitorSession {
                     .filter(|c| c.grasps == grasps)
                     .map(|c| c.base.clone());
                 match base {
+                    Some(base) if off && opposite_senses(&errs) => {
+                        // One gripper pulls more than expected and another less: each moves
+                        // along its own pull by its own distance.
+                        let bias: Vec<f64> = (0..reference.forces.len())
+                            .map(|r| {
+                                observed
+                                    .forces
+                                    .get(r)
+                                    .copied()
+                                    .flatten()
+                                    .zip(base.get(r))
+                                    .map_or(0.0, |(o, b)| o.norm() - b.norm())
+                            })
+                            .collect();
+                        self.restore_each_gripper(
+                            &believed, stage, &grasps, &reference, &base, &bias,
+                        )
+                    }
                     Some(base) if off => {
                         let robots = reference.forces.len().max(1) as f64;
                         let bias = (0..reference.forces.len())
@@ -752,13 +772,16 @@ impl MonitorSession {
                 observed.forces
             );
         }
-        // The reading (absolute: against the job's material) and, at grasps already corrected
-        // at this stage, its weighted mean with the reading the correction was made with (the
-        // sheet's material does not change; each weighs by the inverse of its variance).
+        // The reading (absolute: against the job's material) and, once a correction has been
+        // made with an estimate (at this stage or an earlier one), its weighted mean with that
+        // estimate: the sheet's material does not change from stage to stage, and a stage
+        // whose forces respond to where the sheet settles more than to its material (a sheet
+        // near taut, tacked differently) then moves the estimate by its share only. Each
+        // weighs by the inverse of its variance.
         let judge = |reading: f64| -> (f64, f64) {
             let own = self.belief_offset[stage] + reading;
             match self.belief_sigma[stage] {
-                Some(sb) if self.corrected[stage] => {
+                Some(sb) => {
                     let (w0, w1) = (
                         1.0 / sb.max(1e-4).powi(2),
                         1.0 / reading_u.max(1e-4).powi(2),
@@ -954,6 +977,75 @@ impl MonitorSession {
         d0 = best.0;
         Some(moved(d0))
     }
+}
+
+impl MonitorSession {
+    /// Grasps that bring every gripper's pull back to its own target under `est`: gripper k
+    /// moves along its reference pull by its own distance until the model pulls
+    /// |reference k| − `bias_n[k]` (N), `bias_n[k]` being how much more the real sheet pulls
+    /// than `est` at `grasps` (kept at the corrected grasps). `base`: the forces `est` gives at
+    /// `grasps`.
+    fn restore_each_gripper(
+        &self,
+        est: &Job,
+        stage: usize,
+        grasps: &[Grasp],
+        reference: &Reference,
+        base: &[Vector3<f64>],
+        bias_n: &[f64],
+    ) -> Option<Vec<Grasp>> {
+        let n = reference.forces.len();
+        if base.len() != n || bias_n.len() != n || grasps.len() != n {
+            return None;
+        }
+        let dirs: Vec<Vector3<f64>> = reference
+            .forces
+            .iter()
+            .map(|f| {
+                if f.norm() > 0.0 {
+                    f.normalize()
+                } else {
+                    Vector3::z()
+                }
+            })
+            .collect();
+        let targets: Vec<f64> = (0..n)
+            .map(|k| (reference.forces[k].norm() - bias_n[k]).max(0.0))
+            .collect();
+        let start: Vec<f64> = base.iter().map(|f| f.norm()).collect();
+        let pulls = |x: &[f64]| -> Option<Vec<f64>> {
+            let r = self.resimulate_with(est, stage, &moved_each(grasps, &dirs, x))?;
+            if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
+                eprintln!("monitor: restore each {x:?} m: pulls {:?} N", r.forces);
+            }
+            Some(r.forces.iter().map(|f| f.norm()).collect())
+        };
+        let p = RestoreEach {
+            probe_m: RESTORE_PROBE_M,
+            step_m: RESTORE_STEP_M,
+            max_m: self.params.max_correction_m,
+            steps: 6,
+            tolerance_rel: 0.01,
+        };
+        let x = restore_each(&start, &targets, &pulls, &p)?;
+        Some(moved_each(grasps, &dirs, &x))
+    }
+}
+
+/// Whether the grippers' forces are off in opposite senses: one beyond its tolerance, and
+/// another whose pull is off the other way by more than half its tolerance.
+fn opposite_senses(errs: &[QuantityError]) -> bool {
+    let forces: Vec<&QuantityError> = errs
+        .iter()
+        .filter(|e| e.name.starts_with("force["))
+        .collect();
+    let sense = |e: &QuantityError| e.observed - e.reference;
+    forces.iter().any(|a| {
+        a.band == Band::Beyond
+            && forces
+                .iter()
+                .any(|b| sense(a) * sense(b) < 0.0 && sense(b).abs() > 0.5 * b.tolerance)
+    })
 }
 
 impl StageArchive {
