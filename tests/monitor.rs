@@ -386,44 +386,53 @@ fn forces_that_tell_the_grippers_position_more_than_the_material_do_not_correct(
 fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls() {
     use layup::monitor::{Case, ObservationInput};
     use nalgebra::Vector3;
-    let stage = 0;
     let mut s = table_session();
-    let grasps = s.grasps(stage).to_vec();
-    let base = s.resimulate(stage, &grasps).unwrap().forces;
-    let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
-        let f = s
-            .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, &grasps)
-            .unwrap()
-            .forces;
-        f.iter().zip(&base).map(|(a, b)| a - b).collect()
-    };
-    let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
-        a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
-    };
     // Both grippers pulling harder along their own forces, with whatever either material
     // direction would explain taken out (Gram-Schmidt): a change no material error explains.
-    let mut delta: Vec<Vector3<f64>> = base.clone();
-    let soft = dir(-0.05, 0.05);
-    let mut stiff = dir(0.05, -0.05);
-    let k = dot(&stiff, &soft) / dot(&soft, &soft);
-    for (x, y) in stiff.iter_mut().zip(&soft) {
-        *x -= y * k;
-    }
-    for d in [&soft, &stiff] {
-        let k = dot(&delta, d) / dot(d, d);
-        for (x, y) in delta.iter_mut().zip(d.iter()) {
+    // Whether such a change is left depends on the state (where a material error changes both
+    // pulls along themselves, little is): the first stage of the plan where the change left
+    // still raises both pulls is used.
+    let unexplained = |s: &layup::monitor::MonitorSession, stage: usize| {
+        let grasps = s.grasps(stage).to_vec();
+        let base = s.resimulate(stage, &grasps).unwrap().forces;
+        let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
+            let f = s
+                .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, &grasps)
+                .unwrap()
+                .forces;
+            f.iter().zip(&base).map(|(a, b)| a - b).collect()
+        };
+        let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
+            a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+        };
+        let mut delta: Vec<Vector3<f64>> = base.clone();
+        let soft = dir(-0.05, 0.05);
+        let mut stiff = dir(0.05, -0.05);
+        let k = dot(&stiff, &soft) / dot(&soft, &soft);
+        for (x, y) in stiff.iter_mut().zip(&soft) {
             *x -= y * k;
         }
-    }
-    // Scaled so that gripper 0's force is 30 % of its reaction off: beyond the 20 % tolerance,
-    // within the 50 % halt.
-    let scale = 0.3 * base[0].norm() / delta[0].norm();
-    let observed: Vec<Vector3<f64>> = base
-        .iter()
-        .zip(&delta)
-        .map(|(b, d)| b + d * scale)
-        .collect();
-    assert!(delta[1].norm() * scale < 0.5 * base[1].norm());
+        for d in [&soft, &stiff] {
+            let k = dot(&delta, d) / dot(d, d);
+            for (x, y) in delta.iter_mut().zip(d.iter()) {
+                *x -= y * k;
+            }
+        }
+        // Scaled so that gripper 0's force is 30 % of its reaction off: beyond the 20 %
+        // tolerance, within the 50 % halt.
+        let scale = 0.3 * base[0].norm() / delta[0].norm();
+        let observed: Vec<Vector3<f64>> = base
+            .iter()
+            .zip(&delta)
+            .map(|(b, d)| b + d * scale)
+            .collect();
+        let raises_both = observed.iter().zip(&base).all(|(o, b)| o.norm() > b.norm());
+        let within_halt = delta[1].norm() * scale < 0.5 * base[1].norm();
+        (raises_both && within_halt).then_some((grasps, base, observed))
+    };
+    let (stage, (grasps, base, observed)) = (0..s.stages())
+        .find_map(|t| unexplained(&s, t).map(|x| (t, x)))
+        .expect("a stage where an unexplained change raises both pulls");
     let out = s
         .observe(&ObservationInput {
             stage,

@@ -859,12 +859,16 @@ impl MonitorSession {
             (m0, s0) = (m1, s1);
             m1 = m2;
         }
-        // A refinement far from the linear estimate means the forces do not respond to the
+        // A refinement far below the linear estimate means the forces do not respond to the
         // material in one way along this path (a sheet that goes taut or sticks differently):
-        // the linear estimate is kept then, so that a large error is never talked down.
+        // the linear estimate is kept then, so that a large error is never talked down. Far
+        // above it, the refinement is taken when it explains the observed force change (a
+        // response that saturates beyond the probe, as a stiffer sheet's can: the linear
+        // reading of a 20 % error can be 10 %).
         let best = best.filter(|b| {
             let ratio = b.0 / err.abs();
-            (1.0 / REFINE_RATIO..=REFINE_RATIO).contains(&ratio)
+            ratio >= 1.0 / REFINE_RATIO
+                && (ratio <= REFINE_RATIO || (b.1 - 1.0).abs() <= REFINE_SHARE_TOL)
         });
         let Some((m, _, job, forces)) = best else {
             // The refinement could not simulate or did not agree: keep the linear estimate.

@@ -178,7 +178,7 @@ pub fn solve_with(
             &bc,
             gravity,
             &mut xc,
-            &[1e-4, 1e-2, 1e-1, 1.0],
+            &CONTINUATION,
             budget - iterations,
             tol,
             params,
@@ -265,8 +265,14 @@ fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Residual tolerance of an intermediate continuation stage, as a multiple of the solve's.
-const INTERMEDIATE_TOLERANCE: f64 = 1e3;
+/// Residual tolerance of an intermediate continuation stage, as a multiple of the solve's: such
+/// a stage only hands the next one its start, and its last quadratic steps buy nothing.
+const INTERMEDIATE_TOLERANCE: f64 = 1e6;
+/// The membrane-stiffness factors of the cold continuation (the last is the material's own).
+/// Three stages with the 1e6× intermediate tolerance instead of (1e-4, 1e-2, 0.1, 1) with 1e3×:
+/// the FEM bench's cold solve in 40 instead of 59 Newton iterations, part A planned with 51
+/// instead of 60 per solve (`BENCHMARKS.md`).
+const CONTINUATION: [f64; 3] = [1e-4, 1e-2, 1.0];
 
 /// Newton solves with the membrane stiffness scaled by each of `factors` in turn (the last should
 /// be 1), each from the previous stage's last iterate (converged or not); the last stage gets the
