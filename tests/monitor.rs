@@ -382,42 +382,70 @@ fn forces_that_tell_the_grippers_position_more_than_the_material_do_not_correct(
     );
 }
 
+/// The decision on an observation of the gripper forces (N) alone at `stage`.
+fn observe_forces(
+    s: &mut layup::monitor::MonitorSession,
+    stage: usize,
+    forces: &[nalgebra::Vector3<f64>],
+) -> layup::monitor::Intervention {
+    s.observe(&layup::monitor::ObservationInput {
+        stage,
+        forces: forces.iter().copied().map(Some).collect(),
+        ..Default::default()
+    })
+    .unwrap()
+    .intervention
+}
+
+/// `delta` (a change of the gripper forces at `stage`, N) with whatever either material
+/// direction (softer + heavier, stiffer + lighter: the re-simulated force changes of a ±5 %
+/// error) would explain taken out (Gram-Schmidt): a change no material error explains.
+fn without_material(
+    s: &layup::monitor::MonitorSession,
+    stage: usize,
+    grasps: &[layup::part::Grasp],
+    base: &[nalgebra::Vector3<f64>],
+    mut delta: Vec<nalgebra::Vector3<f64>>,
+) -> Vec<nalgebra::Vector3<f64>> {
+    use nalgebra::Vector3;
+    let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
+        let f = s
+            .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, grasps)
+            .unwrap()
+            .forces;
+        f.iter().zip(base).map(|(a, b)| a - b).collect()
+    };
+    let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
+        a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+    };
+    let soft = dir(-0.05, 0.05);
+    let mut stiff = dir(0.05, -0.05);
+    let k = dot(&stiff, &soft) / dot(&soft, &soft);
+    for (x, y) in stiff.iter_mut().zip(&soft) {
+        *x -= y * k;
+    }
+    for d in [&soft, &stiff] {
+        let k = dot(&delta, d) / dot(d, d);
+        for (x, y) in delta.iter_mut().zip(d.iter()) {
+            *x -= y * k;
+        }
+    }
+    delta
+}
+
 #[test]
 fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls() {
-    use layup::monitor::{Case, ObservationInput};
+    use layup::monitor::Case;
     use nalgebra::Vector3;
     let mut s = table_session();
     // Both grippers pulling harder along their own forces, with whatever either material
-    // direction would explain taken out (Gram-Schmidt): a change no material error explains.
-    // Whether such a change is left depends on the state (where a material error changes both
+    // direction would explain taken out: a change no material error explains. Whether such a change is left depends on the state (where a material error changes both
     // pulls along themselves, little is): the first stage of the plan where the change left
     // still raises both pulls is used.
     let unexplained = |s: &layup::monitor::MonitorSession, stage: usize| {
         let grasps = s.grasps(stage).to_vec();
         let base = s.resimulate(stage, &grasps).unwrap().forces;
-        let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
-            let f = s
-                .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, &grasps)
-                .unwrap()
-                .forces;
-            f.iter().zip(&base).map(|(a, b)| a - b).collect()
-        };
-        let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
-            a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
-        };
-        let mut delta: Vec<Vector3<f64>> = base.clone();
-        let soft = dir(-0.05, 0.05);
-        let mut stiff = dir(0.05, -0.05);
-        let k = dot(&stiff, &soft) / dot(&soft, &soft);
-        for (x, y) in stiff.iter_mut().zip(&soft) {
-            *x -= y * k;
-        }
-        for d in [&soft, &stiff] {
-            let k = dot(&delta, d) / dot(d, d);
-            for (x, y) in delta.iter_mut().zip(d.iter()) {
-                *x -= y * k;
-            }
-        }
+        let delta = without_material(s, stage, &grasps, &base, base.clone());
         // Scaled so that gripper 0's force is 30 % of its reaction off: beyond the 20 %
         // tolerance, within the 50 % halt.
         let scale = 0.3 * base[0].norm() / delta[0].norm();
@@ -433,14 +461,7 @@ fn forces_off_in_a_way_no_material_explains_move_the_grippers_along_their_pulls(
     let (stage, (grasps, base, observed)) = (0..s.stages())
         .find_map(|t| unexplained(&s, t).map(|x| (t, x)))
         .expect("a stage where an unexplained change raises both pulls");
-    let out = s
-        .observe(&ObservationInput {
-            stage,
-            forces: observed.iter().copied().map(Some).collect(),
-            ..ObservationInput::default()
-        })
-        .unwrap();
-    let i = &out.intervention;
+    let i = &observe_forces(&mut s, stage, &observed);
     assert_eq!(i.case, Case::Correct, "{}", i.reason);
     assert!(i.reason.contains("force[0]"), "{}", i.reason);
     let m = i
@@ -533,37 +554,15 @@ fn a_later_stage_reading_is_averaged_with_the_estimate_an_earlier_correction_mad
 
 #[test]
 fn forces_off_in_opposite_senses_move_each_gripper_by_its_own_distance() {
-    use layup::monitor::{Case, ObservationInput};
+    use layup::monitor::Case;
     use nalgebra::Vector3;
     let stage = 0;
     let mut s = table_session();
     let grasps = s.grasps(stage).to_vec();
     let base = s.resimulate(stage, &grasps).unwrap().forces;
-    let dir = |bending: f64, density: f64| -> Vec<Vector3<f64>> {
-        let f = s
-            .resimulate_with(&s.perturbed(bending, density).unwrap(), stage, &grasps)
-            .unwrap()
-            .forces;
-        f.iter().zip(&base).map(|(a, b)| a - b).collect()
-    };
-    let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
-        a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
-    };
     // Gripper 0 pulling harder along its force and gripper 1 less along its own, with whatever
-    // either material direction would explain taken out (Gram-Schmidt).
-    let mut delta: Vec<Vector3<f64>> = vec![base[0], -base[1]];
-    let soft = dir(-0.05, 0.05);
-    let mut stiff = dir(0.05, -0.05);
-    let k = dot(&stiff, &soft) / dot(&soft, &soft);
-    for (x, y) in stiff.iter_mut().zip(&soft) {
-        *x -= y * k;
-    }
-    for d in [&soft, &stiff] {
-        let k = dot(&delta, d) / dot(d, d);
-        for (x, y) in delta.iter_mut().zip(d.iter()) {
-            *x -= y * k;
-        }
-    }
+    // either material direction would explain taken out.
+    let delta = without_material(&s, stage, &grasps, &base, vec![base[0], -base[1]]);
     let observed: Vec<Vector3<f64>> = {
         // Scaled so that the larger force error is 30 % of its reaction: beyond the 20 %
         // tolerance, within the 50 % halt.
@@ -579,14 +578,7 @@ fn forces_off_in_opposite_senses_move_each_gripper_by_its_own_distance() {
         .map(|(o, b)| o.norm() - b.norm())
         .collect();
     assert!(sense[0] > 0.0 && sense[1] < 0.0, "{sense:?}");
-    let out = s
-        .observe(&ObservationInput {
-            stage,
-            forces: observed.iter().copied().map(Some).collect(),
-            ..ObservationInput::default()
-        })
-        .unwrap();
-    let i = &out.intervention;
+    let i = &observe_forces(&mut s, stage, &observed);
     assert_eq!(i.case, Case::Correct, "{}", i.reason);
     // Each gripper moved along its own pull: gripper 0 gives, gripper 1 pulls further.
     let after = i.corrected.as_ref().unwrap();
