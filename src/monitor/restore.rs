@@ -25,6 +25,21 @@ pub struct RestoreEach {
     pub tolerance_rel: f64,
 }
 
+/// The unit direction of each gripper's pull on the sheet (`forces`, N; up where a gripper
+/// feels no force).
+pub fn pull_directions(forces: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+    forces
+        .iter()
+        .map(|f| {
+            if f.norm() > 0.0 {
+                f.normalize()
+            } else {
+                Vector3::z()
+            }
+        })
+        .collect()
+}
+
 /// The grasps with gripper k moved by `by_m[k]` (m) along the unit vector `dirs[k]`.
 pub fn moved_each(grasps: &[Grasp], dirs: &[Vector3<f64>], by_m: &[f64]) -> Vec<Grasp> {
     grasps
@@ -81,6 +96,7 @@ pub fn restore_each(
             best = (x, score(&g));
         }
     }
+    let clamp = |v: DVector<f64>| v.map(|c| c.clamp(-p.max_m, p.max_m));
     let (mut x, mut g) = (DVector::<f64>::zeros(n), g0);
     for _ in 0..p.steps {
         if best.1 <= p.tolerance_rel {
@@ -96,7 +112,6 @@ pub fn restore_each(
         if largest > p.step_m {
             dx *= p.step_m / largest;
         }
-        let clamp = |v: DVector<f64>| v.map(|c| c.clamp(-p.max_m, p.max_m));
         // A trial the sheet cannot settle in: half the step, once.
         let trial = clamp(&x + &dx);
         let (xn, gn) = match pulls(trial.as_slice()).and_then(|f| gap(&f)) {

@@ -13,7 +13,7 @@ use super::decision::{
 };
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
-use super::restore::{RestoreEach, moved_each, restore_each};
+use super::restore::{RestoreEach, moved_each, pull_directions, restore_each};
 use super::shape::{ShapeParams, estimate};
 use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
 use crate::geometry::Point3;
@@ -449,9 +449,9 @@ impl MonitorSession {
                     .filter(|c| c.grasps == grasps)
                     .map(|c| c.base.clone());
                 match base {
-                    Some(base) if off && opposite_senses(&errs) => {
-                        // One gripper pulls more than expected and another less: each moves
-                        // along its own pull by its own distance.
+                    Some(base) if off => {
+                        // How much more each gripper pulls than the model at these grasps (N;
+                        // 0 where not measured).
                         let bias: Vec<f64> = (0..reference.forces.len())
                             .map(|r| {
                                 observed
@@ -463,30 +463,27 @@ impl MonitorSession {
                                     .map_or(0.0, |(o, b)| o.norm() - b.norm())
                             })
                             .collect();
-                        self.restore_each_gripper(
-                            &believed, stage, &grasps, &reference, &base, &bias,
-                        )
-                    }
-                    Some(base) if off => {
-                        let robots = reference.forces.len().max(1) as f64;
-                        let bias = (0..reference.forces.len())
-                            .filter_map(|r| {
-                                let o = observed.forces.get(r).copied().flatten()?;
-                                Some(o.norm() - base.get(r)?.norm())
-                            })
-                            .sum::<f64>()
-                            / robots;
-                        // Moves along the pulls change the pulls' magnitudes only: a force
-                        // off across them has no such correction.
-                        self.restore_forces(
-                            &believed,
-                            stage,
-                            &grasps,
-                            &reference,
-                            Some(&base),
-                            bias,
-                        )
-                        .filter(|g| *g != grasps)
+                        if opposite_senses(&errs) {
+                            // One gripper pulls more than expected and another less: each
+                            // moves along its own pull by its own distance.
+                            self.restore_each_gripper(
+                                &believed, stage, &grasps, &reference, &base, &bias,
+                            )
+                        } else {
+                            let robots = reference.forces.len().max(1) as f64;
+                            let mean_bias = bias.iter().sum::<f64>() / robots;
+                            // Moves along the pulls change the pulls' magnitudes only: a force
+                            // off across them has no such correction.
+                            self.restore_forces(
+                                &believed,
+                                stage,
+                                &grasps,
+                                &reference,
+                                Some(&base),
+                                mean_bias,
+                            )
+                            .filter(|g| *g != grasps)
+                        }
                     }
                     _ => None,
                 }
@@ -598,13 +595,8 @@ struct Estimate {
 fn pulled_apart(grasps: &[Grasp], forces: &[Vector3<f64>], by_m: f64) -> Vec<Grasp> {
     grasps
         .iter()
-        .zip(forces)
-        .map(|(g, f)| {
-            let u = if f.norm() > 0.0 {
-                f.normalize()
-            } else {
-                Vector3::z()
-            };
+        .zip(pull_directions(forces))
+        .map(|(g, u)| {
             let mut g = *g;
             g.pose.translation += u * by_m;
             g
@@ -981,9 +973,7 @@ impl MonitorSession {
         d0 = best.0;
         Some(moved(d0))
     }
-}
 
-impl MonitorSession {
     /// Grasps that bring every gripper's pull back to its own target under `est`: gripper k
     /// moves along its reference pull by its own distance until the model pulls
     /// |reference k| − `bias_n[k]` (N), `bias_n[k]` being how much more the real sheet pulls
@@ -1002,17 +992,7 @@ impl MonitorSession {
         if base.len() != n || bias_n.len() != n || grasps.len() != n {
             return None;
         }
-        let dirs: Vec<Vector3<f64>> = reference
-            .forces
-            .iter()
-            .map(|f| {
-                if f.norm() > 0.0 {
-                    f.normalize()
-                } else {
-                    Vector3::z()
-                }
-            })
-            .collect();
+        let dirs = pull_directions(&reference.forces);
         let targets: Vec<f64> = (0..n)
             .map(|k| (reference.forces[k].norm() - bias_n[k]).max(0.0))
             .collect();
