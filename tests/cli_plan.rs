@@ -112,6 +112,18 @@ fn an_infeasible_job_exits_1_with_the_account() {
             serde_json::json!({"chord_ratio": 1.2}),
             "search.chord_ratio",
         ),
+        (
+            serde_json::json!({"chord_ratios": [0.99, 0.3]}),
+            "search.chord_ratios",
+        ),
+        (
+            serde_json::json!({"chord_ratios": []}),
+            "search.chord_ratios",
+        ),
+        (
+            serde_json::json!({"chord_ratio": 0.99, "chord_ratios": [0.98]}),
+            "search.chord_ratio",
+        ),
     ] {
         job["search"] = search;
         std::fs::write(&path, job.to_string()).unwrap();

@@ -263,6 +263,7 @@ fn json_schema_describes_the_job_format() {
             let mut j = base_job();
             let value = match (section, k.as_str()) {
                 ("search", "lift_fractions") => serde_json::json!([0.3]),
+                ("search", "chord_ratios") => serde_json::json!([0.99, 0.9]),
                 ("search", "exhaustive") => serde_json::json!(false),
                 ("search", "fraction") => serde_json::json!(0.05),
                 ("monitor", "gain_scales") => serde_json::json!([1.0]),

@@ -81,6 +81,8 @@ fn small_job(exhaustive: bool) -> Job {
     let search = SearchParams {
         fraction: 0.15,
         lift_fractions: Some(vec![0.3, 0.5]),
+        // One chord ratio: no widening (its own test below), so the no-plan tests stay quick.
+        chord_ratios: vec![0.995],
         exhaustive,
         ..SearchParams::default()
     };
@@ -212,12 +214,12 @@ fn chord_ratio_sets_how_taut_the_candidate_grasps_hold_the_sheet() {
     let job = small_job(false);
     for ratio in [0.995, 0.9, 0.7] {
         let search = SearchParams {
-            chord_ratio: ratio,
+            chord_ratios: vec![ratio],
             ..job.search.clone()
         };
         for stage in 0..job.part.zones.len() {
             let (_, candidates) =
-                layup::planner::stage_candidates(&job.part, &job.robots, stage, &search);
+                layup::planner::stage_candidates(&job.part, &job.robots, stage, &search, 0);
             assert!(!candidates.is_empty());
             let v = job.part.zones[stage].direction;
             let line = job.part.drape_line_position(stage);
@@ -232,6 +234,75 @@ fn chord_ratio_sets_how_taut_the_candidate_grasps_hold_the_sheet() {
                 }
             }
         }
+    }
+}
+
+/// Progressive widening over the chord ratios: a stage gets candidates at the next ratio only when
+/// every state at the ratios before is infeasible. The stages `[0.6]` alone blocks (a slack sheet
+/// sags onto the table at some stages) are exactly the ones `[0.6, 0.995]` widens, each widened
+/// stage is planned at 0.995 and every other at 0.6; when the first ratio is feasible everywhere,
+/// nothing widens and the plan is the single-ratio plan; when nothing is feasible, every ratio of
+/// every stage is tried.
+#[test]
+fn a_stage_is_widened_to_the_next_chord_ratio_only_when_the_ones_before_fail() {
+    let with = |ratios: Vec<f64>, max_draping_distance_m: Option<f64>| {
+        let mut job = small_job(false);
+        job.search.chord_ratios = ratios;
+        if let Some(d) = max_draping_distance_m {
+            job.limits.max_draping_distance_m = d;
+        }
+        run(&job)
+    };
+    let blocked: Vec<usize> = match with(vec![0.6], None) {
+        Err(PlanError::NoPlan(np)) => np.blocking.iter().map(|b| b.stage).collect(),
+        Ok(_) => vec![],
+        Err(e) => panic!("{e:?}"),
+    };
+    assert!(
+        !blocked.is_empty() && blocked.len() < 3,
+        "the test needs some stages blocked at 0.6 and some not: {blocked:?}"
+    );
+    let widened =
+        with(vec![0.6, 0.995], None).unwrap_or_else(|e| panic!("widened to 0.995: {e:?}"));
+    for (s, c) in widened.stages.iter().zip(&widened.counts.per_stage) {
+        let expected = if blocked.contains(&s.stage) {
+            vec![0.6, 0.995]
+        } else {
+            vec![0.6]
+        };
+        assert_eq!(c.chord_ratios, expected, "stage {}", s.stage);
+        assert_eq!(
+            s.chord_ratio,
+            *expected.last().unwrap(),
+            "stage {}",
+            s.stage
+        );
+    }
+    // Feasible at the first ratio everywhere: no widening, the single-ratio plan.
+    let taut = with(vec![0.995], None).unwrap_or_else(|e| panic!("the near-taut job plans: {e:?}"));
+    let first = with(vec![0.995, 0.6], None).unwrap_or_else(|e| panic!("plans at 0.995: {e:?}"));
+    assert!((first.total_time_s - taut.total_time_s).abs() < 1e-9);
+    assert!(
+        first
+            .counts
+            .per_stage
+            .iter()
+            .all(|c| c.chord_ratios == [0.995])
+    );
+    assert_eq!(
+        first.counts.states_solved, taut.counts.states_solved,
+        "no state at 0.6 was solved"
+    );
+    // Nothing feasible (zones held within 1 mm of their targets): every ratio of every stage is
+    // generated and every candidate that passed the cheap checks solved.
+    match with(vec![0.995, 0.6], Some(0.001)) {
+        Err(PlanError::NoPlan(np)) => {
+            for c in &np.counts.per_stage {
+                assert_eq!(c.chord_ratios, vec![0.995, 0.6], "stage {}", c.stage);
+                assert_eq!(c.solved + c.pruned, c.candidates, "stage {}", c.stage);
+            }
+        }
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
     }
 }
 

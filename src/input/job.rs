@@ -227,16 +227,22 @@ pub struct SearchDoc {
     /// Impedance stiffness of the arms, N/m (default 1000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub impedance: Option<f64>,
-    /// Grasp heights above the mold tried, as fractions of the free sheet length (default
-    /// 0.25, 0.4, 0.55).
+    /// Grasp heights above the drape line tried, as fractions of the free sheet length in (0, 1)
+    /// (default: 0.2 to 0.6 at the discretisation step, at most 5 values).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lift_fractions: Option<Vec<f64>>,
     /// Straight-line distance from the drape line to each grasp as a fraction of the free sheet
-    /// length between them, in [0.5, 1] (default 0.995: nearly taut). Lower it for molds curved
-    /// across the draping direction (hat stringers, domes): the sheet between the grippers keeps
-    /// the drape line's curved section, and a near-taut grasp stretches it.
+    /// length between them, in [0.5, 1]: shorthand for `chord_ratios: [chord_ratio]` (one
+    /// ratio, no widening).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub chord_ratio: Option<f64>,
+    /// Chord ratios tried in order, each in [0.5, 1] (default 0.995, 0.98, 0.95): a stage gets
+    /// candidates at the next ratio only when every state at the ratios before is infeasible.
+    /// Lower ratios matter on molds curved across the draping direction (hat stringers, domes):
+    /// the sheet between the grippers keeps the drape line's curved section, and a near-taut
+    /// grasp stretches it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chord_ratios: Option<Vec<f64>>,
     /// Warm-start a state from the nearest solved state of its stage only when every robot's TCP
     /// is within this distance of its position there, m (default 0.02; 0: always cold).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -567,8 +573,27 @@ pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
     if let Some(v) = positive("impedance", doc.impedance, 1.0, 1e9)? {
         p.impedance_n_m = v;
     }
+    if doc.chord_ratio.is_some() && doc.chord_ratios.is_some() {
+        return Err(InputError::new(
+            "search.chord_ratio",
+            "give either chord_ratio or chord_ratios, not both",
+        ));
+    }
     if let Some(v) = positive("chord_ratio", doc.chord_ratio, 0.5, 1.0)? {
-        p.chord_ratio = v;
+        p.chord_ratios = vec![v];
+    }
+    if let Some(l) = &doc.chord_ratios {
+        if l.is_empty()
+            || l.len() > 10
+            || l.iter()
+                .any(|x| !(x.is_finite() && (0.5..=1.0).contains(x)))
+        {
+            return Err(InputError::new(
+                "search.chord_ratios",
+                "must be 1 to 10 numbers in [0.5, 1]",
+            ));
+        }
+        p.chord_ratios = l.clone();
     }
     if let Some(v) = positive("warm_start_within", doc.warm_start_within, 0.0, 10.0)? {
         p.warm_start_within_m = v;

@@ -4,8 +4,10 @@
 //! direction and farthest downstream of it; the edge is split between the robots; grasp points Φ
 //! at the discretisation step Δ = fraction × ply size, mirrored about the edge midpoint when the
 //! draping axis runs through it (symmetry). Ψ: the TCP on the near-taut arc above the drape line,
-//! chord = `chord_ratio` × the free sheet length ℓ, at heights `lift_fractions` × ℓ, the jaw turned
-//! so the sheet leaves it along the chord, its x axis along the edge. Exhaustive: every outline
+//! chord = a chord ratio × the free sheet length ℓ (the search widens a stage to lower ratios
+//! only when the higher ones give no feasible state: `SearchParams::chord_ratios`), at heights
+//! `lift_fractions` × ℓ, the jaw turned so the sheet leaves it along the chord, its x axis along
+//! the edge. Exhaustive: every outline
 //! edge, every combination of grasp points, no symmetry.
 
 use nalgebra::{Matrix3, Vector3};
@@ -27,6 +29,8 @@ pub struct StageFrame {
     pub step_m: f64,
     /// Height fractions of the free length used for Ψ.
     pub lift_fractions: Vec<f64>,
+    /// The chord ratio of these candidates (`SearchParams::chord_ratios[tier]`).
+    pub chord_ratio: f64,
 }
 
 /// One candidate state's grasps (robot k holds `grasps[k]`).
@@ -39,6 +43,8 @@ pub struct Candidate {
     pub lift_index: usize,
     /// Where each grasp's chord starts: the draped point of the drape line behind it (m).
     pub chord_start: Vec<Point3>,
+    /// The chord ratio Ψ was placed at.
+    pub chord_ratio: f64,
 }
 
 /// The ply size used for the discretisation: the longest side of the outline's bounding box (m).
@@ -47,13 +53,16 @@ pub fn ply_size_m(part: &Part) -> f64 {
     (hi.x - lo.x).max(hi.y - lo.y)
 }
 
-/// Candidate grasp states of `stage` for `robots`.
+/// Candidate grasp states of `stage` for `robots` at the chord ratio `params.chord_ratios[tier]`.
+/// Panics when `tier` is out of range (the job validation ensures at least one ratio).
 pub fn stage_candidates(
     part: &Part,
     robots: &[RobotSetup],
     stage: usize,
     params: &SearchParams,
+    tier: usize,
 ) -> (StageFrame, Vec<Candidate>) {
+    let chord_ratio = params.chord_ratios[tier];
     let v = part.zones[stage].direction;
     let line = part.drape_line_position(stage);
     let outline = &part.outline;
@@ -166,7 +175,7 @@ pub fn stage_candidates(
                 let mut ok = true;
                 for j in 0..k {
                     let at = part.boundary.at(combo[order[j]]);
-                    match grasp_pose(part, &at, v, line, f, params) {
+                    match grasp_pose(part, &at, v, line, f, chord_ratio, params) {
                         Some((pose, toward_line, start)) => {
                             after.push(pose.translation + toward_line * params.compliance_m());
                             starts.push(start);
@@ -181,6 +190,7 @@ pub fn stage_candidates(
                         after_impedance: after,
                         lift_index: li,
                         chord_start: starts,
+                        chord_ratio,
                     });
                 }
             }
@@ -193,6 +203,7 @@ pub fn stage_candidates(
             symmetric: symmetric_used,
             step_m: step,
             lift_fractions: fractions,
+            chord_ratio,
         },
         out,
     )
@@ -234,14 +245,16 @@ fn permute(p: &mut Vec<usize>, i: usize, f: &mut impl FnMut(&[usize])) {
     }
 }
 
-/// The TCP pose for grasp point `at` at height fraction `f`, the unit direction from the TCP
-/// towards the drape line and the drape-line point the chord starts from. `None` when the point has no free length to hang from.
+/// The TCP pose for grasp point `at` at height fraction `f` and chord ratio `chord_ratio`, the
+/// unit direction from the TCP towards the drape line and the drape-line point the chord starts
+/// from. `None` when the point has no free length to hang from.
 fn grasp_pose(
     part: &Part,
     at: &BoundaryPoint,
     v: Point2,
     line: f64,
     f: f64,
+    chord_ratio: f64,
     params: &SearchParams,
 ) -> Option<(Pose, Vector3<f64>, Point3)> {
     let free = at.point.dot(&v) - line;
@@ -257,7 +270,7 @@ fn grasp_pose(
         w = Vector3::new(v.x, v.y, 0.0);
     }
     let w = w.normalize();
-    let c = params.chord_ratio * free;
+    let c = chord_ratio * free;
     let b = f * free;
     let a = (c * c - b * b).max(0.0).sqrt();
     let chord = w * a + Vector3::z() * b;

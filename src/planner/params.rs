@@ -20,9 +20,12 @@ pub struct SearchParams {
     /// Grasp heights above the drape line as fractions of the free sheet length. Default: from
     /// 0.2 to 0.6 at the discretisation step, at most 5 values.
     pub lift_fractions: Option<Vec<f64>>,
-    /// Chord from the drape line to the grasp as a fraction of the free length (near-taut).
-    /// Default 0.995.
-    pub chord_ratio: f64,
+    /// Chords from the drape line to the grasp as fractions of the free length, tried in order:
+    /// a stage's candidates at `chord_ratios[t + 1]` are generated only once every state of that
+    /// stage at the ratios before is shown infeasible (progressive widening). Default 0.995
+    /// (near-taut), then 0.98 and 0.95: a sheet that keeps a curved section between the drape line
+    /// and the grippers (hat stringers, domes) is stretched when held near-taut.
+    pub chord_ratios: Vec<f64>,
     /// Span along the edge over which the jaw's orientation follows the draped edge (m). Default
     /// 0.06 (the default jaw width).
     pub jaw_span_m: f64,
@@ -52,7 +55,7 @@ impl Default for SearchParams {
             drape_force_n: 10.0,
             impedance_n_m: 1000.0,
             lift_fractions: None,
-            chord_ratio: 0.995,
+            chord_ratios: vec![0.995, 0.98, 0.95],
             jaw_span_m: 0.06,
             chord_clearance_m: 0.01,
             max_newton_iterations: 250,

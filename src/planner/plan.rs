@@ -38,6 +38,8 @@ pub struct PlanStage {
     /// Time to reach this stage's grasps from the previous stage's impedance layer (s); 0 for the
     /// first stage.
     pub transition_time_s: f64,
+    /// Ψ's chord ratio of this state: drape line to grasp as a fraction of the free sheet length.
+    pub chord_ratio: f64,
     /// Elastic energy (J) of the archived shape.
     pub elastic_energy_j: f64,
     /// The archived predicted sheet: positions per vertex (m), same order as `mesh.rest`.
@@ -65,6 +67,9 @@ pub struct StageCounts {
     pub rejected_by: BTreeMap<String, usize>,
     pub edges: Vec<usize>,
     pub symmetric: bool,
+    /// The chord ratios whose candidates were generated, in order (the search widens a stage to
+    /// the next ratio only when every state at the ratios before is infeasible).
+    pub chord_ratios: Vec<f64>,
 }
 
 /// Whole-search counts.

@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::candidates::stage_candidates;
+use super::candidates::{StageFrame, stage_candidates};
 use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
 use super::plan::{
@@ -126,27 +126,46 @@ pub fn plan(
     let warm_within = params.warm_start_within_m;
     let n = part.zone_count();
 
-    // Candidates and cheap checks of every stage.
-    let mut states: Vec<Vec<EvaluatedState>> = Vec::with_capacity(n);
-    let mut frames = Vec::with_capacity(n);
-    for stage in 0..n {
-        let (frame, candidates) = stage_candidates(part, &job.robots, stage, params);
+    // Candidates and cheap checks of every stage, at the first chord ratio; a stage is widened to
+    // the next ratio only when it runs out of open states.
+    let expand = |stage: usize, tier: usize| {
+        let (frame, candidates) = stage_candidates(part, &job.robots, stage, params, tier);
         let checked: Vec<EvaluatedState> = candidates
             .into_par_iter()
             .map(|c| cheap_check(part, &job.robots, &job.limits, stage, c, params))
             .collect();
+        (frame, checked)
+    };
+    let mut states: Vec<Vec<EvaluatedState>> = Vec::with_capacity(n);
+    let mut frames: Vec<Vec<StageFrame>> = Vec::with_capacity(n);
+    for stage in 0..n {
+        let (frame, checked) = expand(stage, 0);
         states.push(checked);
-        frames.push(frame);
+        frames.push(vec![frame]);
     }
-    let total: usize = states.iter().map(Vec::len).sum();
-    let per_stage: Vec<usize> = states.iter().map(Vec::len).collect();
-    let done = AtomicUsize::new(0);
-    let nodes: Vec<Vec<GraphNode>> = states
+    let mut nodes: Vec<Vec<GraphNode>> = states
         .iter()
         .map(|l| l.iter().map(node).collect())
         .collect();
+    // Adds the candidates of stage `l` at its next chord ratio; false when there is none.
+    let widen = |states: &mut Vec<Vec<EvaluatedState>>,
+                 frames: &mut Vec<Vec<StageFrame>>,
+                 nodes: &mut Vec<Vec<GraphNode>>,
+                 l: usize|
+     -> bool {
+        let tier = frames[l].len();
+        if tier >= params.chord_ratios.len() {
+            return false;
+        }
+        let (frame, checked) = expand(l, tier);
+        nodes[l].extend(checked.iter().map(node));
+        states[l].extend(checked);
+        frames[l].push(frame);
+        true
+    };
+    let done = AtomicUsize::new(0);
     let perimeter = part.boundary.perimeter_m();
-    let cost_full = |l: usize, i: usize, j: usize| {
+    let cost_full = |nodes: &[Vec<GraphNode>], l: usize, i: usize, j: usize| {
         transition_time_s(
             &nodes[l][i],
             &nodes[l + 1][j],
@@ -159,6 +178,8 @@ pub fn plan(
     let solve_batch = |states: &mut Vec<Vec<EvaluatedState>>,
                        batch: Vec<(usize, usize)>|
      -> Result<(), PlanError> {
+        let per_stage: Vec<usize> = states.iter().map(Vec::len).collect();
+        let total: usize = per_stage.iter().sum();
         // Warm start: the nearest already solved state of the same stage whose TCPs are all
         // within `warm_start_within_m` (chosen before the batch runs, so the result does not
         // depend on thread timing); none: a cold solve.
@@ -230,8 +251,8 @@ pub fn plan(
         stage: 0,
         stages: n,
         done: 0,
-        total,
-        candidates: per_stage.clone(),
+        total: states.iter().map(Vec::len).sum(),
+        candidates: states.iter().map(Vec::len).collect(),
         last_solve_s: 0.0,
     });
     let path = loop {
@@ -239,11 +260,20 @@ pub fn plan(
             .iter()
             .map(|l| (0..l.len()).filter(|&i| l[i].open()).collect())
             .collect();
-        if open.iter().any(Vec::is_empty) {
-            break None;
+        let empty: Vec<usize> = (0..n).filter(|&l| open[l].is_empty()).collect();
+        if !empty.is_empty() {
+            // Widen every stage that ran out; no plan when one of them cannot be widened.
+            let mut stuck = false;
+            for l in empty {
+                stuck |= !widen(&mut states, &mut frames, &mut nodes, l);
+            }
+            if stuck {
+                break None;
+            }
+            continue;
         }
         let sizes: Vec<usize> = open.iter().map(Vec::len).collect();
-        let cost = |l: usize, i: usize, j: usize| cost_full(l, open[l][i], open[l + 1][j]);
+        let cost = |l: usize, i: usize, j: usize| cost_full(&nodes, l, open[l][i], open[l + 1][j]);
         let (_, p) = layered_shortest_path(&sizes, &cost).expect("non-empty layers");
         let path: Vec<usize> = p.iter().enumerate().map(|(l, &k)| open[l][k]).collect();
         let pending: Vec<(usize, usize)> = path
@@ -259,18 +289,28 @@ pub fn plan(
     };
 
     let Some(path) = path else {
-        // Some stage ran out of states. Find every stage that has no feasible state: solve the
-        // remaining states of the stages not yet shown feasible, nearest-first, until one holds.
+        // Some stage ran out of states at every chord ratio. Find every stage that has no
+        // feasible state: solve the remaining states of the stages not yet shown feasible (widened
+        // as far as needed), nearest-first, until one holds.
         loop {
-            let batch: Vec<(usize, usize)> = (0..n)
-                .filter(|&l| !states[l].iter().any(|s| s.feasible()))
-                .filter_map(|l| {
-                    states[l]
+            let mut batch: Vec<(usize, usize)> = Vec::new();
+            for l in 0..n {
+                if states[l].iter().any(|s| s.feasible()) {
+                    continue;
+                }
+                loop {
+                    let pending = states[l]
                         .iter()
-                        .position(|s| s.outcome == StateOutcome::Pending)
-                        .map(|i| (l, i))
-                })
-                .collect();
+                        .position(|s| s.outcome == StateOutcome::Pending);
+                    if let Some(i) = pending {
+                        batch.push((l, i));
+                        break;
+                    }
+                    if !widen(&mut states, &mut frames, &mut nodes, l) {
+                        break;
+                    }
+                }
+            }
             if batch.is_empty() {
                 break;
             }
@@ -326,7 +366,7 @@ pub fn plan(
             let t = if stage == 0 {
                 0.0
             } else {
-                cost_full(stage - 1, path[stage - 1], i)
+                cost_full(&nodes, stage - 1, path[stage - 1], i)
             };
             total_time += t;
             PlanStage {
@@ -334,6 +374,7 @@ pub fn plan(
                 grasps: planned_grasps(s),
                 constraints: s.report.clone(),
                 transition_time_s: t,
+                chord_ratio: s.candidate.chord_ratio,
                 elastic_energy_j: s.energies.elastic_j(),
                 vertices: s
                     .positions
@@ -360,15 +401,16 @@ pub fn plan(
 }
 
 /// Search counts per stage and in all, from the states as they ended.
-fn count(states: &[Vec<EvaluatedState>], frames: &[super::StageFrame]) -> PlanCounts {
+fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCounts {
     let mut counts = PlanCounts::default();
     let mut iterations = 0;
     for (l, layer) in states.iter().enumerate() {
         let mut sc = StageCounts {
             stage: l,
             candidates: layer.len(),
-            edges: frames[l].edges.clone(),
-            symmetric: frames[l].symmetric,
+            edges: frames[l][0].edges.clone(),
+            symmetric: frames[l][0].symmetric,
+            chord_ratios: frames[l].iter().map(|f| f.chord_ratio).collect(),
             ..Default::default()
         };
         let mut rejected: BTreeMap<String, usize> = BTreeMap::new();

@@ -10,7 +10,8 @@ pub struct StageProgressView {
     pub stage: usize,
     /// FEM-solved states of the stage so far.
     pub solved: usize,
-    /// Candidate states of the stage (an upper bound: the lazy search stops long before).
+    /// Candidate states of the stage so far (an upper bound on the solves: the lazy search stops
+    /// long before; it grows when the stage is widened to the next chord ratio).
     pub candidates: usize,
 }
 
@@ -50,6 +51,10 @@ impl ProgressView {
                     candidates,
                 })
                 .collect();
+        }
+        // A stage widened to the next chord ratio has more candidates than it started with.
+        for (s, &c) in self.per_stage.iter_mut().zip(&p.candidates) {
+            s.candidates = c;
         }
         // The first report (done = 0) only announces the candidates.
         if p.done > 0
@@ -91,5 +96,17 @@ mod tests {
             [1, 2]
         );
         assert_eq!((v.states_done, v.states_total), (3, 5));
+        // Stage 1 widened: its candidates grow, its solves are kept.
+        p.candidates = vec![3, 4];
+        p.total = 7;
+        p.done = 4;
+        v.update(&p);
+        assert_eq!(
+            v.per_stage
+                .iter()
+                .map(|s| (s.solved, s.candidates))
+                .collect::<Vec<_>>(),
+            [(1, 3), (3, 4)]
+        );
     }
 }
