@@ -659,6 +659,7 @@ fn a_stage_the_model_cannot_settle_halts_saying_so() {
         .unwrap();
     let i = &out.intervention;
     assert_eq!(i.case, Case::Halt, "{}", i.reason);
+    assert!(i.uncorrectable, "no rule could act: {}", i.reason);
     assert!(
         i.reason.starts_with("the model could not be re-simulated"),
         "{}",
@@ -766,6 +767,7 @@ fn sheet_closer_to_the_mold_raises_the_grippers_and_far_off_halts() {
         })
         .unwrap();
     assert_eq!(out.intervention.case, Case::Halt);
+    assert!(!out.intervention.uncorrectable, "a halt-limit halt");
     assert!(
         out.intervention.reason.contains("droop"),
         "{}",

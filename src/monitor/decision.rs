@@ -255,6 +255,9 @@ pub struct Intervention {
     /// Case 2: the re-simulation of the corrected state.
     pub resim: Option<Resim>,
     pub reason: String,
+    /// Case 3 only because no correction rule applied or none was validated by re-simulation
+    /// (every error was within its halt limit).
+    pub uncorrectable: bool,
 }
 
 impl Default for Intervention {
@@ -265,6 +268,7 @@ impl Default for Intervention {
             corrected: None,
             resim: None,
             reason: String::new(),
+            uncorrectable: false,
         }
     }
 }
@@ -488,6 +492,7 @@ pub fn decide(
         corrected: None,
         resim: None,
         reason,
+        uncorrectable: false,
     };
     if let Some(c) = observed.coverage
         && c < p.min_coverage
@@ -526,6 +531,7 @@ pub fn decide(
             corrected: None,
             resim: None,
             reason: "every error within its tolerance".into(),
+            uncorrectable: false,
         };
     }
     let what: Vec<String> = beyond.iter().map(|e| describe(e)).collect();
@@ -563,6 +569,7 @@ pub fn decide(
                      and every constraint holds with the observed bias",
                     what.join("; ")
                 ),
+                uncorrectable: false,
             };
         }
     }
@@ -571,7 +578,10 @@ pub fn decide(
     } else {
         "no correction validated by re-simulation"
     };
-    halt(format!("{why} for: {}", what.join("; ")), errs)
+    Intervention {
+        uncorrectable: true,
+        ..halt(format!("{why} for: {}", what.join("; ")), errs)
+    }
 }
 
 #[cfg(test)]

@@ -559,7 +559,7 @@ impl MonitorSession {
         out.intervention = intervention;
         let forces_read = observed.forces.iter().any(Option::is_some);
         if out.intervention.case == Case::Halt
-            && out.intervention.reason.starts_with("no correction")
+            && out.intervention.uncorrectable
             && forces_read
             && observed.material_error.is_none()
         {
