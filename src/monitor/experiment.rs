@@ -6,12 +6,11 @@
 use nalgebra::Vector3;
 
 use super::cloud::SensorCloud;
+use super::held::settle_held;
 use super::sensor_sim::{DepthSensor, Rng, render, trimesh};
 use crate::geometry::Point3;
 use crate::input::{InputError, Job, JobDoc};
-use crate::part::{Grasp, SettleParams, settle, stage_supports, with_tack_of};
-use crate::robot::Jaw;
-use crate::shell::Workspace;
+use crate::part::Grasp;
 
 /// A relative material error: the real value is the model's × (1 + error).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,28 +43,9 @@ pub fn simulate_real(
     warm: Option<&[Point3]>,
     tacked: Option<&[Point3]>,
 ) -> Option<(Vec<Point3>, Vec<Vector3<f64>>)> {
-    let part = &real.part;
-    let jaws: Vec<Jaw> = real.robots.iter().map(|r| r.jaw).collect();
-    let supports = stage_supports(part, stage, grasps, &jaws).ok()?;
-    let supports = match tacked {
-        Some(shape) => with_tack_of(part, supports, shape),
-        None => supports,
-    };
-    let mut ws = Workspace::new(&part.model);
-    let params = SettleParams {
-        gravity: real.gravity,
-        ..SettleParams::default()
-    };
-    let s = settle(part, &mut ws, supports, warm, &params);
-    if !s.report.converged() {
-        return None;
-    }
-    let first = s.supports.first_grasp_set;
-    let forces = s.report.reactions[first..]
-        .iter()
-        .map(|r| r.force_n)
-        .collect();
-    Some((s.report.positions, forces))
+    // The default Newton budget (more than the plan's): the real sheet settles where it can.
+    let held = settle_held(real, stage, grasps, warm, tacked, None)?;
+    Some((held.settled.report.positions, held.forces))
 }
 
 /// Three sensors about 1.2 m from the ply's draped footprint, looking at it from the front and

@@ -6,6 +6,7 @@ pub mod cloud;
 pub mod cloud_file;
 pub mod decision;
 pub mod experiment;
+pub mod held;
 pub mod measure;
 pub mod mold_band;
 pub mod restore;

@@ -11,6 +11,7 @@ use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
 use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
+use super::held::{Held, settle_held};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
 use super::restore::{RestoreEach, moved_each, pull_directions, restore_each};
@@ -18,9 +19,8 @@ use super::shape::{ShapeParams, estimate};
 use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
 use crate::geometry::Point3;
 use crate::input::Job;
-use crate::part::{Grasp, SettleParams, StageSupports, settle, stage_supports, with_tack_of};
+use crate::part::{Grasp, StageSupports, stage_supports};
 use crate::robot::{Jaw, Pose};
-use crate::shell::Workspace;
 
 /// What the plan archived of one stage.
 #[derive(Clone, Debug)]
@@ -257,57 +257,47 @@ fn resimulate_job(
     stage: usize,
     grasps: &[Grasp],
 ) -> Option<Resim> {
-    {
-        let part = &job.part;
-        let reach = reachability(&job.robots, grasps, &job.limits, &job.search.ik, None);
-        let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
-        let supports = with_tack_of(part, supports, tacked);
-        let mut ws = Workspace::new(&part.model);
-        // The plan's solver budget: a state the planner would not have accepted as settled is
-        // not a re-simulation either.
-        let mut params = SettleParams {
-            gravity: job.gravity,
-            ..SettleParams::default()
-        };
-        params.newton.max_iterations = job.search.max_newton_iterations;
-        let settled = settle(part, &mut ws, supports, Some(warm), &params);
-        if !settled.report.converged() {
-            return None;
-        }
-        let mut report = judge_shape(
-            part,
-            stage,
-            &settled.supports,
-            grasps,
-            &settled.report.positions,
-            &job.limits,
-            &reach.manipulability,
-        );
-        // The elastic energy from the solver's own energies (judge_shape sees shapes only).
-        let undraped: Vec<bool> = settled.supports.draped.iter().map(|d| !d).collect();
-        let (em, eb) = part.model.elastic_energy_of(
-            &settled.report.positions,
-            &undraped,
-            &part.model.supports_for(&settled.supports.sets),
-        );
-        report.set(
+    let part = &job.part;
+    let reach = reachability(&job.robots, grasps, &job.limits, &job.search.ik, None);
+    // The plan's solver budget: a state the planner would not have accepted as settled is not a
+    // re-simulation either.
+    let Held { settled, forces } = settle_held(
+        job,
+        stage,
+        grasps,
+        Some(warm),
+        Some(tacked),
+        Some(job.search.max_newton_iterations),
+    )?;
+    let mut report = judge_shape(
+        part,
+        stage,
+        &settled.supports,
+        grasps,
+        &settled.report.positions,
+        &job.limits,
+        &reach.manipulability,
+    );
+    // The elastic energy from the solver's own energies (judge_shape sees shapes only).
+    let undraped: Vec<bool> = settled.supports.draped.iter().map(|d| !d).collect();
+    let (em, eb) = part.model.elastic_energy_of(
+        &settled.report.positions,
+        &undraped,
+        &part.model.supports_for(&settled.supports.sets),
+    );
+    report.set(
+        ConstraintKind::ElasticEnergy,
+        crate::constraints::ConstraintValue::judge(
             ConstraintKind::ElasticEnergy,
-            crate::constraints::ConstraintValue::judge(
-                ConstraintKind::ElasticEnergy,
-                em + eb,
-                job.limits.max_elastic_energy_j,
-            ),
-        );
-        let first = settled.supports.first_grasp_set;
-        Some(Resim {
-            report,
-            forces: settled.report.reactions[first..]
-                .iter()
-                .map(|r| r.force_n)
-                .collect(),
-            positions: settled.report.positions,
-        })
-    }
+            em + eb,
+            job.limits.max_elastic_energy_j,
+        ),
+    );
+    Some(Resim {
+        report,
+        forces,
+        positions: settled.report.positions,
+    })
 }
 
 impl MonitorSession {
