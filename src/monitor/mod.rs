@@ -7,6 +7,7 @@ pub mod cloud_file;
 pub mod decision;
 pub mod experiment;
 pub mod held;
+pub mod material_fit;
 pub mod measure;
 pub mod mold_band;
 pub mod restore;

@@ -12,6 +12,7 @@ use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
 use super::held::{Held, settle_held};
+use super::material_fit::{MaterialFit, ProbeSide, fit_material};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
 use super::restore::{RestoreEach, moved_each, pull_directions, restore_each};
@@ -114,8 +115,10 @@ pub struct MonitorSession {
 struct Sensitivity {
     grasps: Vec<Grasp>,
     base: Vec<Vector3<f64>>,
-    soft: Vec<Vector3<f64>>,
-    stiff: Vec<Vector3<f64>>,
+    /// The forces with the material PROBE softer / stiffer (None: that re-simulation did not
+    /// settle; the reading is then first order from the other side alone).
+    soft: Option<Vec<Vector3<f64>>>,
+    stiff: Option<Vec<Vector3<f64>>>,
     /// The model's forces with every gripper moved the grasp position uncertainty along its
     /// pull (None: no allowance, or the state did not settle there).
     pulled: Option<Vec<Vector3<f64>>>,
@@ -654,11 +657,16 @@ impl MonitorSession {
                 } else {
                     None
                 };
+                let soft = perturbed_from(&model, -PROBE, PROBE).and_then(|j| forces(&j, grasps));
+                let stiff = perturbed_from(&model, PROBE, -PROBE).and_then(|j| forces(&j, grasps));
+                if soft.is_none() && stiff.is_none() {
+                    return None;
+                }
                 let c = Sensitivity {
                     other_path,
                     grasps: grasps.to_vec(),
-                    soft: forces(&perturbed_from(&model, -PROBE, PROBE)?, grasps)?,
-                    stiff: forces(&perturbed_from(&model, PROBE, -PROBE)?, grasps)?,
+                    soft,
+                    stiff,
                     base,
                     pulled,
                 };
@@ -679,33 +687,23 @@ impl MonitorSession {
                 .map(|&k| (f[k] - sens.base[k]) / PROBE)
                 .collect()
         };
-        let fit = |d: &[Vector3<f64>]| {
-            let dd: f64 = d.iter().map(|v| v.norm_squared()).sum();
-            let a = if dd > 0.0 {
-                d.iter().zip(&delta).map(|(v, e)| v.dot(e)).sum::<f64>() / dd
-            } else {
-                0.0
-            };
-            let a = a.max(0.0);
-            let res: f64 = d
-                .iter()
-                .zip(&delta)
-                .map(|(v, e)| (e - v * a).norm_squared())
-                .sum();
-            (a, res)
-        };
-        let soft = per(&sens.soft);
-        let stiff = per(&sens.stiff);
-        let (a, ra) = fit(&soft);
-        let (b, rb) = fit(&stiff);
-        let (err, d, probe, residual) = if ra <= rb {
-            (a, &soft, &sens.soft, ra)
-        } else {
-            (-b, &stiff, &sens.stiff, rb)
+        let soft = sens.soft.as_deref().map(per);
+        let stiff = sens.stiff.as_deref().map(per);
+        let MaterialFit {
+            error: err,
+            per_unit: d,
+            coefficient: coef,
+            probe_on_side,
+            residual,
+        } = fit_material(&delta, soft.as_deref(), stiff.as_deref())?;
+        let probe = match probe_on_side {
+            Some(ProbeSide::Soft) => sens.soft.as_ref(),
+            Some(ProbeSide::Stiff) => sens.stiff.as_ref(),
+            None => None,
         };
         let mut explained = reference.forces.clone();
         for (i, &k) in measured.iter().enumerate() {
-            explained[k] = sens.base[k] + d[i] * err.abs();
+            explained[k] = sens.base[k] + d[i] * coef;
         }
         let dm: f64 = d.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
         // How uncertain the forces are at these grasps: what the grasp position uncertainty
@@ -819,7 +817,7 @@ impl MonitorSession {
                 .sum::<f64>()
                 / dd.max(1e-300)
         };
-        let (mut m0, mut s0) = (PROBE, share(probe));
+        let (mut m0, mut s0) = probe.map_or((0.0, 0.0), |f| (PROBE, share(f)));
         let mut m1 = err.abs();
         let mut best: Option<(f64, f64, Job, Vec<Vector3<f64>>)> = None;
         for _ in 0..REFINE_STEPS {
