@@ -428,59 +428,7 @@ impl MonitorSession {
             Some(est) => {
                 self.restore_forces(est, stage, &grasps, &reference, forces_now.as_deref(), 0.0)
             }
-            None => {
-                // Forces off in a way no material error explains (or that the reading cannot
-                // tell): with the believed material, the grippers move along their pulls until
-                // the model's forces plus the observed bias against the model at these grasps
-                // are the reference's.
-                let errs = super::decision::errors(&reference, &observed, &self.params);
-                let off = errs
-                    .iter()
-                    .any(|e| e.name.starts_with("force[") && e.band == Band::Beyond);
-                let base = self.sensitivity.lock().expect("sensitivity lock")[stage]
-                    .as_ref()
-                    .filter(|c| c.grasps == grasps)
-                    .map(|c| c.base.clone());
-                match base {
-                    Some(base) if off => {
-                        // How much more each gripper pulls than the model at these grasps (N;
-                        // 0 where not measured).
-                        let bias: Vec<f64> = (0..reference.forces.len())
-                            .map(|r| {
-                                observed
-                                    .forces
-                                    .get(r)
-                                    .copied()
-                                    .flatten()
-                                    .zip(base.get(r))
-                                    .map_or(0.0, |(o, b)| o.norm() - b.norm())
-                            })
-                            .collect();
-                        if opposite_senses(&errs) {
-                            // One gripper pulls more than expected and another less: each
-                            // moves along its own pull by its own distance.
-                            self.restore_each_gripper(
-                                &believed, stage, &grasps, &reference, &base, &bias,
-                            )
-                        } else {
-                            let robots = reference.forces.len().max(1) as f64;
-                            let mean_bias = bias.iter().sum::<f64>() / robots;
-                            // Moves along the pulls change the pulls' magnitudes only: a force
-                            // off across them has no such correction.
-                            self.restore_forces(
-                                &believed,
-                                stage,
-                                &grasps,
-                                &reference,
-                                Some(&base),
-                                mean_bias,
-                            )
-                            .filter(|g| *g != grasps)
-                        }
-                    }
-                    _ => None,
-                }
-            }
+            None => self.unexplained_force_fix(stage, &grasps, &reference, &observed, &believed),
         };
         let validate = |g: &[Grasp]| match &estimated {
             Some(est) => self.resimulate_with(est, stage, g),
@@ -601,6 +549,7 @@ fn pulled_apart(grasps: &[Grasp], forces: &[Vector3<f64>], by_m: f64) -> Vec<Gra
 fn along_belief(model: &Job, err: f64) -> Option<Job> {
     perturbed_from(model, -err, err)
 }
+
 /// First probe of the force-restoring secant, m.
 const RESTORE_PROBE_M: f64 = 1e-4;
 /// Largest secant step of the force-restoring search, m.
@@ -616,6 +565,54 @@ const REFINE_RATIO: f64 = 2.0;
 const MAX_MATERIAL_ERROR: f64 = 0.9;
 
 impl MonitorSession {
+    /// Forces off in a way no material error explains (or that the reading cannot tell): with
+    /// the believed material, the grippers move along their pulls until the model's forces plus
+    /// the observed bias against the model at these grasps are the reference's — each gripper by
+    /// its own distance when one pulls more than expected and another less. None when no force
+    /// is beyond its tolerance or the model's forces at these grasps are not known.
+    fn unexplained_force_fix(
+        &self,
+        stage: usize,
+        grasps: &[Grasp],
+        reference: &Reference,
+        observed: &Observed,
+        believed: &Job,
+    ) -> Option<Vec<Grasp>> {
+        let errs = super::decision::errors(reference, observed, &self.params);
+        let off = errs
+            .iter()
+            .any(|e| e.name.starts_with("force[") && e.band == Band::Beyond);
+        if !off {
+            return None;
+        }
+        let base = self.sensitivity.lock().expect("sensitivity lock")[stage]
+            .as_ref()
+            .filter(|c| c.grasps == grasps)
+            .map(|c| c.base.clone())?;
+        // How much more each gripper pulls than the model at these grasps (N; 0 where not
+        // measured).
+        let bias: Vec<f64> = (0..reference.forces.len())
+            .map(|r| {
+                observed
+                    .forces
+                    .get(r)
+                    .copied()
+                    .flatten()
+                    .zip(base.get(r))
+                    .map_or(0.0, |(o, b)| o.norm() - b.norm())
+            })
+            .collect();
+        if opposite_senses(&errs) {
+            return self.restore_each_gripper(believed, stage, grasps, reference, &base, &bias);
+        }
+        let robots = reference.forces.len().max(1) as f64;
+        let mean_bias = bias.iter().sum::<f64>() / robots;
+        // Moves along the pulls change the pulls' magnitudes only: a force off across them has
+        // no such correction.
+        self.restore_forces(believed, stage, grasps, reference, Some(&base), mean_bias)
+            .filter(|g| g != grasps)
+    }
+
     /// Estimates the material error the gripper forces imply: the measured force change is
     /// fitted to the simulated force sensitivity to a material error in either shape-changing
     /// direction (softer + heavier, stiffer + lighter). Sets `observed.material_error` and the
