@@ -15,6 +15,11 @@ pub struct Held {
     pub forces: Vec<Vector3<f64>>,
 }
 
+/// The jaw of each robot of `job`, in robot order.
+pub fn jaws(job: &Job) -> Vec<Jaw> {
+    job.robots.iter().map(|r| r.jaw).collect()
+}
+
 /// Settles `stage` of `job` held by `grasps`, warm-started from `warm`, with the sheet tacked
 /// onto the mold where `tacked` (a settled shape of the stage) has it, within `max_iterations`
 /// Newton iterations (None: the solver's default budget). None when the jaws do not fit or the
@@ -28,8 +33,7 @@ pub fn settle_held(
     max_iterations: Option<usize>,
 ) -> Option<Held> {
     let part = &job.part;
-    let jaws: Vec<Jaw> = job.robots.iter().map(|r| r.jaw).collect();
-    let supports = stage_supports(part, stage, grasps, &jaws).ok()?;
+    let supports = stage_supports(part, stage, grasps, &jaws(job)).ok()?;
     let supports = match tacked {
         Some(shape) => with_tack_of(part, supports, shape),
         None => supports,

@@ -11,7 +11,7 @@ use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
 use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
-use super::held::{Held, settle_held};
+use super::held::{Held, jaws, settle_held};
 use super::material_fit::{MaterialFit, ProbeSide, fit_material};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
@@ -21,7 +21,7 @@ use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
 use crate::geometry::Point3;
 use crate::input::Job;
 use crate::part::{Grasp, StageSupports, stage_supports};
-use crate::robot::{Jaw, Pose};
+use crate::robot::Pose;
 
 /// What the plan archived of one stage.
 #[derive(Clone, Debug)]
@@ -126,10 +126,6 @@ struct Sensitivity {
     /// there (from the plan's shape of the stage, as the real sheet moved from the plan's grasps)
     /// — how well the model reproduces its own forces at these grasps.
     other_path: Option<Vec<Vector3<f64>>>,
-}
-
-fn jaws(job: &Job) -> Vec<Jaw> {
-    job.robots.iter().map(|r| r.jaw).collect()
 }
 
 impl MonitorSession {

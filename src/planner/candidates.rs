@@ -7,8 +7,7 @@
 //! chord = a chord ratio × the free sheet length ℓ (the search widens a stage to lower ratios
 //! only when the higher ones give no feasible state: `SearchParams::chord_ratios`), at heights
 //! `lift_fractions` × ℓ, the jaw turned so the sheet leaves it along the chord, its x axis along
-//! the edge. Exhaustive: every outline
-//! edge, every combination of grasp points, no symmetry.
+//! the edge. Exhaustive: every outline edge, every combination of grasp points, no symmetry.
 
 use nalgebra::{Matrix3, Vector3};
 
