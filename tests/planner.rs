@@ -347,3 +347,54 @@ fn warm_starts_change_the_work_but_not_the_judgement() {
         warm.counts.mean_newton_iterations
     );
 }
+
+/// The shipped part B (a hat stringer laid across its profile in strips along it) plans: every
+/// grasp on the ply's long edge v = 0.36 m (the edge orthogonal to the draping direction +v,
+/// farthest downstream), each gripper closer to the drape line behind it stage by stage and never
+/// farther from it than the sheet between them is long, above the mold.
+#[test]
+fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let text = std::fs::read_to_string(format!("{dir}/part_b.json")).unwrap();
+    let stl = std::fs::read(format!("{dir}/part_b.stl")).unwrap();
+    let mold =
+        layup::input::mold_from_bytes(&stl, "part_b.stl", None, None, &Default::default()).unwrap();
+    let job = layup::input::JobDoc::from_json(&text)
+        .unwrap()
+        .build(mold)
+        .unwrap();
+    let p = match run(&job) {
+        Ok(p) => p,
+        Err(PlanError::NoPlan(np)) => {
+            panic!("no plan: {}", serde_json::to_string_pretty(&np).unwrap())
+        }
+        Err(e) => panic!("{e:?}"),
+    };
+    assert_eq!(p.stages.len(), 6);
+    let part = &job.part;
+    let mut previous = [f64::INFINITY; 2];
+    for s in &p.stages {
+        assert!(s.constraints.feasible(), "stage {}", s.stage);
+        let line_v = 0.06 * s.stage as f64;
+        for g in &s.grasps {
+            assert!(
+                (g.boundary_point[1] - 0.36).abs() < 1e-9,
+                "stage {} grasp at {:?}",
+                s.stage,
+                g.boundary_point
+            );
+            let behind = part.target_of(&layup::geometry::Point2::new(g.boundary_point[0], line_v));
+            let tcp = nalgebra::Vector3::from(g.position);
+            let d = (tcp - behind).norm();
+            assert!(
+                d < 0.36 - line_v,
+                "stage {}: {d} m from the drape line",
+                s.stage
+            );
+            assert!(d < previous[g.robot], "stage {}: {d} m", s.stage);
+            previous[g.robot] = d;
+            let below = part.mold_query.closest(&tcp);
+            assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+        }
+    }
+}

@@ -26,17 +26,36 @@ pub fn prepreg() -> MaterialDoc {
     }
 }
 
-/// `n` strips of equal length along u over [0, length] × [0, width], draped in +u.
-pub fn strip_zones(length: f64, width: f64, n: usize) -> Vec<ZoneDoc> {
+/// Which way the strip zones of a [`StripJob`] run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ZoneAxis {
+    /// Strips across the ply's length, laid one after another in +u.
+    AlongU,
+    /// Strips along the ply's length, laid one after another across it in +v (e.g. across a
+    /// profile that is extruded along u).
+    AlongV,
+}
+
+/// `n` strips of equal size over [0, length] × [0, width], draped in +u or +v.
+pub fn strip_zones(length: f64, width: f64, n: usize, axis: ZoneAxis) -> Vec<ZoneDoc> {
     (0..n)
         .map(|k| {
-            let (u0, u1) = (
-                length * k as f64 / n as f64,
-                length * (k + 1) as f64 / n as f64,
-            );
-            ZoneDoc {
-                region: vec![[u0, 0.0], [u1, 0.0], [u1, width], [u0, width]],
-                direction: Some([1.0, 0.0]),
+            let (a, b) = (k as f64 / n as f64, (k + 1) as f64 / n as f64);
+            match axis {
+                ZoneAxis::AlongU => {
+                    let (u0, u1) = (length * a, length * b);
+                    ZoneDoc {
+                        region: vec![[u0, 0.0], [u1, 0.0], [u1, width], [u0, width]],
+                        direction: Some([1.0, 0.0]),
+                    }
+                }
+                ZoneAxis::AlongV => {
+                    let (v0, v1) = (width * a, width * b);
+                    ZoneDoc {
+                        region: vec![[0.0, v0], [length, v0], [length, v1], [0.0, v1]],
+                        direction: Some([0.0, 1.0]),
+                    }
+                }
             }
         })
         .collect()
@@ -60,8 +79,8 @@ pub fn robot(model: &str, x: f64, y: f64, yaw: f64) -> RobotDoc {
 }
 
 /// What differs between the example jobs: a rectangular `length` × `width` ply (m) in `zones`
-/// strips along u, fishnet-draped along +x from the middle of its u = `seed_u` line onto
-/// `seed_mold`.
+/// strips (laid in +u or +v, `zone_axis`), fishnet-draped with its u axis along +x from the
+/// middle of its u = `seed_u` line onto `seed_mold`.
 pub struct StripJob {
     pub name: &'static str,
     pub mold_file: &'static str,
@@ -69,6 +88,7 @@ pub struct StripJob {
     pub width_m: f64,
     pub edge_length_m: f64,
     pub zones: usize,
+    pub zone_axis: ZoneAxis,
     pub seed_u_m: f64,
     pub seed_mold: [f64; 3],
     pub cell_m: f64,
@@ -100,7 +120,7 @@ pub fn strip_job(s: StripJob) -> JobDoc {
             cell: Some(s.cell_m),
             locking_angle_deg: None,
         },
-        zones: strip_zones(l, w, s.zones),
+        zones: strip_zones(l, w, s.zones, s.zone_axis),
         robots: s.robots,
         limits: Default::default(),
         search: SearchDoc::default(),

@@ -1,7 +1,7 @@
 //! The shipped example parts (in the spirit of the paper's Fig. 8), generated here so that their
 //! STL molds and JOB files in `examples/parts/` can be rebuilt and checked:
 //! (A) a long tool with a ramp and double curvature, 1.2 m × 0.5 m ply, 9 zones;
-//! (B) a hat-section stringer, 1.0 m × 0.36 m ply, 6 zones;
+//! (B) a hat-section stringer, 1.0 m × 0.36 m ply, 6 zones laid across the profile;
 //! (C) a dome, 0.6 m × 0.6 m ply, 8 zones.
 
 mod common;

@@ -2,7 +2,7 @@
 //! 1.2 m × 0.5 m ply is draped from the low end up the ramp in 9 zones.
 
 use super::ExamplePart;
-use super::common::{StripJob, prepreg, robot, smoothstep, strip_job};
+use super::common::{StripJob, ZoneAxis, prepreg, robot, smoothstep, strip_job};
 use crate::geometry::surface::height_field;
 
 /// Tool surface height (m) at (x, y) (m).
@@ -22,6 +22,7 @@ pub fn part() -> ExamplePart {
         width_m: 0.5,
         edge_length_m: 0.018,
         zones: 9,
+        zone_axis: ZoneAxis::AlongU,
         seed_u_m: 0.0,
         seed_mold: [-0.6, 0.0, height(-0.6, 0.0)],
         cell_m: 0.02,

@@ -1,9 +1,14 @@
 //! Part B: a hat-section stringer tool, 1.2 m long; crown 0.06 m high and 0.1 m wide, walls of
-//! up to ~52°, flanges; the 1.0 m × 0.36 m ply wraps crown, walls and flanges and is draped along
-//! the stringer in 6 zones.
+//! up to ~52°, flanges; the 1.0 m × 0.36 m ply (u along the stringer) wraps crown, walls and
+//! flanges and is laid across the profile in 6 strips along the stringer: from the −y flange up
+//! the wall, over the crown and down to the +y flange, the grippers on the ply's +y edge.
+//!
+//! Laid along the stringer instead (strips across it, the grippers on the far end), the held
+//! sheet keeps the hat's section at the drape line and cannot be lifted without flattening it
+//! (tens of joules of membrane energy); see `BENCHMARKS.md`.
 
 use super::ExamplePart;
-use super::common::{StripJob, prepreg, robot, smoothstep, strip_job};
+use super::common::{StripJob, ZoneAxis, prepreg, robot, smoothstep, strip_job};
 use crate::geometry::surface::height_field;
 use crate::input::scenario::MembraneDoc;
 
@@ -24,22 +29,27 @@ pub fn part() -> ExamplePart {
         g12: 1.2e9,
         angle: 0.0,
     };
-    let job = strip_job(StripJob {
+    let mut job = strip_job(StripJob {
         name: "part-b: hat-section stringer, 6 zones",
         mold_file: "part_b.stl",
         length_m: 1.0,
         width_m: 0.36,
         edge_length_m: 0.02,
         zones: 6,
+        zone_axis: ZoneAxis::AlongV,
         seed_u_m: 0.0,
         seed_mold: [-0.5, 0.0, height(-0.5, 0.0)],
         cell_m: 0.015,
         material,
         robots: vec![
-            robot("kuka-iiwa7", 0.7, -0.45, 0.0),
-            robot("kuka-iiwa7", 0.7, 0.45, 0.0),
+            robot("ur10", -0.45, 0.8, 0.0),
+            robot("ur10", 0.45, 0.8, 0.0),
         ],
     });
+    // The first zones lie on the −y wall, which faces the crown: the held sheet has to climb
+    // over the crown from there, so the heights reach 0.9 of the free length (the default range,
+    // 0.2–0.6, leaves every stage-0 and stage-1 chord through the crown).
+    job.search.lift_fractions = Some(vec![0.3, 0.45, 0.6, 0.75, 0.9]);
     ExamplePart {
         name: "part_b",
         mold,

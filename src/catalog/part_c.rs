@@ -3,7 +3,7 @@
 //! across it.
 
 use super::ExamplePart;
-use super::common::{StripJob, prepreg, robot, strip_job};
+use super::common::{StripJob, ZoneAxis, prepreg, robot, strip_job};
 use crate::geometry::surface::height_field;
 
 /// Tool surface height (m) at (x, y) (m).
@@ -22,6 +22,7 @@ pub fn part() -> ExamplePart {
         width_m: s,
         edge_length_m: 0.018,
         zones: 8,
+        zone_axis: ZoneAxis::AlongU,
         seed_u_m: 0.5 * s,
         seed_mold: [0.0, 0.0, height(0.0, 0.0)],
         cell_m: 0.015,

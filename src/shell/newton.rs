@@ -684,7 +684,12 @@ fn newton(
             return (SolveStatus::LineSearchFailed, it + 1);
         }
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
-            eprintln!("  accepted: gain {gain:.3} projected {projected} mu {mu:.2e}");
+            let step = (0..n)
+                .map(|v| (ws.trial[v] - x[v]).norm())
+                .fold(0.0f64, f64::max);
+            eprintln!(
+                "  accepted: gain {gain:.3} projected {projected} mu {mu:.2e} step {step:.2e} m"
+            );
         }
         x.copy_from_slice(&ws.trial);
         mu *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
