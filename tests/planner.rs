@@ -398,3 +398,39 @@ fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
         }
     }
 }
+
+/// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
+/// heights 0.65 … 0.9 of the free length (as many as the default rung has), tried only after
+/// every ratio at the default heights 0.2 … 0.6; heights the job gives add no rung.
+#[test]
+fn default_heights_end_the_widening_ladder_with_steep_holds() {
+    let mut job = small_job(false);
+    job.search.lift_fractions = None;
+    job.search.chord_ratios = vec![0.995];
+    // Nothing feasible (zones held within 1 mm of their targets): every rung is tried.
+    job.limits.max_draping_distance_m = 0.001;
+    match run(&job) {
+        Err(PlanError::NoPlan(np)) => {
+            for c in &np.counts.per_stage {
+                assert_eq!(c.chord_ratios, vec![0.995, 0.995], "stage {}", c.stage);
+                let [low, steep] = &c.lift_fractions[..] else {
+                    panic!("stage {}: {:?}", c.stage, c.lift_fractions)
+                };
+                assert_eq!(low.len(), steep.len(), "stage {}", c.stage);
+                assert!(low.iter().all(|f| (0.2..=0.6).contains(f)), "{low:?}");
+                assert!(steep.iter().all(|f| (0.65..=0.9).contains(f)), "{steep:?}");
+                assert_eq!(c.solved + c.pruned, c.candidates, "stage {}", c.stage);
+            }
+        }
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    }
+    job.search.lift_fractions = Some(vec![0.3, 0.5]);
+    match run(&job) {
+        Err(PlanError::NoPlan(np)) => {
+            for c in &np.counts.per_stage {
+                assert_eq!(c.lift_fractions, vec![vec![0.3, 0.5]], "stage {}", c.stage);
+            }
+        }
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    }
+}

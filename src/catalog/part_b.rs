@@ -47,8 +47,10 @@ pub fn part() -> ExamplePart {
         ],
     });
     // The first zones lie on the −y wall, which faces the crown: the held sheet has to climb
-    // over the crown from there, so the heights reach 0.9 of the free length (the default range,
-    // 0.2–0.6, leaves every stage-0 and stage-1 chord through the crown).
+    // over the crown from there, so the heights reach 0.9 of the free length. With the default
+    // heights (0.2–0.6) every stage-0 and stage-1 chord runs through the crown, and the search
+    // only gets there through its last, steep rung after every chord ratio: the same kind of
+    // plan in ~2 minutes instead of ~7 s (BENCHMARKS.md).
     job.search.lift_fractions = Some(vec![0.3, 0.45, 0.6, 0.75, 0.9]);
     ExamplePart {
         name: "part_b",

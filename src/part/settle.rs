@@ -64,6 +64,14 @@ pub fn settle(
         initial,
         &params.newton,
     );
+    if std::env::var_os("LAYUP_DEBUG_SETTLE").is_some() {
+        eprintln!(
+            "settle: first solve {:?} after {} iterations (warm {})",
+            report.status,
+            report.iterations,
+            initial.is_some()
+        );
+    }
     let mut tacked = Vec::new();
     let mut solves = 1;
     let mut iterations = report.iterations;
@@ -87,6 +95,15 @@ pub fn settle(
         );
         solves += 1;
         iterations += report.iterations;
+        if std::env::var_os("LAYUP_DEBUG_SETTLE").is_some() {
+            eprintln!(
+                "settle: pass {solves} tacked {} (+{}) {:?} after {} iterations",
+                tacked.len(),
+                new.len(),
+                report.status,
+                report.iterations
+            );
+        }
     }
     tacked.sort_unstable();
     Settled {

@@ -12,6 +12,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::SearchParams;
+use super::params::Tier;
 use crate::geometry::{Point2, Point3};
 use crate::part::{BoundaryPoint, Grasp, Part};
 use crate::robot::{Pose, RobotSetup};
@@ -28,7 +29,7 @@ pub struct StageFrame {
     pub step_m: f64,
     /// Height fractions of the free length used for Ψ.
     pub lift_fractions: Vec<f64>,
-    /// The chord ratio of these candidates (`SearchParams::chord_ratios[tier]`).
+    /// The chord ratio of these candidates (`SearchParams::tier`).
     pub chord_ratio: f64,
 }
 
@@ -44,6 +45,8 @@ pub struct Candidate {
     pub chord_start: Vec<Point3>,
     /// The chord ratio Ψ was placed at.
     pub chord_ratio: f64,
+    /// The height fraction Ψ was placed at (`StageFrame::lift_fractions[lift_index]`).
+    pub lift_fraction: f64,
 }
 
 /// The ply size used for the discretisation: the longest side of the outline's bounding box (m).
@@ -52,8 +55,8 @@ pub fn ply_size_m(part: &Part) -> f64 {
     (hi.x - lo.x).max(hi.y - lo.y)
 }
 
-/// Candidate grasp states of `stage` for `robots` at the chord ratio `params.chord_ratios[tier]`.
-/// Panics when `tier` is out of range (the job validation ensures at least one ratio).
+/// Candidate grasp states of `stage` for `robots` at widening rung `tier`
+/// ([`SearchParams::tier`]: its chord ratio and heights). Panics when `tier` is out of range.
 pub fn stage_candidates(
     part: &Part,
     robots: &[RobotSetup],
@@ -61,7 +64,7 @@ pub fn stage_candidates(
     params: &SearchParams,
     tier: usize,
 ) -> (StageFrame, Vec<Candidate>) {
-    let chord_ratio = params.chord_ratios[tier];
+    let Tier { chord_ratio, steep } = params.tier(tier);
     let v = part.zones[stage].direction;
     let line = part.drape_line_position(stage);
     let outline = &part.outline;
@@ -92,7 +95,8 @@ pub fn stage_candidates(
     let fractions: Vec<f64> = match &params.lift_fractions {
         Some(f) => f.clone(),
         None => {
-            // From 0.2ℓ to 0.6ℓ at the step Δ for the longest free length, at most 5 values.
+            // From 0.2ℓ to 0.6ℓ (steep rung: 0.65ℓ to 0.9ℓ) at the step Δ for the longest free
+            // length, at most 5 values.
             let free_max = edges
                 .iter()
                 .map(|&e| {
@@ -101,11 +105,12 @@ pub fn stage_candidates(
                 })
                 .fold(0.0f64, f64::max);
             let n = ((0.4 * free_max / step).round() as usize + 1).clamp(1, 5);
+            let (lo, hi) = if steep { (0.65, 0.9) } else { (0.2, 0.6) };
             if n == 1 {
-                vec![0.4]
+                vec![0.5 * (lo + hi)]
             } else {
                 (0..n)
-                    .map(|i| 0.2 + 0.4 * i as f64 / (n - 1) as f64)
+                    .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
                     .collect()
             }
         }
@@ -190,6 +195,7 @@ pub fn stage_candidates(
                         lift_index: li,
                         chord_start: starts,
                         chord_ratio,
+                        lift_fraction: f,
                     });
                 }
             }

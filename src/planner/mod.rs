@@ -13,6 +13,6 @@ pub use candidates::ply_size_m;
 pub use candidates::{Candidate, StageFrame, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};
 pub use graph::{GraphNode, brute_force_shortest, layered_shortest_path, transition_time_s};
-pub use params::SearchParams;
+pub use params::{SearchParams, Tier};
 pub use plan::{Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, StageCounts};
 pub use search::{PlanError, Progress, plan};

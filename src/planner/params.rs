@@ -18,7 +18,9 @@ pub struct SearchParams {
     /// Impedance stiffness of the arms (N/m). Default 1000: δ = F/K = 1 cm.
     pub impedance_n_m: f64,
     /// Grasp heights above the drape line as fractions of the free sheet length. Default: from
-    /// 0.2 to 0.6 at the discretisation step, at most 5 values.
+    /// 0.2 to 0.6 at the discretisation step, at most 5 values, and a last widening tier (after
+    /// every chord ratio) at the first chord ratio with steep heights from 0.65 to 0.9 — for a
+    /// drape line on a wall that faces the mold ahead, where every lower chord runs into it.
     pub lift_fractions: Option<Vec<f64>>,
     /// Chords from the drape line to the grasp as fractions of the free length, tried in order:
     /// a stage's candidates at `chord_ratios[t + 1]` are generated only once every state of that
@@ -66,9 +68,68 @@ impl Default for SearchParams {
     }
 }
 
+/// One rung of a stage's widening ladder (`SearchParams::tier`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tier {
+    /// Chord from the drape line to the grasp as a fraction of the free length.
+    pub chord_ratio: f64,
+    /// The default heights' steep set (0.65 … 0.9 of the free length) instead of 0.2 … 0.6;
+    /// never set when the job gives `lift_fractions`.
+    pub steep: bool,
+}
+
 impl SearchParams {
+    /// Rungs of the widening ladder: one per chord ratio, plus the steep-height rung when the
+    /// heights are the defaults.
+    pub fn tier_count(&self) -> usize {
+        self.chord_ratios.len() + usize::from(self.lift_fractions.is_none())
+    }
+
+    /// Rung `t` (< [`Self::tier_count`]): the chord ratios in order, then the first ratio with
+    /// steep heights. Panics when `t` is out of range or there is no chord ratio (the job
+    /// validation ensures at least one).
+    pub fn tier(&self, t: usize) -> Tier {
+        assert!(t < self.tier_count(), "tier {t} out of range");
+        match self.chord_ratios.get(t) {
+            Some(&chord_ratio) => Tier {
+                chord_ratio,
+                steep: false,
+            },
+            None => Tier {
+                chord_ratio: self.chord_ratios[0],
+                steep: true,
+            },
+        }
+    }
+
     /// δ = F_drape / K_impedance (m).
     pub fn compliance_m(&self) -> f64 {
         self.drape_force_n / self.impedance_n_m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ladder_is_the_chord_ratios_then_the_steep_rung_for_default_heights() {
+        let p = SearchParams::default();
+        assert_eq!(p.tier_count(), 4);
+        let rungs: Vec<Tier> = (0..p.tier_count()).map(|t| p.tier(t)).collect();
+        assert_eq!(
+            rungs.iter().map(|r| r.chord_ratio).collect::<Vec<_>>(),
+            vec![0.995, 0.98, 0.95, 0.995]
+        );
+        assert_eq!(
+            rungs.iter().map(|r| r.steep).collect::<Vec<_>>(),
+            vec![false, false, false, true]
+        );
+        let given = SearchParams {
+            lift_fractions: Some(vec![0.3]),
+            ..SearchParams::default()
+        };
+        assert_eq!(given.tier_count(), 3);
+        assert!((0..3).all(|t| !given.tier(t).steep));
     }
 }

@@ -40,6 +40,8 @@ pub struct PlanStage {
     pub transition_time_s: f64,
     /// Ψ's chord ratio of this state: drape line to grasp as a fraction of the free sheet length.
     pub chord_ratio: f64,
+    /// Ψ's height above the drape line as a fraction of the free sheet length.
+    pub lift_fraction: f64,
     /// Elastic energy (J) of the archived shape.
     pub elastic_energy_j: f64,
     /// The archived predicted sheet: positions per vertex (m), same order as `mesh.rest`.
@@ -70,6 +72,10 @@ pub struct StageCounts {
     /// The chord ratios whose candidates were generated, in order (the search widens a stage to
     /// the next ratio only when every state at the ratios before is infeasible).
     pub chord_ratios: Vec<f64>,
+    /// The heights (fractions of the free length) of each rung tried, parallel to
+    /// `chord_ratios`: a job with default heights ends its ladder with the first ratio at the
+    /// steep heights (0.65 … 0.9).
+    pub lift_fractions: Vec<Vec<f64>>,
 }
 
 /// Whole-search counts.

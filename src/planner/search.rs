@@ -154,7 +154,7 @@ pub fn plan(
                  l: usize|
      -> bool {
         let tier = frames[l].len();
-        if tier >= params.chord_ratios.len() {
+        if tier >= params.tier_count() {
             return false;
         }
         let (frame, checked) = expand(l, tier);
@@ -375,6 +375,7 @@ pub fn plan(
                 constraints: s.report.clone(),
                 transition_time_s: t,
                 chord_ratio: s.candidate.chord_ratio,
+                lift_fraction: s.candidate.lift_fraction,
                 elastic_energy_j: s.energies.elastic_j(),
                 vertices: s
                     .positions
@@ -411,6 +412,7 @@ fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCoun
             edges: frames[l][0].edges.clone(),
             symmetric: frames[l][0].symmetric,
             chord_ratios: frames[l].iter().map(|f| f.chord_ratio).collect(),
+            lift_fractions: frames[l].iter().map(|f| f.lift_fractions.clone()).collect(),
             ..Default::default()
         };
         let mut rejected: BTreeMap<String, usize> = BTreeMap::new();
