@@ -656,9 +656,37 @@ async fn batches_molds_and_monitoring() {
     // A job that does not exist ends the stream.
     let e = out.message().await.unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
-    // Refusals are not stored: the job's history has the three judged observations.
+    // The refusal is stored with the judged observations, as `rejected` naming the field; the
+    // observation of a job that does not exist is not.
     let (_, hist) = get_json(&s, &format!("/v1/jobs/{id}/decisions")).await;
-    assert_eq!(hist["decisions"].as_array().unwrap().len(), 3, "{hist}");
+    let rows = hist["decisions"].as_array().unwrap();
+    let kinds: Vec<(&str, i64)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["decision"].as_str().unwrap(),
+                r["sequence"].as_i64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        vec![
+            ("continue", 1),
+            ("halt", 2),
+            ("rejected", 3),
+            ("continue", 4)
+        ],
+        "{hist}"
+    );
+    let refused = &rows[2];
+    assert_eq!(refused["stage"], 7);
+    assert!(
+        refused["reason"].as_str().unwrap().starts_with("stage"),
+        "{refused}"
+    );
+    let detail: Value = serde_json::from_str(refused["detail"].as_str().unwrap()).unwrap();
+    assert_eq!(detail["rejected_field"], "stage", "{detail}");
 }
 
 #[tokio::test(flavor = "multi_thread")]

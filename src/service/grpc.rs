@@ -323,7 +323,7 @@ impl Planner for PlannerService {
                 // the stream, which goes on with its session; anything else ends it.
                 let d = match d {
                     Err(e) if kept && e.status.is_client_error() => {
-                        Ok(monitor::rejection(&id, stage, sequence, &e, t0))
+                        Ok(monitor::rejection(&app, &id, stage, sequence, &e, t0).await)
                     }
                     other => other,
                 };

@@ -298,8 +298,11 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
     })
 }
 
-/// The stream's answer to a refused observation: case REJECTED with the field at fault.
-pub fn rejection(
+/// The stream's answer to a refused observation: case REJECTED with the field at fault, stored
+/// in the job's history as a `rejected` row (the field in its detail) like every answer the
+/// stream gives.
+pub async fn rejection(
+    app: &App,
     job_id: &str,
     stage: u32,
     sequence: u64,
@@ -307,6 +310,22 @@ pub fn rejection(
     started: std::time::Instant,
 ) -> proto::Decision {
     let seconds = started.elapsed().as_secs_f64();
+    let detail = json!({"rejected_field": e.field, "latency_s": seconds});
+    if let Err(err) = app
+        .store
+        .insert_decision(
+            job_id,
+            stage as i64,
+            sequence as i64,
+            "rejected",
+            &refusal_reason(e),
+            &detail.to_string(),
+            "grpc",
+        )
+        .await
+    {
+        tracing::warn!(job = %job_id, "refusal not stored: {err}");
+    }
     crate::service::metrics::Metrics::get().monitor_decision("rejected", seconds);
     tracing::info!(job = %job_id, stage, sequence, "observation refused: {}", e.detail);
     proto::Decision {
@@ -314,13 +333,18 @@ pub fn rejection(
         stage,
         sequence,
         case: proto::DecisionCase::Rejected as i32,
-        reason: match &e.field {
-            Some(f) => format!("{f}: {}", e.detail),
-            None => e.detail.clone(),
-        },
+        reason: refusal_reason(e),
         rejected_field: e.field.clone().unwrap_or_default(),
         latency_s: seconds,
         ..Default::default()
+    }
+}
+
+/// A refusal's reason: the field at fault, then what is wrong with it.
+fn refusal_reason(e: &ApiError) -> String {
+    match &e.field {
+        Some(f) => format!("{f}: {}", e.detail),
+        None => e.detail.clone(),
     }
 }
 

@@ -506,7 +506,8 @@ pub struct DecisionRow {
     pub job_id: String,
     pub stage: i64,
     pub sequence: i64,
-    /// `continue`, `correct` or `halt`.
+    /// `continue`, `correct`, `halt`, or `rejected` (an observation refused as bad input; `detail`
+    /// names the field at fault).
     pub decision: String,
     pub reason: String,
     /// JSON text: errors, corrected grasps, cloud summary, latency.
