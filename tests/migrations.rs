@@ -9,6 +9,19 @@ fn migration(name: &str) -> String {
     std::fs::read_to_string(format!("{}/migrations/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
 }
 
+/// Stores a decision of job `j1` at stage 0.
+async fn insert(pool: &sqlx::SqlitePool, sequence: i64, decision: &str) -> sqlx::Result<()> {
+    sqlx::query(
+        "INSERT INTO decisions (job_id, stage, sequence, decision, reason, detail, source, \
+         created_at) VALUES ('j1', 0, ?, ?, 'r', '{}', 'grpc', 0)",
+    )
+    .bind(sequence)
+    .bind(decision)
+    .execute(pool)
+    .await
+    .map(|_| ())
+}
+
 #[tokio::test]
 async fn the_rejected_decisions_migration_keeps_every_stored_decision() {
     let pool = SqlitePoolOptions::new()
@@ -34,27 +47,11 @@ async fn the_rejected_decisions_migration_keeps_every_stored_decision() {
     .execute(&pool)
     .await
     .unwrap();
-    let insert = "INSERT INTO decisions (job_id, stage, sequence, decision, reason, detail, \
-                  source, created_at) VALUES ('j1', ?, ?, ?, 'r', '{}', 'grpc', 0)";
     for (seq, d) in [(1, "continue"), (2, "correct"), (3, "halt")] {
-        sqlx::query(insert)
-            .bind(0)
-            .bind(seq)
-            .bind(d)
-            .execute(&pool)
-            .await
-            .unwrap();
+        insert(&pool, seq, d).await.unwrap();
     }
     // Before: a refusal cannot be stored.
-    assert!(
-        sqlx::query(insert)
-            .bind(0)
-            .bind(4)
-            .bind("rejected")
-            .execute(&pool)
-            .await
-            .is_err()
-    );
+    assert!(insert(&pool, 4, "rejected").await.is_err());
 
     sqlx::raw_sql(&migration("20261213000002_rejected_decisions.sql"))
         .execute(&pool)
@@ -78,28 +75,14 @@ async fn the_rejected_decisions_migration_keeps_every_stored_decision() {
         ]
     );
     // After: a refusal is stored with the next id; anything else is still refused.
-    sqlx::query(insert)
-        .bind(0)
-        .bind(4)
-        .bind("rejected")
-        .execute(&pool)
-        .await
-        .unwrap();
+    insert(&pool, 4, "rejected").await.unwrap();
     let id: i64 = sqlx::query("SELECT id FROM decisions WHERE decision = 'rejected'")
         .fetch_one(&pool)
         .await
         .unwrap()
         .get(0);
     assert_eq!(id, 4);
-    assert!(
-        sqlx::query(insert)
-            .bind(0)
-            .bind(5)
-            .bind("bogus")
-            .execute(&pool)
-            .await
-            .is_err()
-    );
+    assert!(insert(&pool, 5, "bogus").await.is_err());
     // The job's decisions are still found through the index's columns, and a decision still
     // needs its job.
     assert!(
