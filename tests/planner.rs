@@ -101,16 +101,21 @@ fn run(job: &Job) -> Result<layup::planner::Plan, PlanError> {
     plan(job, &|_| {}, &Arc::new(AtomicBool::new(false)))
 }
 
-#[test]
-fn small_job_bounded_equals_exhaustive_and_is_deterministic_and_plausible() {
-    let job = small_job(false);
-    let a = match run(&job) {
+/// The plan of `job`; a job without one fails the test with the no-plan report.
+fn planned(job: &Job) -> layup::planner::Plan {
+    match run(job) {
         Ok(p) => p,
         Err(PlanError::NoPlan(np)) => {
             panic!("no plan: {}", serde_json::to_string_pretty(&np).unwrap())
         }
         Err(e) => panic!("{e:?}"),
-    };
+    }
+}
+
+#[test]
+fn small_job_bounded_equals_exhaustive_and_is_deterministic_and_plausible() {
+    let job = small_job(false);
+    let a = planned(&job);
     assert_eq!(a.stages.len(), 3);
     // Same job twice: the same plan (timings aside).
     let b = run(&job).ok().unwrap();
@@ -363,13 +368,7 @@ fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
         .unwrap()
         .build(mold)
         .unwrap();
-    let p = match run(&job) {
-        Ok(p) => p,
-        Err(PlanError::NoPlan(np)) => {
-            panic!("no plan: {}", serde_json::to_string_pretty(&np).unwrap())
-        }
-        Err(e) => panic!("{e:?}"),
-    };
+    let p = planned(&job);
     assert_eq!(p.stages.len(), 6);
     let part = &job.part;
     let mut previous = [f64::INFINITY; 2];
