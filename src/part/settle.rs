@@ -64,7 +64,8 @@ pub fn settle(
         initial,
         &params.newton,
     );
-    if std::env::var_os("LAYUP_DEBUG_SETTLE").is_some() {
+    let debug = std::env::var_os("LAYUP_DEBUG_SETTLE").is_some();
+    if debug {
         eprintln!(
             "settle: first solve {:?} after {} iterations (warm {})",
             report.status,
@@ -95,7 +96,7 @@ pub fn settle(
         );
         solves += 1;
         iterations += report.iterations;
-        if std::env::var_os("LAYUP_DEBUG_SETTLE").is_some() {
+        if debug {
             eprintln!(
                 "settle: pass {solves} tacked {} (+{}) {:?} after {} iterations",
                 tacked.len(),

@@ -310,6 +310,7 @@ pub async fn rejection(
     started: std::time::Instant,
 ) -> proto::Decision {
     let seconds = started.elapsed().as_secs_f64();
+    let reason = refusal_reason(e);
     let detail = json!({"rejected_field": e.field, "latency_s": seconds});
     if let Err(err) = app
         .store
@@ -318,7 +319,7 @@ pub async fn rejection(
             stage as i64,
             sequence as i64,
             "rejected",
-            &refusal_reason(e),
+            &reason,
             &detail.to_string(),
             "grpc",
         )
@@ -333,7 +334,7 @@ pub async fn rejection(
         stage,
         sequence,
         case: proto::DecisionCase::Rejected as i32,
-        reason: refusal_reason(e),
+        reason,
         rejected_field: e.field.clone().unwrap_or_default(),
         latency_s: seconds,
         ..Default::default()
