@@ -124,6 +124,7 @@ fn an_infeasible_job_exits_1_with_the_account() {
             serde_json::json!({"chord_ratio": 0.99, "chord_ratios": [0.98]}),
             "search.chord_ratio",
         ),
+        (serde_json::json!({"time_limit": 0.5}), "search.time_limit"),
     ] {
         job["search"] = search;
         std::fs::write(&path, job.to_string()).unwrap();
@@ -157,4 +158,35 @@ fn the_mold_triangle_limit_is_a_setting() {
         .output()
         .unwrap();
     assert_eq!(r.status.code(), Some(2));
+}
+
+/// `--time-limit`: checked like the job field; part C cannot be planned in one second (its
+/// first states take longer), so the run exits 1 with the time-limit account.
+#[test]
+fn a_plan_out_of_time_exits_1_with_what_it_found() {
+    let job = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts/part_c.json");
+    let r = layup()
+        .args(["plan", job, "-q", "--time-limit", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--time-limit"));
+    let t0 = std::time::Instant::now();
+    let r = layup()
+        .args(["plan", job, "-q", "--time-limit", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        r.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(t0.elapsed().as_secs_f64() < 60.0);
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["feasible"], false);
+    assert_eq!(v["kind"], "time_limit");
+    assert_eq!(v["no_plan"]["time_limit_s"], 1.0);
+    assert!(!v["no_plan"]["blocking"].as_array().unwrap().is_empty());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("time limit of 1 s"));
 }

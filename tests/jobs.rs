@@ -117,9 +117,9 @@ fn bad_draping_robots_and_limits_are_rejected_naming_the_field() {
     j["draping"]["seed_mold"] = serde_json::json!([-0.5, 0.0, 3.0]);
     assert_eq!(build(&j).unwrap_err().field, "draping.seed_mold");
 
-    // The dome shears by ~9°: a 5° locking angle cannot drape it.
+    // The dome's flank shears the fibres by ~4°: a 2° locking angle cannot drape it.
     let mut j = job_of("part_c");
-    j["draping"]["locking_angle_deg"] = serde_json::json!(5.0);
+    j["draping"]["locking_angle_deg"] = serde_json::json!(2.0);
     let e = build(&j).unwrap_err();
     assert!(e.field == "draping" && e.reason.contains("locking"), "{e}");
 
@@ -288,5 +288,18 @@ fn search_warm_start_within_is_checked() {
     assert_eq!(e.field, "search.warm_start_within", "{e}");
     let mut j = base_job();
     j["search"]["warm_start_within"] = serde_json::json!(0.05);
+    assert!(build(&j).is_ok());
+}
+
+#[test]
+fn search_time_limit_is_checked() {
+    for bad in [0.5, -1.0, 2e6] {
+        let mut j = base_job();
+        j["search"]["time_limit"] = serde_json::json!(bad);
+        let e = build(&j).unwrap_err();
+        assert_eq!(e.field, "search.time_limit", "{bad}: {e}");
+    }
+    let mut j = base_job();
+    j["search"]["time_limit"] = serde_json::json!(600);
     assert!(build(&j).is_ok());
 }

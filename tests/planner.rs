@@ -398,6 +398,62 @@ fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
     }
 }
 
+/// The shipped part C (a dome's flank, draped from the top downhill), on a coarser mesh to keep
+/// the test quick: every grasp on the ply's far end u = 0.5 m (orthogonal to the draping
+/// direction +u, farthest downstream), every gripper above the mold, lower stage by stage as the
+/// front comes down the flank, and never farther from the drape line behind it than the sheet
+/// between them is long.
+#[test]
+fn the_dome_flank_example_plans_with_the_grippers_on_its_far_end_coming_down_with_the_front() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/part_c.json")).unwrap())
+            .unwrap();
+    doc["ply"]["edge_length"] = serde_json::json!(0.03);
+    doc["draping"]["cell"] = serde_json::json!(0.02);
+    let stl = std::fs::read(format!("{dir}/part_c.stl")).unwrap();
+    let mold =
+        layup::input::mold_from_bytes(&stl, "part_c.stl", None, None, &Default::default()).unwrap();
+    let job = layup::input::JobDoc::from_json(&doc.to_string())
+        .unwrap()
+        .build(mold)
+        .unwrap();
+    let p = planned(&job);
+    assert_eq!(p.stages.len(), 8);
+    assert!(p.optimal);
+    let part = &job.part;
+    let mut previous_z = [f64::INFINITY; 2];
+    for s in &p.stages {
+        assert!(s.constraints.feasible(), "stage {}", s.stage);
+        let line_u = 0.5 * s.stage as f64 / 8.0;
+        for g in &s.grasps {
+            assert!(
+                (g.boundary_point[0] - 0.5).abs() < 1e-9,
+                "stage {} grasp at {:?}",
+                s.stage,
+                g.boundary_point
+            );
+            let behind = part.target_of(&layup::geometry::Point2::new(line_u, g.boundary_point[1]));
+            let tcp = nalgebra::Vector3::from(g.position);
+            let d = (tcp - behind).norm();
+            assert!(
+                d < 0.5 - line_u,
+                "stage {}: {d} m from the drape line",
+                s.stage
+            );
+            assert!(
+                tcp.z < previous_z[g.robot],
+                "stage {}: TCP at z = {} m",
+                s.stage,
+                tcp.z
+            );
+            previous_z[g.robot] = tcp.z;
+            let below = part.mold_query.closest(&tcp);
+            assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+        }
+    }
+}
+
 /// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
 /// heights 0.65 … 0.9 of the free length (as many as the default rung has), tried only after
 /// every ratio at the default heights 0.2 … 0.6; heights the job gives add no rung.
@@ -432,4 +488,117 @@ fn default_heights_end_the_widening_ladder_with_steep_holds() {
         }
         other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
     }
+}
+
+/// The planning time budget. Already spent: the search stops before solving any state and says
+/// so (every stage listed, none exhausted, the budget named). Generous: the plan without a
+/// budget, marked optimal. In between (the progress callback sleeps past the deadline after the
+/// m-th solved state, for every m up to the whole search): either a time-limit report whose
+/// stages really have no feasible state among those solved, or a plan through feasible states
+/// only that is never cheaper than the optimum and is marked optimal only when the search had
+/// finished.
+#[test]
+fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
+    let mut job = small_job(false);
+    let optimum = planned(&job);
+    assert!(optimum.optimal);
+    let n = job.part.zones.len();
+
+    job.search.time_limit_s = Some(0.0);
+    match run(&job) {
+        Err(e @ PlanError::TimeLimit(_)) => {
+            assert_eq!(e.kind(), "time_limit");
+            assert!(e.message().contains("time limit"), "{}", e.message());
+            let np = e.report().unwrap();
+            assert_eq!(np.counts.states_solved, 0);
+            assert_eq!(np.time_limit_s, Some(0.0));
+            assert_eq!(
+                np.blocking.iter().map(|b| b.stage).collect::<Vec<_>>(),
+                (0..n).collect::<Vec<_>>()
+            );
+            assert!(np.blocking.iter().all(|b| !b.exhausted));
+        }
+        other => panic!(
+            "expected the time limit, got {:?}",
+            other.map(|p| p.total_time_s)
+        ),
+    }
+
+    job.search.time_limit_s = Some(1e6);
+    let generous = planned(&job);
+    assert!(generous.optimal);
+    assert!((generous.total_time_s - optimum.total_time_s).abs() < 1e-9);
+
+    // A job whose search needs several paths (the high holds keep zones more than 0.1 m from
+    // their targets, so the first paths run through infeasible states).
+    job.search.fraction = 0.1;
+    job.search.lift_fractions = Some(vec![0.2, 0.3, 0.4, 0.5, 0.6]);
+    job.limits.max_draping_distance_m = 0.1;
+    job.limits.max_droop_m = 1.0;
+    job.search.time_limit_s = None;
+    let optimum = planned(&job);
+    assert!(
+        optimum.counts.states_solved > n,
+        "the test needs more than one path"
+    );
+    let budget_s = 2.0;
+    job.search.time_limit_s = Some(budget_s);
+    let mut seen_report = false;
+    let mut seen_optimum = false;
+    for m in 1..=optimum.counts.states_solved {
+        // One thread: the sleep holds up the whole search, so at most m states are solved.
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let calls = std::sync::atomic::AtomicUsize::new(0);
+        let t0 = std::time::Instant::now();
+        let progress = |p: &layup::planner::Progress| {
+            // The first report (done = 0) is not a solved state. Sleep past the deadline.
+            if p.done > 0 && calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1 == m {
+                let until = std::time::Duration::from_secs_f64(budget_s + 0.05);
+                std::thread::sleep(until.saturating_sub(t0.elapsed()));
+            }
+        };
+        let result = one.install(|| plan(&job, &progress, &Arc::new(AtomicBool::new(false))));
+        match result {
+            Ok(p) => {
+                assert!(p.stages.iter().all(|s| s.constraints.feasible()), "m = {m}");
+                assert!(p.total_time_s >= optimum.total_time_s - 1e-9, "m = {m}");
+                if p.optimal {
+                    seen_optimum = true;
+                    assert!(
+                        (p.total_time_s - optimum.total_time_s).abs() < 1e-9,
+                        "m = {m}"
+                    );
+                } else {
+                    assert!(
+                        p.counts.states_solved < optimum.counts.states_solved,
+                        "m = {m}"
+                    );
+                }
+            }
+            Err(PlanError::TimeLimit(np)) => {
+                seen_report = true;
+                assert!((1..=m).contains(&np.counts.states_solved), "m = {m}");
+                for b in &np.blocking {
+                    assert_eq!(np.counts.per_stage[b.stage].feasible, 0, "m = {m}");
+                }
+                for c in &np.counts.per_stage {
+                    if c.feasible == 0 {
+                        assert!(np.blocking.iter().any(|b| b.stage == c.stage), "m = {m}");
+                    }
+                }
+            }
+            Err(e) => panic!("m = {m}: {e:?}"),
+        }
+    }
+    assert!(
+        seen_report,
+        "stopping after the first solved state leaves the other stages unsolved"
+    );
+    assert!(
+        seen_optimum,
+        "stopping after the last state the search needs loses nothing"
+    );
 }

@@ -794,3 +794,37 @@ async fn planner_threads_run_at_the_configured_niceness() {
     assert!(!nice.is_empty(), "no planner threads found");
     assert!(nice.iter().all(|&n| n == 7), "{nice:?}");
 }
+
+/// A job whose time budget runs out before any plan is known fails with `time_limit` and the
+/// report of what the search found (every stage is infeasible here, so the complete search would
+/// end `no_feasible_plan` only after solving every state); gRPC shows the same kind.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_job_out_of_planning_time_fails_with_time_limit_and_its_report() {
+    let s = Server::start(1, &[]);
+    let mut job = slow_job("budgeted");
+    job["limits"] = json!({"max_draping_distance_m": 0.0001});
+    job["search"]["time_limit"] = json!(1.0);
+    let (code, body) = submit(&s, &job, None).await;
+    assert_eq!(code, 202, "{body}");
+    let id = body["id"].as_str().unwrap().to_string();
+    let v = wait_job(&s, &id, LONG, status_is("failed")).await;
+    assert_eq!(v["error"]["kind"], "time_limit", "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("time limit of 1 s"),
+        "{v}"
+    );
+    let report = &v["error"]["detail"]["no_plan"];
+    assert_eq!(report["time_limit_s"], 1.0, "{v}");
+    assert!(!report["blocking"].as_array().unwrap().is_empty(), "{v}");
+    assert!(f(&report["planning_seconds"]) >= 1.0, "{v}");
+    let mut c = s.grpc_client().await;
+    let g = c
+        .get_job(proto::GetJobRequest { job_id: id.clone() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(g.error_kind, "time_limit");
+}

@@ -2,7 +2,7 @@
 //! STL molds and JOB files in `examples/parts/` can be rebuilt and checked:
 //! (A) a long tool with a ramp and double curvature, 1.2 m × 0.5 m ply, 9 zones;
 //! (B) a hat-section stringer, 1.0 m × 0.36 m ply, 6 zones laid across the profile;
-//! (C) a dome, 0.6 m × 0.6 m ply, 8 zones.
+//! (C) a dome 0.13 m high, 0.5 m × 0.4 m ply on one flank, 8 zones from the top downhill.
 
 mod common;
 mod part_a;

@@ -1,4 +1,4 @@
-//! `layup plan JOB.json [--out PLAN.json] [--exhaustive]`: offline planning with a progress bar
+//! `layup plan JOB.json [--out PLAN.json] [--exhaustive] [--time-limit S]`: offline planning with a progress bar
 //! on a terminal (plain progress lines otherwise); PLAN.json to `--out` or stdout. Exit 0 with a
 //! plan, 1 when no feasible plan exists (the account of why is printed as JSON), 2 on bad input.
 
@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::job_file::load_job;
 use super::{Failure, print_stdout};
-use crate::planner::{PlanError, Progress, plan};
+use crate::planner::{Progress, plan};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -26,6 +26,11 @@ pub struct Args {
     /// Override the discretisation fraction (default from the job, else 0.04).
     #[arg(long)]
     fraction: Option<f64>,
+    /// Planning time budget in seconds, overriding the job's `search.time_limit`: when it runs
+    /// out, the cheapest plan through the states shown feasible so far (`optimal: false`), or
+    /// exit 1 with what the search learned.
+    #[arg(long)]
+    time_limit: Option<f64>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -51,6 +56,14 @@ pub fn run(args: Args) -> Result<(), Failure> {
             )));
         }
         job.search.fraction = f;
+    }
+    if let Some(t) = args.time_limit {
+        if !(t.is_finite() && (1.0..=1e6).contains(&t)) {
+            return Err(Failure::input(format!(
+                "--time-limit: must be in [1, 1e6] s, got {t}"
+            )));
+        }
+        job.search.time_limit_s = Some(t);
     }
     let tty = std::io::stderr().is_terminal() && !args.quiet;
     let bar = Mutex::new(None::<ProgressBar>);
@@ -93,6 +106,11 @@ pub fn run(args: Args) -> Result<(), Failure> {
     match result {
         Ok(p) => {
             if !quiet {
+                if !p.optimal {
+                    eprintln!(
+                        "time limit reached: the cheapest plan through the states shown feasible so far (not proven optimal)"
+                    );
+                }
                 eprintln!(
                     "plan: {} stages, T = {:.2} s; {} candidate states, {} pruned, {} solved ({} feasible), {} FEM solves, in {:.1} s",
                     p.stages.len(),
@@ -107,20 +125,17 @@ pub fn run(args: Args) -> Result<(), Failure> {
             }
             write(&args.out, &serde_json::to_string(&p).expect("json"))
         }
-        Err(PlanError::Cancelled) => Err(Failure::other("planning cancelled")),
-        Err(PlanError::NoPlan(np)) => {
-            let stages: Vec<String> = np.blocking.iter().map(|b| b.stage.to_string()).collect();
-            write(
-                &args.out,
-                &serde_json::to_string_pretty(
-                    &serde_json::json!({"feasible": false, "no_plan": np}),
-                )
-                .expect("json"),
-            )?;
-            Err(Failure::other(format!(
-                "no feasible plan: stage(s) {} have no feasible state",
-                stages.join(", ")
-            )))
+        Err(e) => {
+            if let Some(np) = e.report() {
+                write(
+                    &args.out,
+                    &serde_json::to_string_pretty(
+                        &serde_json::json!({"feasible": false, "kind": e.kind(), "no_plan": np}),
+                    )
+                    .expect("json"),
+                )?;
+            }
+            Err(Failure::other(e.message()))
         }
     }
 }

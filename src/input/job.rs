@@ -247,6 +247,11 @@ pub struct SearchDoc {
     /// is within this distance of its position there, m (default 0.02; 0: always cold).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm_start_within: Option<f64>,
+    /// Planning time budget, s, in [1, 1e6] (default none): when it runs out the job ends with the
+    /// cheapest plan through the states shown feasible so far (`optimal: false`), or, when some
+    /// stage has none yet, fails with `time_limit` and what the search learned.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit: Option<f64>,
     /// Drop the bounding heuristic (all boundary edges, no symmetry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exhaustive: Option<bool>,
@@ -597,6 +602,9 @@ pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
     }
     if let Some(v) = positive("warm_start_within", doc.warm_start_within, 0.0, 10.0)? {
         p.warm_start_within_m = v;
+    }
+    if let Some(v) = positive("time_limit", doc.time_limit, 1.0, 1e6)? {
+        p.time_limit_s = Some(v);
     }
     if let Some(l) = &doc.lift_fractions {
         if l.is_empty()

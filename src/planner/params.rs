@@ -43,6 +43,11 @@ pub struct SearchParams {
     /// the flat sheet (part A: 73 vs 60 Newton iterations per solve, BENCHMARKS.md) — the held
     /// vertices move at most 5 mm per Newton iteration and the sheet crawls after them.
     pub warm_start_within_m: f64,
+    /// Planning time budget (s): when it runs out the search stops and returns the cheapest plan
+    /// through the states shown feasible so far (not proven optimal), or, when some stage has
+    /// none yet, what it learned. Checked between states and at every Newton iteration. Default
+    /// none (the search runs until it has the optimum or has shown that no plan exists).
+    pub time_limit_s: Option<f64>,
     /// Drop the bounding heuristic: every outline edge, every pair of grasp points, no symmetry.
     pub exhaustive: bool,
     pub ik: IkParams,
@@ -62,6 +67,7 @@ impl Default for SearchParams {
             chord_clearance_m: 0.01,
             max_newton_iterations: 250,
             warm_start_within_m: 0.02,
+            time_limit_s: None,
             exhaustive: false,
             ik: IkParams::default(),
         }

@@ -114,6 +114,10 @@ pub struct Plan {
     pub mesh: PlanMesh,
     pub exhaustive: bool,
     pub fraction: f64,
+    /// True when no cheaper feasible plan exists among the candidate states; false when the
+    /// job's time budget ran out first and this is the cheapest path through the states shown
+    /// feasible by then.
+    pub optimal: bool,
 }
 
 /// The closest-to-feasible state of a blocking stage.
@@ -129,6 +133,9 @@ pub struct ClosestState {
 pub struct Blocking {
     pub stage: usize,
     pub candidates: usize,
+    /// Every candidate at every rung of the stage's widening ladder was evaluated (always so in
+    /// a `NoPlan`; in a time-limit report false for a stage the budget cut short).
+    pub exhausted: bool,
     pub rejected_by: BTreeMap<String, usize>,
     pub closest: Option<ClosestState>,
 }
@@ -139,5 +146,8 @@ pub struct NoPlan {
     pub name: String,
     pub blocking: Vec<Blocking>,
     pub planning_seconds: f64,
+    /// The job's planning time budget (s), when it had one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_limit_s: Option<f64>,
     pub counts: PlanCounts,
 }

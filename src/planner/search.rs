@@ -9,7 +9,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
@@ -47,6 +47,66 @@ pub enum PlanError {
     Cancelled,
     /// Some stage has no feasible state.
     NoPlan(Box<NoPlan>),
+    /// The job's time budget (`SearchParams::time_limit_s`) ran out while some stage had no
+    /// feasible state yet: what the search learned up to then (`blocking` lists the stages
+    /// without a feasible state so far; `exhausted` says whether each was fully searched).
+    TimeLimit(Box<NoPlan>),
+}
+
+impl PlanError {
+    /// The machine-readable kind: `cancelled`, `no_feasible_plan` or `time_limit`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            PlanError::Cancelled => "cancelled",
+            PlanError::NoPlan(_) => "no_feasible_plan",
+            PlanError::TimeLimit(_) => "time_limit",
+        }
+    }
+
+    /// The report of the stages without a feasible state (none for a cancellation).
+    pub fn report(&self) -> Option<&NoPlan> {
+        match self {
+            PlanError::Cancelled => None,
+            PlanError::NoPlan(np) | PlanError::TimeLimit(np) => Some(np),
+        }
+    }
+
+    /// One line for a person.
+    pub fn message(&self) -> String {
+        let stages = |np: &NoPlan| {
+            np.blocking
+                .iter()
+                .map(|b| b.stage.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        match self {
+            PlanError::Cancelled => "planning cancelled".into(),
+            PlanError::NoPlan(np) => {
+                format!(
+                    "no feasible plan: stage(s) {} have no feasible state",
+                    stages(np)
+                )
+            }
+            PlanError::TimeLimit(np) => format!(
+                "planning time limit of {} s reached after {:.1} s: stage(s) {} have no \
+                 feasible state yet",
+                np.time_limit_s.unwrap_or_default(),
+                np.planning_seconds,
+                stages(np)
+            ),
+        }
+    }
+}
+
+/// How the search loop ended.
+enum Ended {
+    /// Every state on this path (one index per stage) is feasible and no cheaper path is left.
+    Path(Vec<usize>),
+    /// Some stage ran out of states at every rung.
+    NoPath,
+    /// The time budget ran out.
+    OutOfTime,
 }
 
 fn v3(p: &nalgebra::Vector3<f64>) -> [f64; 3] {
@@ -123,6 +183,10 @@ pub fn plan(
     let start = Instant::now();
     let part = &job.part;
     let params = &job.search;
+    let deadline = params
+        .time_limit_s
+        .map(|t| start + Duration::from_secs_f64(t));
+    let out_of_time = || deadline.is_some_and(|d| Instant::now() >= d);
     let warm_within = params.warm_start_within_m;
     let n = part.zone_count();
 
@@ -175,9 +239,11 @@ pub fn plan(
         )
     };
 
+    // Solves the batch; Ok(false) when the time budget ran out before every state of it was
+    // solved (the ones solved are kept, the others stay pending).
     let solve_batch = |states: &mut Vec<Vec<EvaluatedState>>,
                        batch: Vec<(usize, usize)>|
-     -> Result<(), PlanError> {
+     -> Result<bool, PlanError> {
         let per_stage: Vec<usize> = states.iter().map(Vec::len).collect();
         let total: usize = per_stage.iter().sum();
         // Warm start: the nearest already solved state of the same stage whose TCPs are all
@@ -206,10 +272,11 @@ pub fn plan(
                 || {
                     let mut ws = Workspace::new(&part.model);
                     ws.interrupt = Some(Arc::clone(cancel));
+                    ws.deadline = deadline;
                     ws
                 },
                 |ws, (l, i, mut st, warm)| {
-                    if cancel.load(Ordering::Relaxed) {
+                    if cancel.load(Ordering::Relaxed) || out_of_time() {
                         return None;
                     }
                     let t0 = Instant::now();
@@ -223,8 +290,8 @@ pub fn plan(
                         warm.as_deref(),
                         params.max_newton_iterations,
                     );
-                    // A solve cut short by cancellation is not a result.
-                    if cancel.load(Ordering::Relaxed) {
+                    // A solve cut short by cancellation or the time budget is not a result.
+                    if cancel.load(Ordering::Relaxed) || out_of_time() {
                         return None;
                     }
                     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
@@ -240,11 +307,15 @@ pub fn plan(
                 },
             )
             .collect();
+        let mut complete = true;
         for s in solved {
-            let (l, i, st) = s.ok_or(PlanError::Cancelled)?;
-            states[l][i] = st;
+            match s {
+                Some((l, i, st)) => states[l][i] = st,
+                None if cancel.load(Ordering::Relaxed) => return Err(PlanError::Cancelled),
+                None => complete = false,
+            }
         }
-        Ok(())
+        Ok(complete)
     };
 
     progress(&Progress {
@@ -255,7 +326,7 @@ pub fn plan(
         candidates: states.iter().map(Vec::len).collect(),
         last_solve_s: 0.0,
     });
-    let path = loop {
+    let ended = loop {
         let open: Vec<Vec<usize>> = states
             .iter()
             .map(|l| (0..l.len()).filter(|&i| l[i].open()).collect())
@@ -268,7 +339,7 @@ pub fn plan(
                 stuck |= !widen(&mut states, &mut frames, &mut nodes, l);
             }
             if stuck {
-                break None;
+                break Ended::NoPath;
             }
             continue;
         }
@@ -283,76 +354,70 @@ pub fn plan(
             .map(|(l, &i)| (l, i))
             .collect();
         if pending.is_empty() {
-            break Some(path);
+            break Ended::Path(path);
         }
-        solve_batch(&mut states, pending)?;
+        if out_of_time() || !solve_batch(&mut states, pending)? {
+            break Ended::OutOfTime;
+        }
     };
 
-    let Some(path) = path else {
-        // Some stage ran out of states at every chord ratio. Find every stage that has no
-        // feasible state: solve the remaining states of the stages not yet shown feasible (widened
-        // as far as needed), nearest-first, until one holds.
-        loop {
-            let mut batch: Vec<(usize, usize)> = Vec::new();
-            for l in 0..n {
-                if states[l].iter().any(|s| s.feasible()) {
-                    continue;
-                }
-                loop {
-                    let pending = states[l]
-                        .iter()
-                        .position(|s| s.outcome == StateOutcome::Pending);
-                    if let Some(i) = pending {
-                        batch.push((l, i));
-                        break;
-                    }
-                    if !widen(&mut states, &mut frames, &mut nodes, l) {
-                        break;
-                    }
-                }
+    let (path, optimal) = match ended {
+        Ended::Path(path) => (path, true),
+        Ended::OutOfTime => match cheapest_feasible_path(
+            &states
+                .iter()
+                .map(|l| l.iter().map(EvaluatedState::feasible).collect::<Vec<_>>())
+                .collect::<Vec<_>>(),
+            &|l, i, j| cost_full(&nodes, l, i, j),
+        ) {
+            // Out of time with a feasible state at every stage: the cheapest path through the
+            // states shown feasible, a valid plan that is not proven optimal.
+            Some(path) => (path, false),
+            None => {
+                return Err(PlanError::TimeLimit(Box::new(no_plan_report(
+                    job, &states, &frames, start, params,
+                ))));
             }
-            if batch.is_empty() {
-                break;
-            }
-            solve_batch(&mut states, batch)?;
-        }
-        let counts = count(&states, &frames);
-        let blocking = (0..n)
-            .filter(|&l| !states[l].iter().any(|s| s.feasible()))
-            .map(|l| {
-                let closest = states[l]
-                    .iter()
-                    .filter(|s| s.outcome == StateOutcome::Evaluated)
-                    .min_by(|a, b| {
-                        a.report
-                            .total_violation()
-                            .total_cmp(&b.report.total_violation())
-                    })
-                    .or_else(|| states[l].first())
-                    .map(|s| ClosestState {
-                        grasps: planned_grasps(s),
-                        violated: s
-                            .report
-                            .violated()
+        },
+        Ended::NoPath => {
+            // Some stage ran out of states at every rung. Find every stage that has no feasible
+            // state: solve the remaining states of the stages not yet shown feasible (widened as
+            // far as needed), nearest-first, until one holds.
+            let mut timed_out = false;
+            loop {
+                let mut batch: Vec<(usize, usize)> = Vec::new();
+                for l in 0..n {
+                    if states[l].iter().any(|s| s.feasible()) {
+                        continue;
+                    }
+                    loop {
+                        let pending = states[l]
                             .iter()
-                            .map(|k| k.name().to_string())
-                            .collect(),
-                        constraints: s.report.clone(),
-                    });
-                Blocking {
-                    stage: l,
-                    candidates: states[l].len(),
-                    rejected_by: counts.per_stage[l].rejected_by.clone(),
-                    closest,
+                            .position(|s| s.outcome == StateOutcome::Pending);
+                        if let Some(i) = pending {
+                            batch.push((l, i));
+                            break;
+                        }
+                        if !widen(&mut states, &mut frames, &mut nodes, l) {
+                            break;
+                        }
+                    }
                 }
-            })
-            .collect();
-        return Err(PlanError::NoPlan(Box::new(NoPlan {
-            name: job.name.clone(),
-            blocking,
-            planning_seconds: start.elapsed().as_secs_f64(),
-            counts,
-        })));
+                if batch.is_empty() {
+                    break;
+                }
+                if out_of_time() || !solve_batch(&mut states, batch)? {
+                    timed_out = true;
+                    break;
+                }
+            }
+            let report = Box::new(no_plan_report(job, &states, &frames, start, params));
+            return Err(if timed_out {
+                PlanError::TimeLimit(report)
+            } else {
+                PlanError::NoPlan(report)
+            });
+        }
     };
 
     let counts = count(&states, &frames);
@@ -398,7 +463,80 @@ pub fn plan(
         },
         exhaustive: params.exhaustive,
         fraction: params.fraction,
+        optimal,
     })
+}
+
+/// The cheapest path through feasible nodes only (`feasible[l][i]`: node i of stage l; `cost(l,
+/// i, j)` from node i of stage l to node j of stage l + 1, original indices), one index per
+/// stage; None when some stage has no feasible node.
+fn cheapest_feasible_path(
+    feasible: &[Vec<bool>],
+    cost: &dyn Fn(usize, usize, usize) -> f64,
+) -> Option<Vec<usize>> {
+    let keep: Vec<Vec<usize>> = feasible
+        .iter()
+        .map(|l| (0..l.len()).filter(|&i| l[i]).collect())
+        .collect();
+    if keep.iter().any(Vec::is_empty) {
+        return None;
+    }
+    let sizes: Vec<usize> = keep.iter().map(Vec::len).collect();
+    let sub = |l: usize, i: usize, j: usize| cost(l, keep[l][i], keep[l + 1][j]);
+    let (_, p) = layered_shortest_path(&sizes, &sub)?;
+    Some(p.iter().enumerate().map(|(l, &k)| keep[l][k]).collect())
+}
+
+/// What the search knows about the stages without a feasible state: for each, the candidates,
+/// the rejections per constraint and the closest-to-feasible state; `exhausted` when every
+/// candidate at every rung of the stage was evaluated.
+fn no_plan_report(
+    job: &Job,
+    states: &[Vec<EvaluatedState>],
+    frames: &[Vec<StageFrame>],
+    start: Instant,
+    params: &super::SearchParams,
+) -> NoPlan {
+    let counts = count(states, frames);
+    let blocking = (0..states.len())
+        .filter(|&l| !states[l].iter().any(|s| s.feasible()))
+        .map(|l| {
+            let closest = states[l]
+                .iter()
+                .filter(|s| s.outcome == StateOutcome::Evaluated)
+                .min_by(|a, b| {
+                    a.report
+                        .total_violation()
+                        .total_cmp(&b.report.total_violation())
+                })
+                .or_else(|| states[l].first())
+                .map(|s| ClosestState {
+                    grasps: planned_grasps(s),
+                    violated: s
+                        .report
+                        .violated()
+                        .iter()
+                        .map(|k| k.name().to_string())
+                        .collect(),
+                    constraints: s.report.clone(),
+                });
+            Blocking {
+                stage: l,
+                candidates: states[l].len(),
+                exhausted: frames[l].len() >= params.tier_count()
+                    && states[l].iter().all(|s| s.outcome != StateOutcome::Pending),
+                rejected_by: counts.per_stage[l].rejected_by.clone(),
+                closest,
+            }
+        })
+        .collect();
+    NoPlan {
+        name: job.name.clone(),
+        blocking,
+        planning_seconds: start.elapsed().as_secs_f64(),
+        time_limit_s: params.time_limit_s,
+        counts,
+    }
 }
 
 /// Search counts per stage and in all, from the states as they ended.
@@ -462,4 +600,61 @@ fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCoun
         0.0
     };
     counts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cheapest_feasible_path;
+
+    /// Against enumeration of every path through feasible nodes, on small random layered graphs.
+    #[test]
+    fn the_cheapest_feasible_path_is_the_cheapest_through_feasible_nodes_only() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for trial in 0..300 {
+            let layers = 1 + (next() * 4.0) as usize;
+            let feasible: Vec<Vec<bool>> = (0..layers)
+                .map(|_| {
+                    (0..1 + (next() * 4.0) as usize)
+                        .map(|_| next() < 0.6)
+                        .collect()
+                })
+                .collect();
+            let mut w = std::collections::HashMap::new();
+            for l in 0..layers.saturating_sub(1) {
+                for i in 0..feasible[l].len() {
+                    for j in 0..feasible[l + 1].len() {
+                        w.insert((l, i, j), next() * 10.0);
+                    }
+                }
+            }
+            let cost = |l: usize, i: usize, j: usize| w[&(l, i, j)];
+            // Every path through feasible nodes, by odometer.
+            let mut best: Option<(f64, Vec<usize>)> = None;
+            let mut idx = vec![0usize; layers];
+            'all: loop {
+                if idx.iter().enumerate().all(|(l, &i)| feasible[l][i]) {
+                    let c: f64 = (1..layers).map(|l| cost(l - 1, idx[l - 1], idx[l])).sum();
+                    if best.as_ref().is_none_or(|(b, _)| c < *b) {
+                        best = Some((c, idx.clone()));
+                    }
+                }
+                for l in (0..layers).rev() {
+                    idx[l] += 1;
+                    if idx[l] < feasible[l].len() {
+                        continue 'all;
+                    }
+                    idx[l] = 0;
+                }
+                break;
+            }
+            let got = cheapest_feasible_path(&feasible, &cost);
+            assert_eq!(got, best.map(|(_, p)| p), "trial {trial}: {feasible:?}");
+        }
+    }
 }

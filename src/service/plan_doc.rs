@@ -66,6 +66,14 @@ pub struct PlanDoc {
     pub mesh: MeshDoc,
     pub exhaustive: bool,
     pub fraction: f64,
+    /// False when the job's time budget ran out before the search finished (plans stored before
+    /// the budget existed were all complete searches).
+    #[serde(default = "complete")]
+    pub optimal: bool,
+}
+
+fn complete() -> bool {
+    true
 }
 
 impl PlanDoc {
@@ -183,6 +191,7 @@ impl PlanDoc {
             }),
             exhaustive: self.exhaustive,
             fraction: self.fraction,
+            optimal: self.optimal,
         }
     }
 }

@@ -9,10 +9,11 @@ use super::store::JobRow;
 /// A job's failure (or the last failed attempt of a job waiting for its retry).
 #[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct JobErrorView {
-    /// `no_feasible_plan`, `invalid_job`, `internal`, `lease_expired`.
+    /// `no_feasible_plan`, `time_limit` (the job's `search.time_limit` ran out with some stage
+    /// still without a feasible state), `invalid_job`, `internal`, `lease_expired`.
     pub kind: String,
     pub message: String,
-    /// Machine-readable detail: for `no_feasible_plan` the report of every blocking stage, how
+    /// Machine-readable detail: for `no_feasible_plan` and `time_limit` the report of every blocking stage, how
     /// many states each constraint rejected and the closest-to-feasible state.
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]

@@ -41,7 +41,11 @@ pub async fn run(app: Arc<App>, index: usize) {
 /// How the planning thread ended.
 enum Outcome {
     Plan(String),
-    NoPlan { message: String, detail: String },
+    NoPlan {
+        kind: &'static str,
+        message: String,
+        detail: String,
+    },
     Invalid(String),
     Cancelled,
     Panicked(String),
@@ -80,11 +84,24 @@ async fn run_job(app: &Arc<App>, owner: &str, job: Claimed) {
                 .complete(&id, owner, &json, Some(&final_progress))
                 .await
         }
-        (Outcome::NoPlan { message, detail }, _) => {
-            app.metrics
-                .plan_finished("no_plan", started.elapsed().as_secs_f64());
+        (
+            Outcome::NoPlan {
+                kind,
+                message,
+                detail,
+            },
+            _,
+        ) => {
+            app.metrics.plan_finished(
+                if kind == "time_limit" {
+                    "time_limit"
+                } else {
+                    "no_plan"
+                },
+                started.elapsed().as_secs_f64(),
+            );
             let f = Failure {
-                kind: "no_feasible_plan".into(),
+                kind: kind.into(),
                 message,
                 detail: Some(detail),
                 retryable: false,
@@ -237,19 +254,14 @@ async fn plan_job(
             }
         }
         Ok(Ok(Err(PlanError::Cancelled))) => Outcome::Cancelled,
-        Ok(Ok(Err(PlanError::NoPlan(np)))) => {
-            let stages: Vec<String> = np.blocking.iter().map(|b| b.stage.to_string()).collect();
-            Outcome::NoPlan {
-                message: format!(
-                    "no feasible plan: stage(s) {} have no feasible state",
-                    stages.join(", ")
-                ),
-                detail: serde_json::to_string(
-                    &serde_json::json!({"feasible": false, "no_plan": np}),
-                )
-                .expect("no-plan serialises"),
-            }
-        }
+        Ok(Ok(Err(e))) => Outcome::NoPlan {
+            kind: e.kind(),
+            message: e.message(),
+            detail: serde_json::to_string(
+                &serde_json::json!({"feasible": false, "no_plan": e.report()}),
+            )
+            .expect("no-plan serialises"),
+        },
     };
     if matches!(outcome, Outcome::Plan(_)) && reason != StopReason::LeaseLost {
         return (outcome, StopReason::None);

@@ -68,6 +68,9 @@ pub struct Workspace {
     /// When set and true, a running solve stops at its next Newton iteration with
     /// [`SolveStatus::Interrupted`] (cooperative cancellation of long solves).
     pub interrupt: Option<Arc<AtomicBool>>,
+    /// When set, a running solve stops with [`SolveStatus::Interrupted`] at its first Newton
+    /// iteration after this instant (a planning time budget).
+    pub deadline: Option<Instant>,
 }
 
 impl Workspace {
@@ -85,6 +88,7 @@ impl Workspace {
             trial_grad: vec![Vector3::zeros(); n],
             factorisations: 0,
             interrupt: None,
+            deadline: None,
         }
     }
 }
@@ -500,6 +504,7 @@ fn newton(
             .interrupt
             .as_ref()
             .is_some_and(|c| c.load(Ordering::Relaxed))
+            || ws.deadline.is_some_and(|d| Instant::now() >= d)
         {
             return (SolveStatus::Interrupted, it);
         }

@@ -44,7 +44,7 @@ pub enum SolveStatus {
     FactorisationFailed,
     /// Positions became non-finite.
     Diverged,
-    /// Stopped by the workspace's interrupt flag (cancellation); not an equilibrium.
+    /// Stopped by the workspace's interrupt flag (cancellation) or deadline; not an equilibrium.
     Interrupted,
 }
 
