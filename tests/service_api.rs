@@ -797,13 +797,14 @@ async fn planner_threads_run_at_the_configured_niceness() {
 
 /// A job whose time budget runs out before any plan is known fails with `time_limit` and the
 /// report of what the search found (every stage is infeasible here, so the complete search would
-/// end `no_feasible_plan` only after solving every state); gRPC shows the same kind.
+/// end `no_feasible_plan` only after solving every state); gRPC shows the same kind. The
+/// server's `max_planning_s` caps a job's own longer budget.
 #[tokio::test(flavor = "multi_thread")]
 async fn a_job_out_of_planning_time_fails_with_time_limit_and_its_report() {
-    let s = Server::start(1, &[]);
+    let s = Server::start(1, &[("LAYUP_MAX_PLANNING_S", "1")]);
     let mut job = slow_job("budgeted");
     job["limits"] = json!({"max_draping_distance_m": 0.0001});
-    job["search"]["time_limit"] = json!(1.0);
+    job["search"]["time_limit"] = json!(1000.0);
     let (code, body) = submit(&s, &job, None).await;
     assert_eq!(code, 202, "{body}");
     let id = body["id"].as_str().unwrap().to_string();

@@ -56,6 +56,10 @@ pub struct Config {
     /// Directory that `mold.file` paths in submitted jobs are resolved in (default: none, and
     /// jobs must reference an uploaded mold or give it inline).
     pub mold_dir: Option<PathBuf>,
+    /// Planning time budget for every job, s (default none): a job's own `search.time_limit`
+    /// counts when it is shorter. When it runs out, the job ends with the cheapest plan through
+    /// the states shown feasible (`optimal: false`) or fails with `time_limit`.
+    pub max_planning_s: Option<f64>,
     /// Log filter (tracing `EnvFilter` syntax, default `info`).
     pub log: String,
 }
@@ -82,6 +86,7 @@ impl Default for Config {
             monitor_max_points: 5_000_000,
             planner_nice: 10,
             mold_dir: None,
+            max_planning_s: None,
             log: "info".into(),
         }
     }
@@ -192,6 +197,9 @@ impl Config {
         take!("LAYUP_BACKOFF_MAX_S", self.backoff_max_s);
         take!("LAYUP_MONITOR_MAX_POINTS", self.monitor_max_points);
         take!("LAYUP_PLANNER_NICE", self.planner_nice);
+        if let Some(v) = env("LAYUP_MAX_PLANNING_S") {
+            self.max_planning_s = Some(parse("LAYUP_MAX_PLANNING_S", &v)?);
+        }
         if let Some(v) = env("LAYUP_DB") {
             self.db = v;
         }
@@ -268,6 +276,14 @@ impl Config {
                 "planner_nice".into(),
                 format!("must be 0..=19, got {}", self.planner_nice),
             ));
+        }
+        if let Some(t) = self.max_planning_s {
+            if !(t.is_finite() && (1.0..=1e6).contains(&t)) {
+                return Err((
+                    "max_planning_s".into(),
+                    format!("must be in [1, 1e6] s, got {t}"),
+                ));
+            }
         }
         if self.max_mold_triangles == 0 {
             return Err(("max_mold_triangles".into(), "must be positive".into()));
@@ -411,6 +427,19 @@ key = "/etc/layup/key.pem"
         )
         .unwrap_err();
         assert_eq!(e.setting, "planner_nice");
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_MAX_PLANNING_S", "0.5")]),
+        )
+        .unwrap_err();
+        assert_eq!(e.setting, "max_planning_s");
+        let c = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_MAX_PLANNING_S", "3600")]),
+        )
+        .unwrap();
+        assert_eq!(c.max_planning_s, Some(3600.0));
+        assert_eq!(Config::default().max_planning_s, None);
     }
 
     #[test]

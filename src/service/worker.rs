@@ -178,6 +178,10 @@ async fn plan_job(
         Err(e) => return (Outcome::Invalid(e.to_string()), StopReason::None),
     };
     let mut prepared = prepared;
+    if let Some(cap) = app.config.max_planning_s {
+        let own = prepared.search.time_limit_s.unwrap_or(f64::INFINITY);
+        prepared.search.time_limit_s = Some(own.min(cap));
+    }
     if job.exhaustive {
         prepared.search.exhaustive = true;
     }
