@@ -183,9 +183,11 @@ pub fn plan(
     let start = Instant::now();
     let part = &job.part;
     let params = &job.search;
+    // A negative or NaN budget is spent at once; one too large for the clock is no limit.
     let deadline = params
         .time_limit_s
-        .map(|t| start + Duration::from_secs_f64(t));
+        .and_then(|t| Duration::try_from_secs_f64(t.max(0.0)).ok())
+        .and_then(|d| start.checked_add(d));
     let out_of_time = || deadline.is_some_and(|d| Instant::now() >= d);
     let warm_within = params.warm_start_within_m;
     let n = part.zone_count();
