@@ -540,3 +540,62 @@ fn a_capped_intermediate_continuation_stage_still_leads_to_the_equilibrium() {
         .fold(0.0, f64::max);
     assert!(diff < 1e-6, "capped and default differ by {diff} m");
 }
+
+/// A solve is the same wherever the sheet is held: the cantilever clamped 1 m and 100 m from the
+/// frame's origin converges to the shape clamped at the origin, moved along (within 1 µm) (the residual's
+/// round-off floor follows the coordinates' magnitude, not only the sheet's size — before, a
+/// stiff strip held 1 m up wandered just above a floor computed from its 0.2 m length).
+#[test]
+fn a_solve_converges_to_the_same_shape_wherever_the_sheet_is_held() {
+    let (l, w, c, b) = (0.2, 0.02, 0.02, 0.1);
+    let shape_at = |offset: Vector3<f64>| {
+        let mesh = mesh_ply(
+            &rect(-c, 0.0, l, w),
+            &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
+            &MeshOptions {
+                edge_length_m: 0.0025,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (model, clamped) = strip_model(mesh, 0.3, b);
+        let set = FixedSet::rigid(model.mesh(), clamped, &Rotation3::identity(), &offset);
+        let r = solve(
+            &model,
+            &[set],
+            &Vector3::new(0.0, 0.0, -G),
+            None,
+            &NewtonParams::default(),
+        );
+        assert!(
+            r.converged(),
+            "offset {offset}: {:?} {} N",
+            r.status,
+            r.residual_n
+        );
+        (model, r)
+    };
+    let (model, home) = shape_at(Vector3::zeros());
+    // The 2.5 mm mesh of this stiff strip: within 5 % of qL⁴/(8B).
+    let expected = 0.3 * G * l.powi(4) / (8.0 * b);
+    let d = -tip_z(&model, &home.positions, l);
+    assert!(
+        (d - expected).abs() < 0.05 * expected,
+        "tip {d} vs {expected}"
+    );
+    for offset in [
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::new(100.0, -40.0, 100.0),
+    ] {
+        let (_, away) = shape_at(offset);
+        let worst = home
+            .positions
+            .iter()
+            .zip(&away.positions)
+            .map(|(a, p)| (p - offset - a).norm())
+            .fold(0.0, f64::max);
+        // Within a micrometre: 100 m coordinates carry ~1e-14 m of round-off, and the looser
+        // force tolerance there moves the soft bending modes by ~1e-8 m.
+        assert!(worst < 1e-6, "offset {offset}: shapes differ by {worst} m");
+    }
+}

@@ -27,7 +27,8 @@ pub struct NewtonParams {
     /// Iterations allowed per intermediate continuation stage (default 60).
     pub direct_iterations: usize,
     /// Residual tolerance relative to the largest lumped vertex weight (default 1e-6); never below
-    /// the round-off floor of the membrane forces (32 ε · E·h · sheet size).
+    /// the round-off floor of the membrane forces (32 ε · E·h · the larger of the sheet size and
+    /// the farthest held target from the origin).
     pub tolerance_rel: f64,
     /// Where the exact Hessian is not positive definite, retry with the compressive stress clamped
     /// in the geometric stiffness (PSD) plus damping (default true; false: regularise only).
@@ -144,9 +145,19 @@ pub fn solve_with(
     let n = model.vertex_count();
     let bc = Bc::new(model, sets);
     let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
-    // Round-off floor of the residual: positions of magnitude ~ the sheet size carry relative
-    // errors of ε, which the membrane stiffness turns into forces of ~ ε·E·h·size.
-    let floor = 32.0 * f64::EPSILON * model.material().membrane_scale_n_m() * model.extent_m();
+    // Round-off floor of the residual: positions of magnitude |x| carry absolute errors of
+    // ε·|x|, which the membrane stiffness turns into forces of ~ ε·E·h·|x|; |x| is the larger of
+    // the sheet size and the farthest held target from the origin (a sheet held 1 m from the
+    // frame's origin has 1 m coordinates whatever its size).
+    let reach_m = bc
+        .target
+        .iter()
+        .zip(&bc.fixed)
+        .filter(|(_, f)| **f)
+        .map(|(t, _)| t.amax())
+        .filter(|m| m.is_finite())
+        .fold(model.extent_m(), f64::max);
+    let floor = 32.0 * f64::EPSILON * model.material().membrane_scale_n_m() * reach_m;
     let tol = (params.tolerance_rel * max_weight).max(floor);
 
     let mut x = match initial {
