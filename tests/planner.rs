@@ -322,6 +322,9 @@ fn warm_starts_change_the_work_but_not_the_judgement() {
         let mut job = small_job(false);
         job.limits.max_draping_distance_m = 0.001;
         job.search.warm_start_within_m = within;
+        // Enough states per stage that a stage is solved over several batches (a batch takes
+        // two states of each blocked stage), so later ones have solved neighbours to start from.
+        job.search.lift_fractions = Some(vec![0.2, 0.3, 0.4, 0.5, 0.6]);
         match run(&job) {
             Err(PlanError::NoPlan(np)) => np,
             other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
@@ -330,8 +333,8 @@ fn warm_starts_change_the_work_but_not_the_judgement() {
     let cold = with(0.0);
     let warm = with(10.0);
     assert!(
-        cold.counts.states_solved > cold.counts.per_stage.len(),
-        "some stage must solve more than one state for warm starts to happen"
+        cold.counts.per_stage.iter().any(|c| c.solved > 2),
+        "some stage must be solved over more than one batch for warm starts to happen"
     );
     assert_eq!(cold.counts.states_solved, warm.counts.states_solved);
     for (a, b) in cold.counts.per_stage.iter().zip(&warm.counts.per_stage) {

@@ -1,8 +1,9 @@
 //! `plan`: candidates and cheap checks for every stage, then a lazy shortest-path search: the
 //! shortest path over all states that are still possible is computed from the transition times
 //! alone (they need no FEM); only the states on it that are not solved yet are solved (in
-//! parallel); infeasible ones are dropped and the path recomputed, until every state on the path
-//! is feasible. Every node of the final path is verified and every cheaper path ran through a
+//! parallel; while some stage has no feasible state, only that stage's — its state on the path
+//! and the one the next cheapest path would take); infeasible ones are dropped and the path
+//! recomputed, until every state on the path is feasible. Every node of the final path is verified and every cheaper path ran through a
 //! state shown infeasible, so the result is the optimum over all feasible states — what evaluating
 //! every state first would give — at a fraction of the FEM solves.
 
@@ -358,6 +359,43 @@ pub fn plan(
         if pending.is_empty() {
             break Ended::Path(path);
         }
+        // Feasibility first: while some stage has no feasible state, solve only the path's
+        // states at such stages (states elsewhere wait: the path through them changes once
+        // the blocked stage's state is known). Part A: 37 instead of 59 states solved, 188
+        // instead of ~290 s; part C 135 instead of 208, 77 instead of 111 s (BENCHMARKS.md).
+        let pending = {
+            let blocked: Vec<(usize, usize)> = pending
+                .iter()
+                .copied()
+                .filter(|&(l, _)| !states[l].iter().any(EvaluatedState::feasible))
+                .collect();
+            if blocked.is_empty() {
+                pending
+            } else {
+                // With each blocked stage's state on the path, the one the next cheapest path
+                // would take there (two per blocked stage, whatever the thread count).
+                let mut batch = blocked.clone();
+                for &(l, i) in &blocked {
+                    let mut alt = open.clone();
+                    alt[l].retain(|&k| k != i);
+                    if alt[l].is_empty() {
+                        continue;
+                    }
+                    let sizes: Vec<usize> = alt.iter().map(Vec::len).collect();
+                    let cost = |a: usize, x: usize, y: usize| {
+                        cost_full(&nodes, a, alt[a][x], alt[a + 1][y])
+                    };
+                    if let Some((_, p)) = layered_shortest_path(&sizes, &cost) {
+                        let j = alt[l][p[l]];
+                        if states[l][j].outcome == StateOutcome::Pending && !batch.contains(&(l, j))
+                        {
+                            batch.push((l, j));
+                        }
+                    }
+                }
+                batch
+            }
+        };
         if out_of_time() || !solve_batch(&mut states, pending)? {
             break Ended::OutOfTime;
         }
