@@ -346,10 +346,8 @@ pub fn plan(
             }
             continue;
         }
-        let sizes: Vec<usize> = open.iter().map(Vec::len).collect();
-        let cost = |l: usize, i: usize, j: usize| cost_full(&nodes, l, open[l][i], open[l + 1][j]);
-        let (_, p) = layered_shortest_path(&sizes, &cost).expect("non-empty layers");
-        let path: Vec<usize> = p.iter().enumerate().map(|(l, &k)| open[l][k]).collect();
+        let cost = |l: usize, i: usize, j: usize| cost_full(&nodes, l, i, j);
+        let path = shortest_through(&open, &cost).expect("non-empty layers");
         let pending: Vec<(usize, usize)> = path
             .iter()
             .enumerate()
@@ -378,15 +376,8 @@ pub fn plan(
                 for &(l, i) in &blocked {
                     let mut alt = open.clone();
                     alt[l].retain(|&k| k != i);
-                    if alt[l].is_empty() {
-                        continue;
-                    }
-                    let sizes: Vec<usize> = alt.iter().map(Vec::len).collect();
-                    let cost = |a: usize, x: usize, y: usize| {
-                        cost_full(&nodes, a, alt[a][x], alt[a + 1][y])
-                    };
-                    if let Some((_, p)) = layered_shortest_path(&sizes, &cost) {
-                        let j = alt[l][p[l]];
+                    if let Some(p) = shortest_through(&alt, &cost) {
+                        let j = p[l];
                         if states[l][j].outcome == StateOutcome::Pending && !batch.contains(&(l, j))
                         {
                             batch.push((l, j));
@@ -518,6 +509,15 @@ fn cheapest_feasible_path(
         .iter()
         .map(|l| (0..l.len()).filter(|&i| l[i]).collect())
         .collect();
+    shortest_through(&keep, cost)
+}
+
+/// The shortest path through the nodes `keep[l]` of each stage l (original indices, and `cost`
+/// takes original indices), one index per stage; None when some stage keeps no node.
+fn shortest_through(
+    keep: &[Vec<usize>],
+    cost: &dyn Fn(usize, usize, usize) -> f64,
+) -> Option<Vec<usize>> {
     if keep.iter().any(Vec::is_empty) {
         return None;
     }
