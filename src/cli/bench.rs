@@ -128,15 +128,16 @@ pub fn run(args: Args) -> Result<(), Failure> {
         let t = Instant::now();
         let r = solve_with(&c.model, &mut ws, &c.sets, &g, None, &params);
         cold.push(t.elapsed().as_secs_f64());
-        cold_report = Some((r, ws.factorisations));
+        cold_report = Some((r, ws.factorisations, ws.extrapolations));
     }
-    let (cr, cf) = cold_report.expect("at least one run");
+    let (cr, cf, cx) = cold_report.expect("at least one run");
     println!(
-        "cold solve: {:.1} ms median; status {}, {} Newton iterations, {} factorisations, residual {:.2e} N",
+        "cold solve: {:.1} ms median; status {}, {} Newton iterations, {} factorisations, {} extrapolated steps, residual {:.2e} N",
         1e3 * median(cold),
         cr.status.as_str(),
         cr.iterations,
         cf,
+        cx,
         cr.residual_n
     );
     let mut moved = c.sets.clone();
@@ -149,18 +150,20 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let mut ws = Workspace::new(&c.model);
     for _ in 0..runs {
         ws.factorisations = 0;
+        ws.extrapolations = 0;
         let t = Instant::now();
         let r = solve_with(&c.model, &mut ws, &moved, &g, Some(&cr.positions), &params);
         warm.push(t.elapsed().as_secs_f64());
-        warm_report = Some((r, ws.factorisations));
+        warm_report = Some((r, ws.factorisations, ws.extrapolations));
     }
-    let (wr, wf) = warm_report.expect("at least one run");
+    let (wr, wf, wx) = warm_report.expect("at least one run");
     println!(
-        "warm solve (gripper moved 3 cm): {:.1} ms median; status {}, {} Newton iterations, {} factorisations",
+        "warm solve (gripper moved 3 cm): {:.1} ms median; status {}, {} Newton iterations, {} factorisations, {} extrapolated steps",
         1e3 * median(warm),
         wr.status.as_str(),
         wr.iterations,
-        wf
+        wf,
+        wx
     );
     if let Some(mb) = peak_rss_mb() {
         println!("peak memory (VmHWM): {mb:.0} MB");

@@ -1,6 +1,7 @@
 //! Static equilibrium by Newton's method on the total potential (SPEC §3): PSD-projected membrane
-//! Hessian, constant bending Hessian, backtracking line search on the energy, adaptive diagonal
-//! regularisation when the factorisation fails, and gravity load stepping as the fallback.
+//! Hessian, constant bending Hessian, a line search on the energy (backtracking, and extrapolating
+//! where the energy falls faster than the model predicts), adaptive diagonal regularisation when
+//! the factorisation fails, and gravity load stepping as the fallback.
 //!
 //! Fixed vertices stay in the linear system as identity rows, so every solve on a mesh shares one
 //! pattern and one symbolic factorisation. A warm start may have its fixed vertices away from their
@@ -63,9 +64,12 @@ pub struct Workspace {
     delta: Vec<Vector3<f64>>,
     rhs: Vec<f64>,
     trial: Vec<Point3>,
+    trial_far: Vec<Point3>,
     trial_grad: Vec<Vector3<f64>>,
     /// Numeric factorisations performed so far (for benchmarks).
     pub factorisations: usize,
+    /// Newton steps lengthened by the line search's extrapolation so far (for benchmarks).
+    pub extrapolations: usize,
     /// When set and true, a running solve stops at its next Newton iteration with
     /// [`SolveStatus::Interrupted`] (cooperative cancellation of long solves).
     pub interrupt: Option<Arc<AtomicBool>>,
@@ -86,8 +90,10 @@ impl Workspace {
             delta: vec![Vector3::zeros(); n],
             rhs: vec![0.0; 3 * n],
             trial: vec![Point3::zeros(); n],
+            trial_far: vec![Point3::zeros(); n],
             trial_grad: vec![Vector3::zeros(); n],
             factorisations: 0,
+            extrapolations: 0,
             interrupt: None,
             deadline: None,
         }
@@ -483,6 +489,11 @@ fn magnitude(e: &Energies) -> f64 {
 
 /// Step halvings along a rejected Newton direction before the damping is raised.
 const BACKTRACK_STEPS: usize = 3;
+/// A full step whose energy decrease exceeds the quadratic model's by this factor is followed
+/// by doubled steps along the same direction while the energy keeps falling.
+const EXTRAPOLATE_GAIN: f64 = 1.5;
+/// Most step doublings after such a step (up to 2^6 = 64 × the Newton step).
+const EXTRAPOLATE_STEPS: usize = 6;
 
 /// Damped Newton (Levenberg–Marquardt on the potential) at fixed load: each step solves
 /// (H + μM)·d = −g with M the lumped masses, so a large μ gives a short, safe, gradient-like step
@@ -658,6 +669,36 @@ fn newton(
             if let Some(r) = armijo_gain(1.0, e) {
                 gain = r;
                 accepted = true;
+                if r > EXTRAPOLATE_GAIN {
+                    let mut e_best = e;
+                    // The energy fell by more than the model predicted: the model is too stiff
+                    // along d (the PSD projection adds curvature where the sheet is flat or
+                    // concave; a gain of 2 means no curvature at all). Longer steps along d
+                    // while the energy keeps falling.
+                    let mut best_alpha = 1.0;
+                    let mut alpha = 1.0;
+                    for _ in 0..EXTRAPOLATE_STEPS {
+                        alpha *= 2.0;
+                        for v in (0..n).filter(|&v| !bc.fixed[v]) {
+                            ws.trial_far[v] = x[v] + d(v) * alpha;
+                        }
+                        for v in (0..n).filter(|&v| bc.fixed[v]) {
+                            ws.trial_far[v] = ws.trial[v];
+                        }
+                        let e = model.energies(&ws.trial_far, g, &bc.sup).total_j();
+                        let armijo = e <= phi0 + 1e-4 * alpha * slope.min(0.0);
+                        if !(e.is_finite() && armijo && e < e_best - slack) {
+                            break;
+                        }
+                        (e_best, best_alpha) = (e, alpha);
+                    }
+                    if best_alpha > 1.0 {
+                        ws.extrapolations += 1;
+                        for v in (0..n).filter(|&v| !bc.fixed[v]) {
+                            ws.trial[v] = x[v] + d(v) * best_alpha;
+                        }
+                    }
+                }
                 break;
             }
             if e.is_finite() && (e - phi0).abs() <= 1e3 * slack {
