@@ -2,20 +2,26 @@
 //! mold next to the draped region sticks there. After each equilibrium, the free vertices that
 //! touch or pass through the mold (signed distance below the thickness) and connect to the draped
 //! region through such vertices are fixed where they touch (the closest mold point), and the state
-//! is solved again
-//! from the previous shape. Only the zone being draped is tacked: a later zone touching the mold,
-//! or touching anywhere else, is a real collision and is left to constraints 2 and 5.
+//! is solved again from the previous shape. Those solves stop at a loose tolerance (they only
+//! decide what lands next); the shape the loop ends with is solved once more to the full
+//! tolerance. Only the zone being draped is tacked: a later zone touching the mold, or touching
+//! anywhere else, is a real collision and is left to constraints 2 and 5.
 
 use nalgebra::Vector3;
 
 use super::{Part, StageSupports};
 use crate::shell::{FixedSet, NewtonParams, SolveReport, Workspace, solve_with};
 
+/// The residual tolerance of the tack loop's intermediate solves, as a multiple of the solve's
+/// own (as the cold continuation's intermediate stages): they place the sheet to well within
+/// the thickness that decides what touches, and their last quadratic steps buy nothing.
+pub const LOOSE_TOLERANCE: f64 = 1e6;
+
 /// Settings of the tack loop.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SettleParams {
     pub newton: NewtonParams,
-    /// Most re-solves after tacking. Default 8.
+    /// Most re-solves after tacking (default 8), not counting the final full-tolerance solve.
     pub max_passes: usize,
     /// Gravity (m/s²). Default (0, 0, −9.81).
     pub gravity: Vector3<f64>,
@@ -40,7 +46,7 @@ pub struct Settled {
     pub supports: StageSupports,
     /// Vertices tacked onto the mold beyond the draped zones.
     pub tacked: Vec<usize>,
-    /// Solves done (1 + tack passes).
+    /// Solves done (1 + tack passes + the final full-tolerance solve).
     pub solves: usize,
     /// Newton iterations over all solves.
     pub iterations: usize,
@@ -56,14 +62,16 @@ pub fn settle(
 ) -> Settled {
     let model = &part.model;
     let adj = adjacency(part);
-    let mut report = solve_with(
-        model,
-        ws,
-        &supports.sets,
-        &params.gravity,
-        initial,
-        &params.newton,
-    );
+    // While sheet may still land, a solve only decides what to tack next: a loose tolerance;
+    // the state the loop ends in is settled fully.
+    let loose = NewtonParams {
+        tolerance_factor: LOOSE_TOLERANCE,
+        ..params.newton.clone()
+    };
+    let has_draped = supports.draped.iter().any(|&d| d);
+    let mut is_loose = has_draped;
+    let first = if is_loose { &loose } else { &params.newton };
+    let mut report = solve_with(model, ws, &supports.sets, &params.gravity, initial, first);
     let debug = std::env::var_os("LAYUP_DEBUG_SETTLE").is_some();
     if debug {
         eprintln!(
@@ -76,12 +84,33 @@ pub fn settle(
     let mut tacked = Vec::new();
     let mut solves = 1;
     let mut iterations = report.iterations;
-    let has_draped = supports.draped.iter().any(|&d| d);
-    while has_draped && report.converged() && solves <= params.max_passes {
+    while has_draped && report.converged() && solves <= params.max_passes + 1 {
         let h = model.material().thickness_m();
         let new = touching(part, &supports, &adj, &report.positions, |d| d < h);
-        if new.is_empty() {
-            break;
+        if new.is_empty() || solves > params.max_passes {
+            if !is_loose {
+                break;
+            }
+            // The loose solves only decided what to tack: settle the final state fully.
+            let previous = report.positions.clone();
+            report = solve_with(
+                model,
+                ws,
+                &supports.sets,
+                &params.gravity,
+                Some(&previous),
+                &params.newton,
+            );
+            solves += 1;
+            iterations += report.iterations;
+            is_loose = false;
+            if debug {
+                eprintln!(
+                    "settle: final {:?} after {} iterations",
+                    report.status, report.iterations
+                );
+            }
+            continue;
         }
         add_tacked(part, &mut supports, &new, &report.positions);
         tacked.extend_from_slice(&new);
@@ -92,7 +121,7 @@ pub fn settle(
             &supports.sets,
             &params.gravity,
             Some(&previous),
-            &params.newton,
+            if is_loose { &loose } else { &params.newton },
         );
         solves += 1;
         iterations += report.iterations;

@@ -39,6 +39,9 @@ pub struct NewtonParams {
     /// Largest move of a held vertex towards its target in one Newton iteration, m (default
     /// 0.005); larger prescribed moves (a warm start after a gripper moved) are taken in steps.
     pub max_prescribed_step_m: f64,
+    /// The residual tolerance multiplied by this (default 1): a solve whose result only decides
+    /// what to do next (the tack loop's intermediate passes) need not settle to round-off.
+    pub tolerance_factor: f64,
 }
 
 impl Default for NewtonParams {
@@ -50,6 +53,7 @@ impl Default for NewtonParams {
             project_hessian: true,
             load_stepping: true,
             max_prescribed_step_m: 0.005,
+            tolerance_factor: 1.0,
         }
     }
 }
@@ -164,7 +168,7 @@ pub fn solve_with(
         .filter(|m| m.is_finite())
         .fold(model.extent_m(), f64::max);
     let floor = 32.0 * f64::EPSILON * model.material().membrane_scale_n_m() * reach_m;
-    let tol = (params.tolerance_rel * max_weight).max(floor);
+    let tol = (params.tolerance_rel * max_weight).max(floor) * params.tolerance_factor.max(1.0);
 
     let mut x = match initial {
         Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => {
@@ -193,13 +197,25 @@ pub fn solve_with(
         // Cold start: a very soft membrane lets Newton take large rotations cheaply; the
         // stiffness is raised in steps, each solve warm-started from the previous one.
         let mut xc = initial_guess(model, ws, &bc);
+        // The continuation pays where the start is far from isometric (a smooth surface
+        // through targets the flat sheet cannot reach without stretching); a start that stores
+        // little stretch is better solved at full stiffness directly (the soft stages let the
+        // sheet stretch away from it and the last stage then crawls back).
+        let weight_scale_j =
+            model.masses_kg().iter().sum::<f64>() * gravity.norm() * model.extent_m();
+        let start_stretch_j = model.energies(&xc, gravity, &bc.sup).membrane_j;
+        let factors: &[f64] = if start_stretch_j < CONTINUATION_STRETCH * weight_scale_j {
+            &[1.0]
+        } else {
+            &CONTINUATION
+        };
         let (st, it, steps) = continuation(
             model,
             ws,
             &bc,
             gravity,
             &mut xc,
-            &CONTINUATION,
+            factors,
             budget - iterations,
             tol,
             params,
@@ -294,6 +310,12 @@ const INTERMEDIATE_TOLERANCE: f64 = 1e6;
 /// the FEM bench's cold solve in 40 instead of 59 Newton iterations, part A planned with 51
 /// instead of 60 per solve (`BENCHMARKS.md`).
 const CONTINUATION: [f64; 3] = [1e-4, 1e-2, 1.0];
+/// A cold start runs the continuation only when its membrane energy is at least this multiple
+/// of the sheet's weight × its size (J); below it the solve runs at full stiffness directly.
+/// Measured starts: the FEM bench's 1,380× (continuation: 40 instead of 137 Newton iterations);
+/// the planner's states 4–61× on part A, 42–470× on part C (direct: part C planned in 38 s
+/// instead of 65 s), 4–14,000× on part B (`BENCHMARKS.md`, session 13).
+const CONTINUATION_STRETCH: f64 = 1e3;
 
 /// Newton solves with the membrane stiffness scaled by each of `factors` in turn (the last should
 /// be 1), each from the previous stage's last iterate (converged or not); the last stage gets the
@@ -326,7 +348,8 @@ fn continuation(
         let stage_tol = if last {
             tol
         } else {
-            INTERMEDIATE_TOLERANCE * tol
+            // Of the solve's own tolerance, not of a loosened one.
+            INTERMEDIATE_TOLERANCE * tol / params.tolerance_factor.max(1.0)
         };
         let (st, it) = newton(model, ws, &soft, gravity, x, cap, stage_tol, params);
         iterations += it;
