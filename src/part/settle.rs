@@ -84,36 +84,26 @@ pub fn settle(
     let mut tacked = Vec::new();
     let mut solves = 1;
     let mut iterations = report.iterations;
-    while has_draped && report.converged() && solves <= params.max_passes + 1 {
+    while has_draped && report.converged() {
         let h = model.material().thickness_m();
-        let new = touching(part, &supports, &adj, &report.positions, |d| d < h);
-        if new.is_empty() || solves > params.max_passes {
+        let new = if solves <= params.max_passes {
+            touching(part, &supports, &adj, &report.positions, |d| d < h)
+        } else {
+            Vec::new()
+        };
+        let final_solve = new.is_empty();
+        let newton = if final_solve {
             if !is_loose {
                 break;
             }
-            // The loose solves only decided what to tack: settle the final state fully.
-            let previous = report.positions.clone();
-            report = solve_with(
-                model,
-                ws,
-                &supports.sets,
-                &params.gravity,
-                Some(&previous),
-                &params.newton,
-            );
-            solves += 1;
-            iterations += report.iterations;
+            // The loose solves only decided what to tack: settle the last shape fully.
             is_loose = false;
-            if debug {
-                eprintln!(
-                    "settle: final {:?} after {} iterations",
-                    report.status, report.iterations
-                );
-            }
-            continue;
-        }
-        add_tacked(part, &mut supports, &new, &report.positions);
-        tacked.extend_from_slice(&new);
+            &params.newton
+        } else {
+            add_tacked(part, &mut supports, &new, &report.positions);
+            tacked.extend_from_slice(&new);
+            if is_loose { &loose } else { &params.newton }
+        };
         let previous = report.positions.clone();
         report = solve_with(
             model,
@@ -121,13 +111,14 @@ pub fn settle(
             &supports.sets,
             &params.gravity,
             Some(&previous),
-            if is_loose { &loose } else { &params.newton },
+            newton,
         );
         solves += 1;
         iterations += report.iterations;
         if debug {
             eprintln!(
-                "settle: pass {solves} tacked {} (+{}) {:?} after {} iterations",
+                "settle: {} {solves} tacked {} (+{}) {:?} after {} iterations",
+                if final_solve { "final" } else { "pass" },
                 tacked.len(),
                 new.len(),
                 report.status,
