@@ -32,8 +32,11 @@ async fn kill_9_during_a_running_job_then_restart_finishes_it() {
     // A running job, and one queued behind it (one worker).
     let (_, running) = submit(&s, &slow_job("killed mid-plan"), None).await;
     let run_id = running["id"].as_str().unwrap().to_string();
-    let (_, queued) = submit(&s, &table_job(), Some("queued-behind")).await;
-    let queued_id = queued["id"].as_str().unwrap().to_string();
+    let (code, queued) = submit(&s, &table_job(), Some("queued-behind")).await;
+    let queued_id = queued["id"]
+        .as_str()
+        .unwrap_or_else(|| panic!("the queued submit answered {code}: {queued}"))
+        .to_string();
     wait_job(&s, &run_id, LONG, planning).await;
     let (_, before) = get_json(&s, "/v1/jobs").await;
 
