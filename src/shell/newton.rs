@@ -168,7 +168,8 @@ pub fn solve_with(
         .filter(|m| m.is_finite())
         .fold(model.extent_m(), f64::max);
     let floor = 32.0 * f64::EPSILON * model.material().membrane_scale_n_m() * reach_m;
-    let tol = (params.tolerance_rel * max_weight).max(floor) * params.tolerance_factor.max(1.0);
+    let own_tol = (params.tolerance_rel * max_weight).max(floor);
+    let tol = own_tol * params.tolerance_factor.max(1.0);
 
     let mut x = match initial {
         Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => {
@@ -217,7 +218,7 @@ pub fn solve_with(
             &mut xc,
             factors,
             budget - iterations,
-            tol,
+            (tol, INTERMEDIATE_TOLERANCE * own_tol),
             params,
         );
         iterations += it;
@@ -319,7 +320,8 @@ const CONTINUATION_STRETCH: f64 = 1e3;
 
 /// Newton solves with the membrane stiffness scaled by each of `factors` in turn (the last should
 /// be 1), each from the previous stage's last iterate (converged or not); the last stage gets the
-/// rest of `budget`. Returns the status of the last stage run, the iterations and the stages.
+/// rest of `budget`. `(tol, stage_tol)`: the residual tolerances (N) of the last stage and of the
+/// intermediate ones. Returns the status of the last stage run, the iterations and the stages.
 #[allow(clippy::too_many_arguments)]
 fn continuation(
     model: &ShellModel,
@@ -329,7 +331,7 @@ fn continuation(
     x: &mut [Point3],
     factors: &[f64],
     budget: usize,
-    tol: f64,
+    (tol, stage_tol): (f64, f64),
     params: &NewtonParams,
 ) -> (SolveStatus, usize, usize) {
     let mut soft = bc.clone();
@@ -345,13 +347,8 @@ fn continuation(
         let last = k + 1 == factors.len();
         // An intermediate stage only provides the next one's start: a looser tolerance, and
         // its last accepted iterate is used even when it did not settle within its cap.
-        let stage_tol = if last {
-            tol
-        } else {
-            // Of the solve's own tolerance, not of a loosened one.
-            INTERMEDIATE_TOLERANCE * tol / params.tolerance_factor.max(1.0)
-        };
-        let (st, it) = newton(model, ws, &soft, gravity, x, cap, stage_tol, params);
+        let this_tol = if last { tol } else { stage_tol };
+        let (st, it) = newton(model, ws, &soft, gravity, x, cap, this_tol, params);
         iterations += it;
         stages += 1;
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
@@ -700,13 +697,11 @@ fn newton(
                     // while the energy keeps falling.
                     let mut best_alpha = 1.0;
                     let mut alpha = 1.0;
+                    ws.trial_far.copy_from_slice(&ws.trial);
                     for _ in 0..EXTRAPOLATE_STEPS {
                         alpha *= 2.0;
                         for v in (0..n).filter(|&v| !bc.fixed[v]) {
                             ws.trial_far[v] = x[v] + d(v) * alpha;
-                        }
-                        for v in (0..n).filter(|&v| bc.fixed[v]) {
-                            ws.trial_far[v] = ws.trial[v];
                         }
                         let e = model.energies(&ws.trial_far, g, &bc.sup).total_j();
                         let armijo = e <= phi0 + 1e-4 * alpha * slope.min(0.0);
