@@ -3,6 +3,7 @@
 
 pub mod bending;
 pub mod boundary;
+pub mod free_system;
 pub mod gravity;
 pub mod material;
 pub mod membrane;

@@ -467,6 +467,16 @@ impl ShellModel {
         let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
         for (e, blocks) in self.membrane_of(sup).iter().zip(&self.membrane_blocks) {
+            if e.v.iter().all(|&v| fixed[v]) {
+                // Only fixed–fixed blocks, which become identity rows: the energy and the
+                // gradient (the reactions) are all this element contributes.
+                let (en, ge) = e.gradient(x, c);
+                membrane_j += en;
+                for k in 0..3 {
+                    grad[e.v[k]] += ge[k];
+                }
+                continue;
+            }
             let t = e.hessian(x, c, project);
             membrane_j += t.energy;
             for k in 0..3 {

@@ -3,8 +3,10 @@
 //! where the energy falls faster than the model predicts), adaptive diagonal regularisation when
 //! the factorisation fails, and gravity load stepping as the fallback.
 //!
-//! Fixed vertices stay in the linear system as identity rows, so every solve on a mesh shares one
-//! pattern and one symbolic factorisation. A warm start may have its fixed vertices away from their
+//! Fixed vertices stay in the assembled system as identity rows (one pattern per mesh); the
+//! factorisation is of the free–free block only ([`FreeSystem`]), whose symbolic analysis is kept
+//! while the set of fixed vertices repeats — a sheet mostly draped onto the mold factorises only
+//! what still hangs. A warm start may have its fixed vertices away from their
 //! targets: the first Newton step then carries the prescribed increment δ and its coupling H_fc·δ,
 //! which moves the free sheet along with a moved gripper (a tangent predictor).
 
@@ -15,9 +17,9 @@ use std::time::Instant;
 use nalgebra::Vector3;
 
 use super::boundary::FixedSet;
+use super::free_system::FreeSystem;
 use super::model::{ShellModel, Supports};
 use super::report::{Energies, Reaction, SolveReport, SolveStatus};
-use super::sparse_cholesky::NumericFactor;
 use crate::geometry::Point3;
 
 /// Solver settings.
@@ -60,7 +62,8 @@ impl Default for NewtonParams {
 
 /// Reusable buffers for solves on one model (one per thread).
 pub struct Workspace {
-    factor: NumericFactor,
+    /// H_ff of the last set of fixed vertices solved for (rebuilt when the set changes).
+    system: FreeSystem,
     values: Vec<f64>,
     base: Vec<f64>,
     grad: Vec<Vector3<f64>>,
@@ -86,7 +89,7 @@ impl Workspace {
     pub fn new(model: &ShellModel) -> Self {
         let n = model.vertex_count();
         Self {
-            factor: NumericFactor::new(model.symbolic()),
+            system: FreeSystem::all_free(n, model.symbolic(), model.pattern().nnz()),
             values: vec![0.0; model.pattern().nnz()],
             base: vec![0.0; model.pattern().nnz()],
             grad: vec![Vector3::zeros(); n],
@@ -295,6 +298,15 @@ pub fn solve_with(
     }
 }
 
+/// Makes `ws.system` the free–free system of `fixed` (kept when it already is).
+fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Result<(), String> {
+    if !ws.system.is_for(fixed) {
+        let (col_ptr, row_idx) = model.pattern_arrays();
+        ws.system = FreeSystem::restricted(fixed, col_ptr, row_idx)?;
+    }
+    Ok(())
+}
+
 fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
     grad.iter()
         .zip(fixed)
@@ -391,10 +403,10 @@ fn initial_guess(model: &ShellModel, ws: &mut Workspace, bc: &Bc) -> Vec<Point3>
         }
     }
     ws.factorisations += 1;
-    if ws.factor.factorize(&ws.values).is_err() {
+    if ensure_system(model, ws, &bc.fixed).is_err() || ws.system.factorize(&ws.values).is_err() {
         return x;
     }
-    ws.factor.solve_in_place(&mut ws.rhs);
+    ws.system.solve_in_place(&mut ws.rhs);
     for v in 0..n {
         if !bc.fixed[v] {
             let p = Point3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
@@ -507,6 +519,10 @@ fn magnitude(e: &Energies) -> f64 {
     e.membrane_j.abs() + e.bending_j.abs() + e.gravity_j.abs()
 }
 
+/// Most Newton iterations that skip the exact Hessian (straight to the PSD-projected one) after
+/// it was last found indefinite; the skips double from 1 with each failure. Part A planned in
+/// 70 s instead of 95 s (more iterations, fewer factorisations; `BENCHMARKS.md`, session 14).
+const EXACT_SKIPS_MAX: usize = 32;
 /// Step halvings along a rejected Newton direction before the damping is raised.
 const BACKTRACK_STEPS: usize = 3;
 /// A full step whose energy decrease exceeds the quadratic model's by this factor is followed
@@ -538,9 +554,17 @@ fn newton(
     let slots: Vec<[usize; 3]> = (0..n)
         .map(|v| [0, 1, 2].map(|p| model.diagonal_slot(v, p)))
         .collect();
+    if let Err(e) = ensure_system(model, ws, &bc.fixed) {
+        if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+            eprintln!("free system: {e}");
+        }
+        return (SolveStatus::Diverged, 0);
+    }
     let mut mu = 0.0f64;
     let mut nu = 2.0f64;
     let mut mu_scale = 0.0f64;
+    let mut exact_skips = 0usize;
+    let mut skip_interval = 1usize;
     for it in 0..max_iterations {
         if ws
             .interrupt
@@ -579,11 +603,17 @@ fn newton(
                 return (SolveStatus::Converged, it);
             }
         }
+        // After the exact Hessian was found indefinite, the next iterations go straight to the
+        // projected one (an indefinite factorisation costs about as much as a successful one):
+        // 1, 2, 4, … up to `EXACT_SKIPS_MAX` of them after successive failures of the exact one,
+        // back to the exact Hessian every iteration once it factorises.
+        let start_projected = params.project_hessian && exact_skips > 0;
+        exact_skips = exact_skips.saturating_sub(1);
         let e0 = model.hessian(
             x,
             g,
             &bc.sup,
-            false,
+            start_projected,
             &mut ws.grad,
             &mut ws.base,
             Some((&ws.delta, &mut ws.coupling)),
@@ -608,7 +638,7 @@ fn newton(
         let phi0 = e0.total_j();
         let slack = 1e-13 * magnitude(&e0);
         let mut accepted = false;
-        let mut projected = false;
+        let mut projected = start_projected;
         let mut gain = 1.0;
         for _attempt in 0..16 {
             ws.values.copy_from_slice(&ws.base);
@@ -618,8 +648,10 @@ fn newton(
                 }
             }
             ws.factorisations += 1;
-            if ws.factor.factorize(&ws.values).is_err() {
+            if ws.system.factorize(&ws.values).is_err() {
                 if !projected && params.project_hessian {
+                    exact_skips = skip_interval.min(EXACT_SKIPS_MAX);
+                    skip_interval = (2 * skip_interval).min(EXACT_SKIPS_MAX);
                     // Not positive definite: compressive stress in the geometric stiffness. Use the
                     // PSD-projected Hessian (same gradient) before resorting to more damping.
                     model.hessian(
@@ -637,6 +669,9 @@ fn newton(
                 mu = (mu * 10.0).max(1e-6 * mu_scale);
                 continue;
             }
+            if !projected {
+                skip_interval = 1;
+            }
             for v in 0..n {
                 for p in 0..3 {
                     ws.rhs[3 * v + p] = if bc.fixed[v] {
@@ -646,7 +681,7 @@ fn newton(
                     };
                 }
             }
-            ws.factor.solve_in_place(&mut ws.rhs);
+            ws.system.solve_in_place(&mut ws.rhs);
             let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
             for v in 0..n {
                 ws.trial[v] = if !bc.fixed[v] {
