@@ -26,6 +26,18 @@ pub struct FreeSystem {
 }
 
 impl FreeSystem {
+    /// No system yet (built for no vertex set; nothing allocated).
+    pub fn unbuilt() -> Self {
+        Self {
+            fixed: Vec::new(),
+            free_dofs: Vec::new(),
+            gather: Vec::new(),
+            values: Vec::new(),
+            rhs: Vec::new(),
+            factor: None,
+        }
+    }
+
     /// The system with every vertex free: the mesh's shared symbolic analysis.
     pub fn all_free(n_vertices: usize, symbolic: &SymbolicFactor, nnz: usize) -> Self {
         Self {

@@ -89,7 +89,7 @@ impl Workspace {
     pub fn new(model: &ShellModel) -> Self {
         let n = model.vertex_count();
         Self {
-            system: FreeSystem::all_free(n, model.symbolic(), model.pattern().nnz()),
+            system: FreeSystem::unbuilt(),
             values: vec![0.0; model.pattern().nnz()],
             base: vec![0.0; model.pattern().nnz()],
             grad: vec![Vector3::zeros(); n],
@@ -301,8 +301,12 @@ pub fn solve_with(
 /// Makes `ws.system` the free–free system of `fixed` (kept when it already is).
 fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Result<(), String> {
     if !ws.system.is_for(fixed) {
-        let (col_ptr, row_idx) = model.pattern_arrays();
-        ws.system = FreeSystem::restricted(fixed, col_ptr, row_idx)?;
+        ws.system = if fixed.iter().any(|&f| f) {
+            let (col_ptr, row_idx) = model.pattern_arrays();
+            FreeSystem::restricted(fixed, col_ptr, row_idx)?
+        } else {
+            FreeSystem::all_free(fixed.len(), model.symbolic(), model.pattern().nnz())
+        };
     }
     Ok(())
 }
@@ -521,7 +525,7 @@ fn magnitude(e: &Energies) -> f64 {
 
 /// Most Newton iterations that skip the exact Hessian (straight to the PSD-projected one) after
 /// it was last found indefinite; the skips double from 1 with each failure. Part A planned in
-/// 70 s instead of 95 s (more iterations, fewer factorisations; `BENCHMARKS.md`, session 14).
+/// 82 s instead of 95–98 s (more iterations, fewer factorisations; `BENCHMARKS.md`, session 14).
 const EXACT_SKIPS_MAX: usize = 32;
 /// Step halvings along a rejected Newton direction before the damping is raised.
 const BACKTRACK_STEPS: usize = 3;
@@ -650,7 +654,7 @@ fn newton(
             ws.factorisations += 1;
             if ws.system.factorize(&ws.values).is_err() {
                 if !projected && params.project_hessian {
-                    exact_skips = skip_interval.min(EXACT_SKIPS_MAX);
+                    exact_skips = skip_interval;
                     skip_interval = (2 * skip_interval).min(EXACT_SKIPS_MAX);
                     // Not positive definite: compressive stress in the geometric stiffness. Use the
                     // PSD-projected Hessian (same gradient) before resorting to more damping.
