@@ -544,7 +544,19 @@ fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
         optimum.counts.states_solved > n,
         "the test needs more than one path"
     );
-    let budget_s = 2.0;
+    // The budget must cover the whole one-thread search without the sleep (else the last m
+    // could not reach the optimum): measured here, so a loaded machine gets a longer budget.
+    let one_thread_s = {
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        let p = one.install(|| planned(&job));
+        assert!(p.optimal);
+        t0.elapsed().as_secs_f64()
+    };
+    let budget_s = (3.0 * one_thread_s).max(2.0);
     job.search.time_limit_s = Some(budget_s);
     let mut seen_report = false;
     let mut seen_optimum = false;
