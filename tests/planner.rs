@@ -539,33 +539,24 @@ fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
     job.limits.max_draping_distance_m = 0.1;
     job.limits.max_droop_m = 1.0;
     job.search.time_limit_s = None;
-    let optimum = planned(&job);
+    // One thread: the sleep below holds up the whole search, so at most m states are solved.
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let optimum = one.install(|| planned(&job));
+    // The budget must cover the whole one-thread search without the sleep (else the last m
+    // could not reach the optimum): measured, so a loaded machine gets a longer budget.
+    let budget_s = (3.0 * t0.elapsed().as_secs_f64()).max(2.0);
     assert!(
         optimum.counts.states_solved > n,
         "the test needs more than one path"
     );
-    // The budget must cover the whole one-thread search without the sleep (else the last m
-    // could not reach the optimum): measured here, so a loaded machine gets a longer budget.
-    let one_thread_s = {
-        let one = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
-        let t0 = std::time::Instant::now();
-        let p = one.install(|| planned(&job));
-        assert!(p.optimal);
-        t0.elapsed().as_secs_f64()
-    };
-    let budget_s = (3.0 * one_thread_s).max(2.0);
     job.search.time_limit_s = Some(budget_s);
     let mut seen_report = false;
     let mut seen_optimum = false;
     for m in 1..=optimum.counts.states_solved {
-        // One thread: the sleep holds up the whole search, so at most m states are solved.
-        let one = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
         let calls = std::sync::atomic::AtomicUsize::new(0);
         let t0 = std::time::Instant::now();
         let progress = |p: &layup::planner::Progress| {
