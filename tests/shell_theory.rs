@@ -213,7 +213,7 @@ fn check_against_finite_differences(
     // Hessian-vector products on the free block against gradient differences.
     let mut values = vec![0.0; model_nnz(model)];
     let mut g0 = vec![Vector3::zeros(); n];
-    model.hessian(x, &g, sup, false, &mut g0, &mut values, None);
+    model.hessian(x, &g, sup, false, &mut g0, &mut values, None, None);
     let dir: Vec<Vector3<f64>> = (0..n)
         .map(|i| {
             if fixed[i] {
@@ -427,6 +427,54 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
     assert!(diff < 1e-6, "warm and cold differ by {diff} m");
+}
+
+/// Carrying the membrane stress as its own iterate (`NewtonParams::mixed_stress`) changes only
+/// the Newton matrix, not the equilibrium: the strip clamped at a tilt reaches the same shape
+/// and the same clamp reaction with and without it, cold and warm.
+#[test]
+fn the_mixed_stress_newton_reaches_the_plain_newtons_equilibrium() {
+    let (model, clamped) = clamped_strip_0_2m();
+    let g = Vector3::new(0.0, 0.0, -G);
+    let plain = NewtonParams {
+        mixed_stress: false,
+        ..NewtonParams::default()
+    };
+    let mixed = NewtonParams {
+        mixed_stress: true,
+        ..NewtonParams::default()
+    };
+    let rot = Rotation3::from_scaled_axis(Vector3::new(0.0, 0.4, 0.2));
+    let s = FixedSet::rigid(model.mesh(), clamped.clone(), &rot, &Vector3::zeros());
+    let a = solve(&model, std::slice::from_ref(&s), &g, None, &plain);
+    let b = solve(&model, std::slice::from_ref(&s), &g, None, &mixed);
+    let rot2 = Rotation3::from_scaled_axis(Vector3::new(0.0, 0.2, 0.2));
+    let s2 = FixedSet::rigid(model.mesh(), clamped, &rot2, &Vector3::new(0.01, 0.0, 0.0));
+    let c = solve(
+        &model,
+        std::slice::from_ref(&s2),
+        &g,
+        Some(&a.positions),
+        &plain,
+    );
+    let d = solve(&model, &[s2], &g, Some(&a.positions), &mixed);
+    for r in [&a, &b, &c, &d] {
+        assert!(r.converged(), "{:?}", r.status);
+    }
+    for (p, q) in [(&a, &b), (&c, &d)] {
+        let diff = p
+            .positions
+            .iter()
+            .zip(&q.positions)
+            .map(|(x, y)| (x - y).norm())
+            .fold(0.0, f64::max);
+        assert!(diff < 1e-6, "plain and mixed differ by {diff} m");
+        let df = (p.reactions[0].force_n - q.reactions[0].force_n).norm();
+        assert!(
+            df < 1e-6 * p.reactions[0].force_n.norm(),
+            "reactions differ by {df} N"
+        );
+    }
 }
 
 /// Sheet laid onto a mold stores no strain of its own (`FixedSet::laid`): a strip wrapped

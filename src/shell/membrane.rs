@@ -83,7 +83,17 @@ impl MembraneElement {
     /// geometric term has its negative principal values clamped to zero, which makes the element
     /// Hessian positive semi-definite (compression gives no negative stiffness); the material term
     /// DᵀCD is PSD already. Exact where the element is in tension.
-    pub fn hessian(&self, x: &[Vector3<f64>], c: &Matrix3<f64>, project: bool) -> ElementTerms {
+    ///
+    /// `geometric_stress` (Voigt, N/m), when given, replaces the element's own stress in the
+    /// geometric term only (the energy and gradient stay exact): the mixed-integration-point
+    /// Newton of [`super::newton`] carries the stress as its own iterate.
+    pub fn hessian(
+        &self,
+        x: &[Vector3<f64>],
+        c: &Matrix3<f64>,
+        project: bool,
+        geometric_stress: Option<&Vector3<f64>>,
+    ) -> ElementTerms {
         let f = self.deformation(x);
         let eps = self.strain(&f);
         let s = c * eps;
@@ -91,7 +101,11 @@ impl MembraneElement {
         let a = self.area_m2;
         let fs = f * sm;
         let gradient = [a * fs * self.g[0], a * fs * self.g[1], a * fs * self.g[2]];
-        let sg = if project { clamp_psd(&sm) } else { sm };
+        let sg = match geometric_stress {
+            Some(t) => Matrix2::new(t[0], t[2], t[2], t[1]),
+            None => sm,
+        };
+        let sg = if project { clamp_psd(&sg) } else { sg };
         let (f0, f1) = (f.column(0).into_owned(), f.column(1).into_owned());
         // dε/dx_i as a 3×3 matrix (rows: Voigt components).
         let d: [Matrix3<f64>; 3] = std::array::from_fn(|i| {
@@ -127,6 +141,29 @@ impl MembraneElement {
             gradient,
             hessian,
         }
+    }
+}
+
+impl MembraneElement {
+    /// The stress (Voigt, N/m) at `x` linearised along the displacement `dx` (m):
+    /// c·(ε(x) + ∂ε/∂x·dx), the stress the quadratic model of a Newton step predicts.
+    pub fn linearised_stress(
+        &self,
+        x: &[Vector3<f64>],
+        dx: &[Vector3<f64>],
+        c: &Matrix3<f64>,
+    ) -> Vector3<f64> {
+        let f = self.deformation(x);
+        let df = self.deformation(dx);
+        let (f0, f1) = (f.column(0), f.column(1));
+        let (d0, d1) = (df.column(0), df.column(1));
+        let de = Vector3::new(f0.dot(&d0), f1.dot(&d1), f0.dot(&d1) + f1.dot(&d0));
+        c * (self.strain(&f) + de)
+    }
+
+    /// The stress (Voigt, N/m) at `x`: c·ε(x).
+    pub fn stress(&self, x: &[Vector3<f64>], c: &Matrix3<f64>) -> Vector3<f64> {
+        c * self.strain(&self.deformation(x))
     }
 }
 
@@ -198,7 +235,7 @@ mod tests {
     #[test]
     fn hessian_matches_finite_differences_of_gradient() {
         let (e, x, c) = element();
-        let t = e.hessian(&x, &c, false);
+        let t = e.hessian(&x, &c, false, None);
         let h = 1e-7;
         let scale = t.hessian.abs().max();
         for v in 0..3 {
@@ -224,19 +261,66 @@ mod tests {
     }
 
     #[test]
+    fn linearised_stress_is_the_tangent_of_the_stress() {
+        let (e, x, c) = element();
+        let dx = vec![
+            Vector3::new(0.3, -0.1, 0.2),
+            Vector3::new(-0.2, 0.4, 0.1),
+            Vector3::new(0.1, 0.2, -0.5),
+        ];
+        let s0 = e.stress(&x, &c);
+        let lin = e.linearised_stress(&x, &dx, &c) - s0;
+        let h = 1e-6;
+        let at = |a: f64| {
+            let xa: Vec<_> = x.iter().zip(&dx).map(|(p, d)| p + d * a).collect();
+            e.stress(&xa, &c)
+        };
+        let fd = (at(h) - at(-h)) / (2.0 * h);
+        assert!(
+            (fd - lin).norm() <= 1e-6 * fd.norm(),
+            "finite differences {fd:?} vs linearised {lin:?}"
+        );
+    }
+
+    #[test]
+    fn hessian_with_its_own_stress_is_the_exact_hessian_and_another_stress_changes_only_geometry() {
+        let (e, x, c) = element();
+        let exact = e.hessian(&x, &c, false, None);
+        let own = e.hessian(&x, &c, false, Some(&e.stress(&x, &c)));
+        assert!((exact.hessian - own.hessian).abs().max() <= 1e-12 * exact.hessian.abs().max());
+        // Zero stress: only the material term; the gradient is still the exact one.
+        let zero = e.hessian(&x, &c, false, Some(&Vector3::zeros()));
+        assert_eq!(zero.gradient, exact.gradient);
+        let s = e.stress(&x, &c);
+        let sm = Matrix2::new(s[0], s[2], s[2], s[1]);
+        for i in 0..3 {
+            for j in 0..3 {
+                let geo = e.area_m2 * e.g[i].dot(&(sm * e.g[j]));
+                let d = exact.hessian.fixed_view::<3, 3>(3 * i, 3 * j)
+                    - zero.hessian.fixed_view::<3, 3>(3 * i, 3 * j);
+                let want = Matrix3::identity() * geo;
+                assert!((d - want).abs().max() <= 1e-9 * exact.hessian.abs().max());
+            }
+        }
+    }
+
+    #[test]
     fn projected_hessian_is_psd_under_compression() {
         let (e, mut x, c) = element();
         for p in &mut x {
             *p *= 0.9; // compress
         }
-        let t = e.hessian(&x, &c, true);
+        let t = e.hessian(&x, &c, true, None);
         let eig = t.hessian.symmetric_eigenvalues();
         assert!(
             eig.min() > -1e-9 * eig.max(),
             "min eigenvalue {}",
             eig.min()
         );
-        let exact = e.hessian(&x, &c, false).hessian.symmetric_eigenvalues();
+        let exact = e
+            .hessian(&x, &c, false, None)
+            .hessian
+            .symmetric_eigenvalues();
         assert!(
             exact.min() < -1e-9 * exact.max(),
             "compression should make the exact Hessian indefinite"

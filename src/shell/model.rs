@@ -435,6 +435,7 @@ impl ShellModel {
         grad: &mut [Vector3<f64>],
         values: &mut [f64],
         mut coupling: Coupling<'_>,
+        geometric_stress: Option<&[Vector3<f64>]>,
     ) -> Energies {
         let fixed = &sup.fixed;
         values.iter_mut().for_each(|v| *v = 0.0);
@@ -466,7 +467,12 @@ impl ShellModel {
         // Membrane.
         let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;
-        for (e, blocks) in self.membrane_of(sup).iter().zip(&self.membrane_blocks) {
+        for (t_index, (e, blocks)) in self
+            .membrane_of(sup)
+            .iter()
+            .zip(&self.membrane_blocks)
+            .enumerate()
+        {
             if e.v.iter().all(|&v| fixed[v]) {
                 // Only fixed–fixed blocks, which become identity rows: the energy and the
                 // gradient (the reactions) are all this element contributes.
@@ -477,7 +483,7 @@ impl ShellModel {
                 }
                 continue;
             }
-            let t = e.hessian(x, c, project);
+            let t = e.hessian(x, c, project, geometric_stress.map(|s| &s[t_index]));
             membrane_j += t.energy;
             for k in 0..3 {
                 grad[e.v[k]] += t.gradient[k];
@@ -523,6 +529,31 @@ impl ShellModel {
             bending_j,
             gravity_j: gravity::energy(&self.masses_kg, g, x),
         }
+    }
+
+    /// The membrane stress of every element at `x` (Voigt, N/m), into `out` (element order).
+    pub fn membrane_stresses(&self, x: &[Point3], sup: &Supports, out: &mut Vec<Vector3<f64>>) {
+        let c = &(self.stiffness * sup.membrane_factor);
+        out.clear();
+        out.extend(self.membrane_of(sup).iter().map(|e| e.stress(x, c)));
+    }
+
+    /// The membrane stress of every element at `x` linearised along the displacement `dx` (m)
+    /// (Voigt, N/m), into `out` (element order).
+    pub fn linearised_stresses(
+        &self,
+        x: &[Point3],
+        dx: &[Vector3<f64>],
+        sup: &Supports,
+        out: &mut Vec<Vector3<f64>>,
+    ) {
+        let c = &(self.stiffness * sup.membrane_factor);
+        out.clear();
+        out.extend(
+            self.membrane_of(sup)
+                .iter()
+                .map(|e| e.linearised_stress(x, dx, c)),
+        );
     }
 
     /// The constant bending system for the initial guess: B·Q_ff (+ identity rows for fixed

@@ -44,6 +44,13 @@ pub struct NewtonParams {
     /// The residual tolerance multiplied by this (default 1): a solve whose result only decides
     /// what to do next (the tack loop's intermediate passes) need not settle to round-off.
     pub tolerance_factor: f64,
+    /// Carry the membrane stress as an iterate of its own in the geometric stiffness (default
+    /// true): each accepted step moves it to the stress the step's linearisation predicts
+    /// instead of recomputing it from the new strain, which holds the second-order stretch of
+    /// every rotation the linear step made (the "mixed integration point" Newton of Magisano,
+    /// Leonetti & Garcea 2017). The gradient, the energy and so the equilibrium are unchanged;
+    /// only the Newton matrix differs away from it.
+    pub mixed_stress: bool,
 }
 
 impl Default for NewtonParams {
@@ -56,6 +63,7 @@ impl Default for NewtonParams {
             load_stepping: true,
             max_prescribed_step_m: 0.005,
             tolerance_factor: 1.0,
+            mixed_stress: true,
         }
     }
 }
@@ -73,6 +81,10 @@ pub struct Workspace {
     trial: Vec<Point3>,
     trial_far: Vec<Point3>,
     trial_grad: Vec<Vector3<f64>>,
+    /// The membrane stress carried as its own iterate (Voigt, N/m, per element).
+    stress: Vec<Vector3<f64>>,
+    step: Vec<Vector3<f64>>,
+    keep_stress: bool,
     /// Numeric factorisations performed so far (for benchmarks).
     pub factorisations: usize,
     /// Newton steps lengthened by the line search's extrapolation so far (for benchmarks).
@@ -99,6 +111,9 @@ impl Workspace {
             trial: vec![Point3::zeros(); n],
             trial_far: vec![Point3::zeros(); n],
             trial_grad: vec![Vector3::zeros(); n],
+            stress: Vec::new(),
+            step: vec![Vector3::zeros(); n],
+            keep_stress: false,
             factorisations: 0,
             extrapolations: 0,
             interrupt: None,
@@ -364,6 +379,9 @@ fn continuation(
         // An intermediate stage only provides the next one's start: a looser tolerance, and
         // its last accepted iterate is used even when it did not settle within its cap.
         let this_tol = if last { tol } else { stage_tol };
+        // A later stage starts from the stress the previous one balanced the load with, not
+        // from its strain times the stiffer membrane (100× too much tension).
+        ws.keep_stress = k > 0 && params.mixed_stress;
         let (st, it) = newton(model, ws, &soft, gravity, x, cap, this_tol, params);
         iterations += it;
         stages += 1;
@@ -569,6 +587,11 @@ fn newton(
     let mut mu_scale = 0.0f64;
     let mut exact_skips = 0usize;
     let mut skip_interval = 1usize;
+    let mixed = params.mixed_stress;
+    if mixed && (!ws.keep_stress || ws.stress.len() != model.mesh().triangles.len()) {
+        model.membrane_stresses(x, &bc.sup, &mut ws.stress);
+    }
+    ws.keep_stress = false;
     for it in 0..max_iterations {
         if ws
             .interrupt
@@ -621,6 +644,7 @@ fn newton(
             &mut ws.grad,
             &mut ws.base,
             Some((&ws.delta, &mut ws.coupling)),
+            mixed.then_some(&ws.stress[..]),
         );
         if mu_scale == 0.0 {
             // μ·m has the units of a stiffness; scale it by the mean free diagonal per unit mass.
@@ -666,6 +690,7 @@ fn newton(
                         &mut ws.grad,
                         &mut ws.base,
                         Some((&ws.delta, &mut ws.coupling)),
+                        mixed.then_some(&ws.stress[..]),
                     );
                     projected = true;
                     continue;
@@ -804,6 +829,15 @@ fn newton(
             eprintln!(
                 "  accepted: gain {gain:.3} projected {projected} mu {mu:.2e} step {step:.2e} m"
             );
+        }
+        if mixed {
+            // The stress iterate moves to what the step's linearisation predicts, not to the
+            // stress at the new point (whose second-order stretch from a rotation the
+            // linearised step cannot see).
+            for v in 0..n {
+                ws.step[v] = ws.trial[v] - x[v];
+            }
+            model.linearised_stresses(x, &ws.step, &bc.sup, &mut ws.stress);
         }
         x.copy_from_slice(&ws.trial);
         mu *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
