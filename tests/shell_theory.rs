@@ -315,6 +315,14 @@ fn overhang_strip_mesh(l: f64, w: f64, c: f64, h: f64) -> PlyMesh {
     .unwrap()
 }
 
+/// The largest distance between corresponding vertices of two shapes, m.
+fn max_distance_m(a: &[Point3], b: &[Point3]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max)
+}
+
 fn tip_z(model: &ShellModel, x: &[Point3], l: f64) -> f64 {
     let tip: Vec<usize> = (0..model.vertex_count())
         .filter(|&i| (model.mesh().rest[i].x - l).abs() < 1e-9)
@@ -420,12 +428,7 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
         warm.status,
         cold.status
     );
-    let diff = warm
-        .positions
-        .iter()
-        .zip(&cold.positions)
-        .map(|(a, b)| (a - b).norm())
-        .fold(0.0, f64::max);
+    let diff = max_distance_m(&warm.positions, &cold.positions);
     assert!(diff < 1e-6, "warm and cold differ by {diff} m");
 }
 
@@ -462,12 +465,7 @@ fn the_mixed_stress_newton_reaches_the_plain_newtons_equilibrium() {
         assert!(r.converged(), "{:?}", r.status);
     }
     for (p, q) in [(&a, &b), (&c, &d)] {
-        let diff = p
-            .positions
-            .iter()
-            .zip(&q.positions)
-            .map(|(x, y)| (x - y).norm())
-            .fold(0.0, f64::max);
+        let diff = max_distance_m(&p.positions, &q.positions);
         assert!(diff < 1e-6, "plain and mixed differ by {diff} m");
         let df = (p.reactions[0].force_n - q.reactions[0].force_n).norm();
         assert!(
@@ -562,12 +560,7 @@ fn a_capped_intermediate_continuation_stage_still_leads_to_the_equilibrium() {
     );
     assert!(reference.converged(), "{:?}", reference.status);
     assert!(capped.converged(), "{:?}", capped.status);
-    let diff = capped
-        .positions
-        .iter()
-        .zip(&reference.positions)
-        .map(|(a, b)| (a - b).norm())
-        .fold(0.0, f64::max);
+    let diff = max_distance_m(&capped.positions, &reference.positions);
     assert!(diff < 1e-6, "capped and default differ by {diff} m");
 }
 

@@ -142,9 +142,7 @@ impl MembraneElement {
             hessian,
         }
     }
-}
 
-impl MembraneElement {
     /// The stress (Voigt, N/m) at `x` linearised along the displacement `dx` (m):
     /// c·(ε(x) + ∂ε/∂x·dx), the stress the quadratic model of a Newton step predicts.
     pub fn linearised_stress(

@@ -425,6 +425,9 @@ impl ShellModel {
     /// Rows and columns of `fixed` vertices are replaced by identity rows. `coupling`, when given,
     /// receives H_fc·δ for the prescribed increments `delta` of fixed vertices (zero elsewhere), the
     /// term that moves free vertices along with a moved clamp in the Newton step.
+    /// `geometric_stress`, when given, is the membrane stress per element (Voigt, N/m, element
+    /// order) used in the geometric stiffness instead of each element's own (an element without
+    /// an entry uses its own); the energy and the gradient are always the exact ones.
     #[allow(clippy::too_many_arguments)]
     pub fn hessian(
         &self,
@@ -483,7 +486,7 @@ impl ShellModel {
                 }
                 continue;
             }
-            let t = e.hessian(x, c, project, geometric_stress.map(|s| &s[t_index]));
+            let t = e.hessian(x, c, project, geometric_stress.and_then(|s| s.get(t_index)));
             membrane_j += t.energy;
             for k in 0..3 {
                 grad[e.v[k]] += t.gradient[k];
