@@ -84,7 +84,6 @@ pub struct Workspace {
     /// The membrane stress carried as its own iterate (Voigt, N/m, per element).
     stress: Vec<Vector3<f64>>,
     step: Vec<Vector3<f64>>,
-    keep_stress: bool,
     /// Numeric factorisations performed so far (for benchmarks).
     pub factorisations: usize,
     /// Newton steps lengthened by the line search's extrapolation so far (for benchmarks).
@@ -113,7 +112,6 @@ impl Workspace {
             trial_grad: vec![Vector3::zeros(); n],
             stress: Vec::new(),
             step: vec![Vector3::zeros(); n],
-            keep_stress: false,
             factorisations: 0,
             extrapolations: 0,
             interrupt: None,
@@ -204,7 +202,7 @@ pub fn solve_with(
         // their new targets in steps of at most `max_prescribed_step_m`.
         let mut xw = x.clone();
         let cap = (params.direct_iterations + (params.max_iterations / 4)).min(budget);
-        let (st, it) = newton(model, ws, &bc, gravity, &mut xw, cap, tol, params);
+        let (st, it) = newton(model, ws, &bc, gravity, &mut xw, cap, tol, params, false);
         iterations += it;
         load_steps += 1;
         status = st;
@@ -261,6 +259,7 @@ pub fn solve_with(
                 40.min(budget - iterations),
                 tol,
                 params,
+                false,
             );
             iterations += it;
             load_steps += 1;
@@ -381,8 +380,18 @@ fn continuation(
         let this_tol = if last { tol } else { stage_tol };
         // A later stage starts from the stress the previous one balanced the load with, not
         // from its strain times the stiffer membrane (100× too much tension).
-        ws.keep_stress = k > 0 && params.mixed_stress;
-        let (st, it) = newton(model, ws, &soft, gravity, x, cap, this_tol, params);
+        let carry_stress = k > 0;
+        let (st, it) = newton(
+            model,
+            ws,
+            &soft,
+            gravity,
+            x,
+            cap,
+            this_tol,
+            params,
+            carry_stress,
+        );
         iterations += it;
         stages += 1;
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
@@ -559,7 +568,9 @@ const EXTRAPOLATE_STEPS: usize = 6;
 /// convergence. μ follows Nielsen's gain-ratio rule after an accepted step and grows when a step
 /// fails to lower the energy — after up to `BACKTRACK_STEPS` halvings of the step along the same
 /// direction; a Hessian that is not positive definite is first replaced by its PSD projection,
-/// then damped. Returns the status and the iterations used.
+/// then damped. With `params.mixed_stress`, the stress iterate starts from the stress at `x`,
+/// or with `carry_stress` from the one the previous call on `ws` ended with (same mesh).
+/// Returns the status and the iterations used.
 #[allow(clippy::too_many_arguments)]
 fn newton(
     model: &ShellModel,
@@ -570,6 +581,7 @@ fn newton(
     max_iterations: usize,
     tol: f64,
     params: &NewtonParams,
+    carry_stress: bool,
 ) -> (SolveStatus, usize) {
     let n = model.vertex_count();
     let masses = model.masses_kg();
@@ -588,10 +600,9 @@ fn newton(
     let mut exact_skips = 0usize;
     let mut skip_interval = 1usize;
     let mixed = params.mixed_stress;
-    if mixed && (!ws.keep_stress || ws.stress.len() != model.mesh().triangles.len()) {
+    if mixed && (!carry_stress || ws.stress.len() != model.mesh().triangles.len()) {
         model.membrane_stresses(x, &bc.sup, &mut ws.stress);
     }
-    ws.keep_stress = false;
     for it in 0..max_iterations {
         if ws
             .interrupt
