@@ -554,6 +554,12 @@ fn magnitude(e: &Energies) -> f64 {
 /// it was last found indefinite; the skips double from 1 with each failure. Part A planned in
 /// 82 s instead of 95–98 s (more iterations, fewer factorisations; `BENCHMARKS.md`, session 14).
 const EXACT_SKIPS_MAX: usize = 32;
+/// While the exact Hessian is being skipped, it is tried again as soon as the free residual has
+/// fallen below this fraction of the one it last failed at. The FEM bench's warm solve: 47
+/// instead of 71 Newton iterations (its last 24 were linear convergence on the projected
+/// Hessian at a residual of 1e-4 … 1e-8 N with the exact one positive definite);
+/// the planner's solves unchanged (`BENCHMARKS.md`, session 17).
+const EXACT_RETRY_FALL: f64 = 1e-2;
 /// Step halvings along a rejected Newton direction before the damping is raised.
 const BACKTRACK_STEPS: usize = 3;
 /// A full step whose energy decrease exceeds the quadratic model's by this factor is followed
@@ -599,6 +605,10 @@ fn newton(
     let mut mu_scale = 0.0f64;
     let mut exact_skips = 0usize;
     let mut skip_interval = 1usize;
+    // The free residual (N) where the exact Hessian last failed to factorise, and at the
+    // previous iterate (the current one's is known only once its Hessian is assembled).
+    let mut failed_exact_residual = f64::INFINITY;
+    let mut previous_residual = f64::INFINITY;
     let mixed = params.mixed_stress;
     if mixed && (!carry_stress || ws.stress.len() != model.mesh().triangles.len()) {
         model.membrane_stresses(x, &bc.sup, &mut ws.stress);
@@ -645,6 +655,12 @@ fn newton(
         // projected one (an indefinite factorisation costs about as much as a successful one):
         // 1, 2, 4, … up to `EXACT_SKIPS_MAX` of them after successive failures of the exact one,
         // back to the exact Hessian every iteration once it factorises.
+        // ... and back to it early once the residual has fallen well below where it failed
+        // (the sheet has moved on; near the equilibrium the exact Hessian is positive definite
+        // and converges quadratically, the projected one only linearly).
+        if exact_skips > 0 && previous_residual < EXACT_RETRY_FALL * failed_exact_residual {
+            exact_skips = 0;
+        }
         let start_projected = params.project_hessian && exact_skips > 0;
         exact_skips = exact_skips.saturating_sub(1);
         let e0 = model.hessian(
@@ -667,6 +683,7 @@ fn newton(
             mu_scale = if msum > 0.0 { dsum / msum } else { 1.0 };
         }
         let residual = free_residual(&ws.grad, &bc.fixed);
+        previous_residual = residual;
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
             eprintln!(
                 "it {it} residual {residual:.3e} tol {tol:.3e} mu {:.1e} E {:?}",
@@ -689,6 +706,7 @@ fn newton(
             ws.factorisations += 1;
             if ws.system.factorize(&ws.values).is_err() {
                 if !projected && params.project_hessian {
+                    failed_exact_residual = residual;
                     exact_skips = skip_interval;
                     skip_interval = (2 * skip_interval).min(EXACT_SKIPS_MAX);
                     // Not positive definite: compressive stress in the geometric stiffness. Use the
