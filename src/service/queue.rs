@@ -141,7 +141,7 @@ impl Store {
         progress: Option<&str>,
     ) -> Result<bool, StoreError> {
         let now = now_ms();
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.begin_write().await?;
         let n = sqlx::query(
             "UPDATE jobs SET status = 'succeeded', finished_at = ?1, updated_at = ?1, \
              lease_owner = NULL, lease_expires_at = NULL, progress = COALESCE(?2, progress) \

@@ -140,6 +140,17 @@ impl Store {
         Ok(Store { pool })
     }
 
+    /// Begins a write transaction: `BEGIN IMMEDIATE` takes SQLite's write lock up front
+    /// (waiting up to the busy timeout). A deferred transaction that reads first and writes
+    /// later fails at once with `SQLITE_BUSY` (not retried by the busy timeout) whenever another
+    /// connection wrote in between — e.g. a submit with an idempotency key while a worker
+    /// writes its heartbeat.
+    pub(crate) async fn begin_write(
+        &self,
+    ) -> Result<sqlx::Transaction<'static, sqlx::Sqlite>, sqlx::Error> {
+        self.pool.begin_with("BEGIN IMMEDIATE").await
+    }
+
     pub async fn close(&self) {
         self.pool.close().await;
     }
@@ -157,7 +168,7 @@ impl Store {
         batch_id: Option<&str>,
     ) -> Result<(JobRow, bool), StoreError> {
         let attempt = async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.begin_write().await?;
             let r = insert_job_in(&mut tx, job, batch_id).await?;
             tx.commit().await?;
             Ok::<_, StoreError>(r)
@@ -205,7 +216,7 @@ impl Store {
             created_at: now,
         };
         let attempt = async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.begin_write().await?;
             sqlx::query(
                 "INSERT INTO batches (id, name, created_at, idempotency_key, request) \
                  VALUES (?, ?, ?, ?, ?)",

@@ -1,0 +1,100 @@
+//! The SQLite store under concurrent writers: submits that read before they write (idempotency
+//! keys, batches) never fail with "database is locked" while a worker writes its heartbeat and
+//! progress, and every job submitted is stored exactly once.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use layup::service::store::{NewJob, Store};
+
+fn job(name: &str, key: Option<String>) -> NewJob {
+    NewJob {
+        name: name.to_string(),
+        spec: format!("{{\"name\":\"{name}\"}}"),
+        priority: 0,
+        exhaustive: false,
+        idempotency_key: key,
+        max_attempts: 3,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn keyed_submits_and_batches_succeed_while_a_worker_writes_heartbeats() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let store = Store::open(&url).await.unwrap();
+
+    // A running job whose worker renews its lease and writes progress as fast as it can.
+    store.insert_job(&job("running", None), None).await.unwrap();
+    let claimed = store.claim("worker-1", 60.0).await.unwrap().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let beats = {
+        let (store, stop, id) = (store.clone(), stop.clone(), claimed.id.clone());
+        tokio::spawn(async move {
+            let mut n = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                let progress = format!("{{\"done\":{n}}}");
+                store
+                    .heartbeat(&id, "worker-1", 60.0, Some(&progress))
+                    .await
+                    .expect("heartbeat");
+                n += 1;
+            }
+            n
+        })
+    };
+
+    const CLIENTS: usize = 4;
+    const PER_CLIENT: usize = 40;
+    let mut clients = Vec::new();
+    for c in 0..CLIENTS {
+        let store = store.clone();
+        clients.push(tokio::spawn(async move {
+            let mut ids = Vec::new();
+            for i in 0..PER_CLIENT {
+                // Every key is submitted twice (an MES retrying): the second answers the first job.
+                let key = format!("client-{c}-job-{i}");
+                let (first, new) = store
+                    .insert_job(&job("keyed", Some(key.clone())), None)
+                    .await
+                    .unwrap_or_else(|e| panic!("submit {key}: {e}"));
+                assert!(new, "{key} is new");
+                let (again, new) = store
+                    .insert_job(&job("keyed", Some(key.clone())), None)
+                    .await
+                    .unwrap_or_else(|e| panic!("re-submit {key}: {e}"));
+                assert!(!new, "{key} re-submitted");
+                assert_eq!(first.id, again.id);
+                ids.push(first.id);
+                if i % 10 == 0 {
+                    let bkey = format!("client-{c}-batch-{i}");
+                    let jobs = [job("b0", None), job("b1", None)];
+                    let request = format!("{{\"batch\":\"{bkey}\"}}");
+                    store
+                        .insert_batch("nightly", &jobs, Some(&bkey), &request)
+                        .await
+                        .unwrap_or_else(|e| panic!("batch {bkey}: {e}"));
+                }
+            }
+            ids
+        }));
+    }
+    let mut all = Vec::new();
+    for c in clients {
+        all.extend(c.await.unwrap());
+    }
+    stop.store(true, Ordering::Relaxed);
+    let n_beats = beats.await.unwrap();
+    assert!(n_beats > 0);
+
+    all.sort();
+    all.dedup();
+    assert_eq!(all.len(), CLIENTS * PER_CLIENT, "one job per key");
+    // 1 running job + keyed jobs + 2 per batch (4 batches per client).
+    let (count,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM jobs")
+        .fetch_one(&sqlx::SqlitePool::connect(&url).await.unwrap())
+        .await
+        .unwrap();
+    assert_eq!(count as usize, 1 + CLIENTS * PER_CLIENT + CLIENTS * 4 * 2);
+    store.close().await;
+}
