@@ -18,9 +18,9 @@ pub struct FreeSystem {
     fixed: Vec<bool>,
     /// Full DOF index (3v + p) of each reduced DOF, ascending.
     free_dofs: Vec<usize>,
-    /// For each stored entry of the reduced upper CSC pattern, its slot in the full values.
-    gather: Vec<usize>,
-    values: Vec<f64>,
+    /// For each entry of H_ff in the factorisation's (permuted) layout, its slot in the full
+    /// values.
+    slots: Vec<usize>,
     rhs: Vec<f64>,
     factor: Option<NumericFactor>,
 }
@@ -31,20 +31,18 @@ impl FreeSystem {
         Self {
             fixed: Vec::new(),
             free_dofs: Vec::new(),
-            gather: Vec::new(),
-            values: Vec::new(),
+            slots: Vec::new(),
             rhs: Vec::new(),
             factor: None,
         }
     }
 
     /// The system with every vertex free: the mesh's shared symbolic analysis.
-    pub fn all_free(n_vertices: usize, symbolic: &SymbolicFactor, nnz: usize) -> Self {
+    pub fn all_free(n_vertices: usize, symbolic: &SymbolicFactor) -> Self {
         Self {
             fixed: vec![false; n_vertices],
             free_dofs: (0..3 * n_vertices).collect(),
-            gather: (0..nnz).collect(),
-            values: vec![0.0; nnz],
+            slots: symbolic.sources().to_vec(),
             rhs: vec![0.0; 3 * n_vertices],
             factor: Some(NumericFactor::new(symbolic)),
         }
@@ -86,18 +84,18 @@ impl FreeSystem {
             }
             r_col_ptr.push(r_row_idx.len());
         }
-        let factor = if free_dofs.is_empty() {
-            None
+        let (factor, slots) = if free_dofs.is_empty() {
+            (None, Vec::new())
         } else {
             let symbolic = SymbolicFactor::analyse(free_dofs.len(), r_col_ptr, r_row_idx)?;
-            Some(NumericFactor::new(&symbolic))
+            let slots = symbolic.sources().iter().map(|&k| gather[k]).collect();
+            (Some(NumericFactor::new(&symbolic)), slots)
         };
         Ok(Self {
             fixed: fixed.to_vec(),
-            values: vec![0.0; gather.len()],
             rhs: vec![0.0; free_dofs.len()],
             free_dofs,
-            gather,
+            slots,
             factor,
         })
     }
@@ -113,10 +111,7 @@ impl FreeSystem {
         let Some(factor) = self.factor.as_mut() else {
             return Ok(());
         };
-        for (v, &s) in self.values.iter_mut().zip(&self.gather) {
-            *v = full_values[s];
-        }
-        factor.factorize(&self.values)
+        factor.factorize_gathered(full_values, &self.slots)
     }
 
     /// Solves H_ff·x_f = rhs_f in place in the full-length `rhs` (3n); the fixed DOFs' entries

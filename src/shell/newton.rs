@@ -319,7 +319,7 @@ fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Resu
             let (col_ptr, row_idx) = model.pattern_arrays();
             FreeSystem::restricted(fixed, col_ptr, row_idx)?
         } else {
-            FreeSystem::all_free(fixed.len(), model.symbolic(), model.pattern().nnz())
+            FreeSystem::all_free(fixed.len(), model.symbolic())
         };
     }
     Ok(())
