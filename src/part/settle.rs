@@ -14,8 +14,13 @@ use crate::shell::{FixedSet, NewtonParams, SolveReport, Workspace, solve_with};
 
 /// The residual tolerance of the tack loop's intermediate solves, as a multiple of the solve's
 /// own (as the cold continuation's intermediate stages): they place the sheet to well within
-/// the thickness that decides what touches, and their last quadratic steps buy nothing.
-pub const LOOSE_TOLERANCE: f64 = 1e6;
+/// the thickness that decides what touches, and their last quadratic steps buy nothing. The
+/// solve's own tolerance is usually its round-off floor, 32 ε · E·h · reach (~1e-8 N for the
+/// example parts), so this stops the loose solves at ~0.1 N, where a membrane of E·h = 1e6 N/m is
+/// within ~0.1 µm of its equilibrium in-plane. 1e6 before session 18: part A 26.3 → 20.8 Newton
+/// iterations per solve, the same plans for parts A / B / C; at 1e8 the final solves of two
+/// part A states, started from shapes that loose, ran out of iterations (BENCHMARKS.md).
+pub const LOOSE_TOLERANCE: f64 = 1e7;
 
 /// Settings of the tack loop.
 #[derive(Clone, Debug, PartialEq)]
