@@ -121,8 +121,9 @@ impl SymbolicFactor {
         .map_err(fail)?;
         // The analysis of P·A·Pᵀ (upper triangle), choosing supernodal or simplicial by the
         // rule faer applies with AMD's flop count.
-        let (up_ptr, up_idx, _) = permute_pattern(&col_ptr, &row_idx, &perm_inv, Side::Upper);
-        let permuted = SymbolicSparseColMatRef::new_unsorted_checked(n, n, &up_ptr, None, &up_idx);
+        let upper = permute_pattern(&col_ptr, &row_idx, &perm_inv, Side::Upper);
+        let (up_ptr, up_idx) = (&upper.0, &upper.1);
+        let permuted = SymbolicSparseColMatRef::new_unsorted_checked(n, n, up_ptr, None, up_idx);
         let analyse = |threshold| {
             factorize_symbolic_cholesky(
                 permuted,
@@ -155,13 +156,14 @@ impl SymbolicFactor {
         } else {
             SupernodalThreshold::FORCE_SIMPLICIAL
         })?;
-        let side = match inner.raw() {
-            SymbolicCholeskyRaw::Supernodal(_) => Side::Lower,
-            SymbolicCholeskyRaw::Simplicial(_) => Side::Upper,
-        };
-        let (col_ptr, row_idx, source) = match side {
-            Side::Upper => permute_pattern(&col_ptr, &row_idx, &perm_inv, Side::Upper),
-            Side::Lower => permute_pattern(&col_ptr, &row_idx, &perm_inv, Side::Lower),
+        // The triangle the numeric factorisation reads without copying: lower for supernodal,
+        // upper for simplicial.
+        let (side, (col_ptr, row_idx, source)) = match inner.raw() {
+            SymbolicCholeskyRaw::Supernodal(_) => (
+                Side::Lower,
+                permute_pattern(&col_ptr, &row_idx, &perm_inv, Side::Lower),
+            ),
+            SymbolicCholeskyRaw::Simplicial(_) => (Side::Upper, upper),
         };
         Ok(Self {
             inner: Arc::new(inner),
