@@ -652,12 +652,13 @@ fn newton(
             }
         }
         // After the exact Hessian was found indefinite, the next iterations go straight to the
-        // projected one (an indefinite factorisation costs about as much as a successful one):
+        // projected one (a failed attempt costs a second assembly and a factorisation that stops
+        // at its first bad pivot, ~1.6 ms against ~7 ms for a successful one on the FEM bench):
         // 1, 2, 4, … up to `EXACT_SKIPS_MAX` of them after successive failures of the exact one,
-        // back to the exact Hessian every iteration once it factorises.
-        // ... and back to it early once the residual has fallen well below where it failed
-        // (the sheet has moved on; near the equilibrium the exact Hessian is positive definite
-        // and converges quadratically, the projected one only linearly).
+        // back to the exact Hessian every iteration once it factorises, and early once the
+        // residual has fallen well below where it failed (the sheet has moved on; near the
+        // equilibrium the exact Hessian is positive definite and converges quadratically, the
+        // projected one only linearly).
         if exact_skips > 0 && previous_residual < EXACT_RETRY_FALL * failed_exact_residual {
             exact_skips = 0;
         }
