@@ -356,6 +356,65 @@ fn warm_starts_change_the_work_but_not_the_judgement() {
     );
 }
 
+/// The JSON of a plan or no-plan report without its wall-clock figures.
+fn without_timings(mut v: serde_json::Value) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m.iter_mut() {
+                    if k == "planning_seconds" || k == "seconds" {
+                        *x = serde_json::json!(0);
+                    } else {
+                        strip(x);
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    strip(&mut v);
+    v
+}
+
+#[test]
+fn the_result_does_not_depend_on_the_thread_count() {
+    // Threads left idle by a batch solve states ahead of need; what the search takes from them
+    // must be what it would have solved itself: the same plan (counts included) on one thread,
+    // where nothing is solved ahead, and on eight, where most threads start ahead at once. Also
+    // with warm starts everywhere (no plan: the draping distance limit), where a state solved
+    // ahead (cold) must not stand in for a warm-started one.
+    let on = |threads: usize, job: &Job| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        match pool.install(|| run(job)) {
+            Ok(p) => without_timings(serde_json::to_value(&p).unwrap()),
+            Err(PlanError::NoPlan(np)) => without_timings(serde_json::to_value(&np).unwrap()),
+            Err(e) => panic!("{e:?}"),
+        }
+    };
+    let mut feasible = small_job(false);
+    feasible.search.lift_fractions = Some(vec![0.2, 0.3, 0.4, 0.5, 0.6]);
+    let mut warm = feasible.clone();
+    warm.limits.max_draping_distance_m = 0.001;
+    warm.search.warm_start_within_m = 10.0;
+    for job in [&feasible, &warm] {
+        let (one, eight) = (on(1, job), on(8, job));
+        assert!(
+            one == eight,
+            "one thread: {}\neight threads: {}",
+            one["counts"],
+            eight["counts"]
+        );
+    }
+    assert!(
+        on(1, &feasible).get("stages").is_some(),
+        "the first job plans"
+    );
+}
+
 /// The shipped part B (a hat stringer laid across its profile in strips along it) plans: every
 /// grasp on the ply's long edge v = 0.36 m (the edge orthogonal to the draping direction +v,
 /// farthest downstream), each gripper closer to the drape line behind it stage by stage and never

@@ -2,6 +2,7 @@
 //! evaluate the states (cheap checks, FEM, constraints), build the layered time graph with the
 //! impedance layer, and take the shortest path. Pure: progress and cancellation are callbacks.
 
+mod ahead;
 mod candidates;
 mod evaluate_stage;
 mod graph;

@@ -3,17 +3,20 @@
 //! alone (they need no FEM); only the states on it that are not solved yet are solved (in
 //! parallel; while some stage has no feasible state, only that stage's — its state on the path
 //! and the one the next cheapest path would take); infeasible ones are dropped and the path
-//! recomputed, until every state on the path is feasible. Every node of the final path is verified and every cheaper path ran through a
-//! state shown infeasible, so the result is the optimum over all feasible states — what evaluating
-//! every state first would give — at a fraction of the FEM solves.
+//! recomputed, until every state on the path is feasible. Every node of the final path is
+//! verified and every cheaper path ran through a state shown infeasible, so the result is the
+//! optimum over all feasible states — what evaluating every state first would give — at a
+//! fraction of the FEM solves. Threads a batch leaves idle solve states the search will likely
+//! ask for next into a cache (see `solve_batch`): that changes the wall time only.
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
+use super::ahead::{Pool, Task};
 use super::candidates::{StageFrame, stage_candidates};
 use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
@@ -23,6 +26,15 @@ use super::plan::{
 };
 use crate::input::Job;
 use crate::shell::Workspace;
+
+/// Stops the pool's workers when dropped.
+struct ShutdownOnDrop<'a>(&'a Pool);
+
+impl Drop for ShutdownOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.shutdown();
+    }
+}
 
 /// Progress of a running search.
 #[derive(Clone, Debug, PartialEq)]
@@ -242,78 +254,110 @@ pub fn plan(
         )
     };
 
+    // Candidate counts for progress reports (they grow when a stage is widened).
+    let sizes: Mutex<Vec<usize>> = Mutex::new(Vec::new());
+    let report = |l: usize, seconds: f64| {
+        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+        let per_stage = sizes.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        progress(&Progress {
+            stage: l,
+            stages: n,
+            done: d,
+            total: per_stage.iter().sum(),
+            candidates: per_stage,
+            last_solve_s: seconds,
+        });
+    };
+    // One task on a worker: a batch's own (interrupted by cancellation) or one solved ahead
+    // (also by its own flag); a solve cut short is not a result.
+    let solve_task = |ws: &mut Workspace, task: &Task, ahead: Option<&Arc<AtomicBool>>| {
+        ws.deadline = deadline;
+        ws.interrupts = std::iter::once(Arc::clone(cancel))
+            .chain(ahead.cloned())
+            .collect();
+        if cancel.load(Ordering::Relaxed) || out_of_time() {
+            return None;
+        }
+        let t0 = Instant::now();
+        let mut st = task.state.clone();
+        solve_state(
+            part,
+            &job.robots,
+            &job.limits,
+            &job.gravity,
+            &mut st,
+            ws,
+            task.warm.as_deref(),
+            params.max_newton_iterations,
+        );
+        let cut = ahead.is_some_and(|f| f.load(Ordering::SeqCst));
+        if cut || cancel.load(Ordering::Relaxed) || out_of_time() {
+            return None;
+        }
+        let seconds = t0.elapsed().as_secs_f64();
+        if ahead.is_none() {
+            report(task.key.0, seconds);
+        }
+        Some((st, seconds))
+    };
+    let threads = rayon::current_num_threads().max(1);
+    let pool = Pool::new();
+
     // Solves the batch; Ok(false) when the time budget ran out before every state of it was
-    // solved (the ones solved are kept, the others stay pending).
+    // solved (the ones solved are kept, the others stay pending). `ahead`: states the search is
+    // likely to ask for next, for threads the batch leaves idle (`ahead.rs`).
     let solve_batch = |states: &mut Vec<Vec<EvaluatedState>>,
-                       batch: Vec<(usize, usize)>|
+                       batch: Vec<(usize, usize)>,
+                       ahead: Vec<(usize, usize)>|
      -> Result<bool, PlanError> {
-        let per_stage: Vec<usize> = states.iter().map(Vec::len).collect();
-        let total: usize = per_stage.iter().sum();
+        *sizes.lock().unwrap_or_else(|e| e.into_inner()) = states.iter().map(Vec::len).collect();
         // Warm start: the nearest already solved state of the same stage whose TCPs are all
         // within `warm_start_within_m` (chosen before the batch runs, so the result does not
         // depend on thread timing); none: a cold solve.
-        let jobs: Vec<(
-            usize,
-            usize,
-            EvaluatedState,
-            Option<Vec<crate::geometry::Point3>>,
-        )> = batch
+        let warm_source = |l: usize, i: usize| {
+            let me = &states[l][i];
+            states[l]
+                .iter()
+                .filter(|s| s.positions.is_some() && largest_tcp_move(s, me) <= warm_within)
+                .min_by(|a, b| pose_distance(a, me).total_cmp(&pose_distance(b, me)))
+                .and_then(|s| s.positions.clone())
+        };
+        let tasks: Vec<Task> = batch
             .iter()
-            .map(|&(l, i)| {
-                let me = &states[l][i];
-                let warm = states[l]
-                    .iter()
-                    .filter(|s| s.positions.is_some() && largest_tcp_move(s, me) <= warm_within)
-                    .min_by(|a, b| pose_distance(a, me).total_cmp(&pose_distance(b, me)))
-                    .and_then(|s| s.positions.clone());
-                (l, i, me.clone(), warm)
+            .map(|&(l, i)| Task {
+                key: (l, i),
+                state: states[l][i].clone(),
+                warm: warm_source(l, i),
             })
             .collect();
-        let solved: Vec<Option<(usize, usize, EvaluatedState)>> = jobs
-            .into_par_iter()
-            .map_init(
-                || {
-                    let mut ws = Workspace::new(&part.model);
-                    ws.interrupt = Some(Arc::clone(cancel));
-                    ws.deadline = deadline;
-                    ws
-                },
-                |ws, (l, i, mut st, warm)| {
-                    if cancel.load(Ordering::Relaxed) || out_of_time() {
-                        return None;
-                    }
-                    let t0 = Instant::now();
-                    solve_state(
-                        part,
-                        &job.robots,
-                        &job.limits,
-                        &job.gravity,
-                        &mut st,
-                        ws,
-                        warm.as_deref(),
-                        params.max_newton_iterations,
-                    );
-                    // A solve cut short by cancellation or the time budget is not a result.
-                    if cancel.load(Ordering::Relaxed) || out_of_time() {
-                        return None;
-                    }
-                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    progress(&Progress {
-                        stage: l,
-                        stages: n,
-                        done: d,
-                        total,
-                        candidates: per_stage.clone(),
-                        last_solve_s: t0.elapsed().as_secs_f64(),
-                    });
-                    Some((l, i, st))
-                },
-            )
-            .collect();
+        // Ahead only what nothing solved or being solved could warm-start (it would be solved
+        // warm when asked for, and the cold result could not stand in for it).
+        let ahead: Vec<Task> = if threads < 2 {
+            Vec::new()
+        } else {
+            ahead
+                .into_iter()
+                .filter(|&(l, j)| {
+                    let me = &states[l][j];
+                    me.outcome == StateOutcome::Pending
+                        && !batch.contains(&(l, j))
+                        && !states[l].iter().enumerate().any(|(k, s)| {
+                            (s.positions.is_some() || batch.contains(&(l, k)))
+                                && largest_tcp_move(s, me) <= warm_within
+                        })
+                })
+                .map(|(l, j)| Task {
+                    key: (l, j),
+                    state: states[l][j].clone(),
+                    warm: None,
+                })
+                .collect()
+        };
+        let solved = pool.batch(tasks, ahead, &report);
         let mut complete = true;
-        for s in solved {
+        for (&(l, i), s) in batch.iter().zip(solved) {
             match s {
-                Some((l, i, st)) => states[l][i] = st,
+                Some((st, _)) => states[l][i] = st,
                 None if cancel.load(Ordering::Relaxed) => return Err(PlanError::Cancelled),
                 None => complete = false,
             }
@@ -329,127 +373,176 @@ pub fn plan(
         candidates: states.iter().map(Vec::len).collect(),
         last_solve_s: 0.0,
     });
-    let ended = loop {
-        let open: Vec<Vec<usize>> = states
-            .iter()
-            .map(|l| (0..l.len()).filter(|&i| l[i].open()).collect())
-            .collect();
-        let empty: Vec<usize> = (0..n).filter(|&l| open[l].is_empty()).collect();
-        if !empty.is_empty() {
-            // Widen every stage that ran out; no plan when one of them cannot be widened.
-            let mut stuck = false;
-            for l in empty {
-                stuck |= !widen(&mut states, &mut frames, &mut nodes, l);
-            }
-            if stuck {
-                break Ended::NoPath;
-            }
-            continue;
+    let (path, optimal) = std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| pool.work(Workspace::new(&part.model), &solve_task));
         }
-        let cost = |l: usize, i: usize, j: usize| cost_full(&nodes, l, i, j);
-        let path = shortest_through(&open, &cost).expect("non-empty layers");
-        let pending: Vec<(usize, usize)> = path
-            .iter()
-            .enumerate()
-            .filter(|&(l, &i)| states[l][i].outcome == StateOutcome::Pending)
-            .map(|(l, &i)| (l, i))
-            .collect();
-        if pending.is_empty() {
-            break Ended::Path(path);
-        }
-        // Feasibility first: while some stage has no feasible state, solve only the path's
-        // states at such stages (states elsewhere wait: the path through them changes once
-        // the blocked stage's state is known). Part A: 37 instead of 59 states solved, 188
-        // instead of ~290 s; part C 135 instead of 208, 77 instead of 111 s (BENCHMARKS.md).
-        let pending = {
-            let blocked: Vec<(usize, usize)> = pending
+        // The workers end with the search, however it ends.
+        let _stop = ShutdownOnDrop(&pool);
+        let ended = loop {
+            let open: Vec<Vec<usize>> = states
                 .iter()
-                .copied()
-                .filter(|&(l, _)| !states[l].iter().any(EvaluatedState::feasible))
+                .map(|l| (0..l.len()).filter(|&i| l[i].open()).collect())
                 .collect();
-            if blocked.is_empty() {
-                pending
-            } else {
-                // With each blocked stage's state on the path, the one the next cheapest path
-                // would take there (two per blocked stage, whatever the thread count).
-                let mut batch = blocked.clone();
-                for &(l, i) in &blocked {
-                    let mut alt = open.clone();
-                    alt[l].retain(|&k| k != i);
-                    if let Some(p) = shortest_through(&alt, &cost) {
-                        let j = p[l];
-                        if states[l][j].outcome == StateOutcome::Pending && !batch.contains(&(l, j))
-                        {
-                            batch.push((l, j));
+            let empty: Vec<usize> = (0..n).filter(|&l| open[l].is_empty()).collect();
+            if !empty.is_empty() {
+                // Widen every stage that ran out; no plan when one of them cannot be widened.
+                let mut stuck = false;
+                for l in empty {
+                    stuck |= !widen(&mut states, &mut frames, &mut nodes, l);
+                }
+                if stuck {
+                    break Ended::NoPath;
+                }
+                continue;
+            }
+            let cost = |l: usize, i: usize, j: usize| cost_full(&nodes, l, i, j);
+            let path = shortest_through(&open, &cost).expect("non-empty layers");
+            let pending: Vec<(usize, usize)> = path
+                .iter()
+                .enumerate()
+                .filter(|&(l, &i)| states[l][i].outcome == StateOutcome::Pending)
+                .map(|(l, &i)| (l, i))
+                .collect();
+            if pending.is_empty() {
+                break Ended::Path(path);
+            }
+            // Feasibility first: while some stage has no feasible state, solve only the path's
+            // states at such stages (states elsewhere wait: the path through them changes once
+            // the blocked stage's state is known). Part A: 37 instead of 59 states solved, 188
+            // instead of ~290 s; part C 135 instead of 208, 77 instead of 111 s (BENCHMARKS.md).
+            let pending = {
+                let blocked: Vec<(usize, usize)> = pending
+                    .iter()
+                    .copied()
+                    .filter(|&(l, _)| !states[l].iter().any(EvaluatedState::feasible))
+                    .collect();
+                if blocked.is_empty() {
+                    pending
+                } else {
+                    // With each blocked stage's state on the path, the one the next cheapest path
+                    // would take there (two per blocked stage, whatever the thread count).
+                    let mut batch = blocked.clone();
+                    for &(l, i) in &blocked {
+                        let mut alt = open.clone();
+                        alt[l].retain(|&k| k != i);
+                        if let Some(p) = shortest_through(&alt, &cost) {
+                            let j = p[l];
+                            if states[l][j].outcome == StateOutcome::Pending
+                                && !batch.contains(&(l, j))
+                            {
+                                batch.push((l, j));
+                            }
+                        }
+                    }
+                    batch
+                }
+            };
+            // Ahead of need, on threads the batch leaves idle: per stage of the batch the states
+            // the next two cheaper paths would take there once the batch's are shown infeasible
+            // (first the next of every stage, then the one after), then the path's states the
+            // batch holds back.
+            let ahead = {
+                let mut stages: Vec<usize> = pending.iter().map(|&(l, _)| l).collect();
+                stages.sort_unstable();
+                stages.dedup();
+                let mut alts: Vec<Vec<usize>> = stages
+                    .iter()
+                    .map(|&l| {
+                        let mut keep = open[l].clone();
+                        keep.retain(|&k| !pending.contains(&(l, k)));
+                        keep
+                    })
+                    .collect();
+                let mut ahead: Vec<(usize, usize)> = Vec::new();
+                for _ in 0..2 {
+                    for (&l, keep) in stages.iter().zip(alts.iter_mut()) {
+                        if keep.is_empty() {
+                            continue;
+                        }
+                        let mut alt = open.clone();
+                        alt[l] = keep.clone();
+                        if let Some(p) = shortest_through(&alt, &cost) {
+                            let j = p[l];
+                            if states[l][j].outcome == StateOutcome::Pending {
+                                ahead.push((l, j));
+                            }
+                            keep.retain(|&k| k != j);
                         }
                     }
                 }
-                batch
+                for (l, &i) in path.iter().enumerate() {
+                    if states[l][i].outcome == StateOutcome::Pending
+                        && !pending.contains(&(l, i))
+                        && !ahead.contains(&(l, i))
+                    {
+                        ahead.push((l, i));
+                    }
+                }
+                ahead
+            };
+            if out_of_time() || !solve_batch(&mut states, pending, ahead)? {
+                break Ended::OutOfTime;
             }
         };
-        if out_of_time() || !solve_batch(&mut states, pending)? {
-            break Ended::OutOfTime;
-        }
-    };
 
-    let (path, optimal) = match ended {
-        Ended::Path(path) => (path, true),
-        Ended::OutOfTime => match cheapest_feasible_path(
-            &states
-                .iter()
-                .map(|l| l.iter().map(EvaluatedState::feasible).collect::<Vec<_>>())
-                .collect::<Vec<_>>(),
-            &|l, i, j| cost_full(&nodes, l, i, j),
-        ) {
-            // Out of time with a feasible state at every stage: the cheapest path through the
-            // states shown feasible, a valid plan that is not proven optimal.
-            Some(path) => (path, false),
-            None => {
-                return Err(PlanError::TimeLimit(Box::new(no_plan_report(
+        match ended {
+            Ended::Path(path) => Ok((path, true)),
+            Ended::OutOfTime => match cheapest_feasible_path(
+                &states
+                    .iter()
+                    .map(|l| l.iter().map(EvaluatedState::feasible).collect::<Vec<_>>())
+                    .collect::<Vec<_>>(),
+                &|l, i, j| cost_full(&nodes, l, i, j),
+            ) {
+                // Out of time with a feasible state at every stage: the cheapest path through the
+                // states shown feasible, a valid plan that is not proven optimal.
+                Some(path) => Ok((path, false)),
+                None => Err(PlanError::TimeLimit(Box::new(no_plan_report(
                     job, &states, &frames, start, params,
-                ))));
-            }
-        },
-        Ended::NoPath => {
-            // Some stage ran out of states at every rung. Find every stage that has no feasible
-            // state: solve the remaining states of the stages not yet shown feasible (widened as
-            // far as needed), nearest-first, until one holds.
-            let mut timed_out = false;
-            loop {
-                let mut batch: Vec<(usize, usize)> = Vec::new();
-                for l in 0..n {
-                    if states[l].iter().any(|s| s.feasible()) {
-                        continue;
-                    }
-                    loop {
-                        let pending = states[l]
-                            .iter()
-                            .position(|s| s.outcome == StateOutcome::Pending);
-                        if let Some(i) = pending {
-                            batch.push((l, i));
-                            break;
+                )))),
+            },
+            Ended::NoPath => {
+                // Some stage ran out of states at every rung. Find every stage that has no feasible
+                // state: solve the remaining states of the stages not yet shown feasible (widened as
+                // far as needed), nearest-first, until one holds.
+                let mut timed_out = false;
+                loop {
+                    let mut batch: Vec<(usize, usize)> = Vec::new();
+                    for l in 0..n {
+                        if states[l].iter().any(|s| s.feasible()) {
+                            continue;
                         }
-                        if !widen(&mut states, &mut frames, &mut nodes, l) {
-                            break;
+                        loop {
+                            let pending = states[l]
+                                .iter()
+                                .position(|s| s.outcome == StateOutcome::Pending);
+                            if let Some(i) = pending {
+                                batch.push((l, i));
+                                break;
+                            }
+                            if !widen(&mut states, &mut frames, &mut nodes, l) {
+                                break;
+                            }
                         }
                     }
+                    if batch.is_empty() {
+                        break;
+                    }
+                    if out_of_time() || !solve_batch(&mut states, batch, Vec::new())? {
+                        timed_out = true;
+                        break;
+                    }
                 }
-                if batch.is_empty() {
-                    break;
-                }
-                if out_of_time() || !solve_batch(&mut states, batch)? {
-                    timed_out = true;
-                    break;
-                }
+                let report = Box::new(no_plan_report(job, &states, &frames, start, params));
+                Err(if timed_out {
+                    PlanError::TimeLimit(report)
+                } else {
+                    PlanError::NoPlan(report)
+                })
             }
-            let report = Box::new(no_plan_report(job, &states, &frames, start, params));
-            return Err(if timed_out {
-                PlanError::TimeLimit(report)
-            } else {
-                PlanError::NoPlan(report)
-            });
         }
-    };
+    })?;
 
     let counts = count(&states, &frames);
     let mesh = part.model.mesh();

@@ -88,9 +88,9 @@ pub struct Workspace {
     pub factorisations: usize,
     /// Newton steps lengthened by the line search's extrapolation so far (for benchmarks).
     pub extrapolations: usize,
-    /// When set and true, a running solve stops at its next Newton iteration with
+    /// When any of these is true, a running solve stops at its next Newton iteration with
     /// [`SolveStatus::Interrupted`] (cooperative cancellation of long solves).
-    pub interrupt: Option<Arc<AtomicBool>>,
+    pub interrupts: Vec<Arc<AtomicBool>>,
     /// When set, a running solve stops with [`SolveStatus::Interrupted`] at its first Newton
     /// iteration after this instant (a planning time budget).
     pub deadline: Option<Instant>,
@@ -114,7 +114,7 @@ impl Workspace {
             step: vec![Vector3::zeros(); n],
             factorisations: 0,
             extrapolations: 0,
-            interrupt: None,
+            interrupts: Vec::new(),
             deadline: None,
         }
     }
@@ -614,10 +614,7 @@ fn newton(
         model.membrane_stresses(x, &bc.sup, &mut ws.stress);
     }
     for it in 0..max_iterations {
-        if ws
-            .interrupt
-            .as_ref()
-            .is_some_and(|c| c.load(Ordering::Relaxed))
+        if ws.interrupts.iter().any(|c| c.load(Ordering::Relaxed))
             || ws.deadline.is_some_and(|d| Instant::now() >= d)
         {
             return (SolveStatus::Interrupted, it);
