@@ -28,9 +28,9 @@ use crate::input::Job;
 use crate::shell::Workspace;
 
 /// Stops the pool's workers when dropped.
-struct ShutdownOnDrop<'a>(&'a Pool);
+struct ShutdownOnDrop<'a, S: Clone>(&'a Pool<S>);
 
-impl Drop for ShutdownOnDrop<'_> {
+impl<S: Clone> Drop for ShutdownOnDrop<'_, S> {
     fn drop(&mut self) {
         self.0.shutdown();
     }
@@ -270,36 +270,37 @@ pub fn plan(
     };
     // One task on a worker: a batch's own (interrupted by cancellation) or one solved ahead
     // (also by its own flag); a solve cut short is not a result.
-    let solve_task = |ws: &mut Workspace, task: &Task, ahead: Option<&Arc<AtomicBool>>| {
-        ws.deadline = deadline;
-        ws.interrupts = std::iter::once(Arc::clone(cancel))
-            .chain(ahead.cloned())
-            .collect();
-        if cancel.load(Ordering::Relaxed) || out_of_time() {
-            return None;
-        }
-        let t0 = Instant::now();
-        let mut st = task.state.clone();
-        solve_state(
-            part,
-            &job.robots,
-            &job.limits,
-            &job.gravity,
-            &mut st,
-            ws,
-            task.warm.as_deref(),
-            params.max_newton_iterations,
-        );
-        let cut = ahead.is_some_and(|f| f.load(Ordering::SeqCst));
-        if cut || cancel.load(Ordering::Relaxed) || out_of_time() {
-            return None;
-        }
-        let seconds = t0.elapsed().as_secs_f64();
-        if ahead.is_none() {
-            report(task.key.0, seconds);
-        }
-        Some((st, seconds))
-    };
+    let solve_task =
+        |ws: &mut Workspace, task: &Task<EvaluatedState>, ahead: Option<&Arc<AtomicBool>>| {
+            ws.deadline = deadline;
+            ws.interrupts = std::iter::once(Arc::clone(cancel))
+                .chain(ahead.cloned())
+                .collect();
+            if cancel.load(Ordering::Relaxed) || out_of_time() {
+                return None;
+            }
+            let t0 = Instant::now();
+            let mut st = task.state.clone();
+            solve_state(
+                part,
+                &job.robots,
+                &job.limits,
+                &job.gravity,
+                &mut st,
+                ws,
+                task.warm.as_deref(),
+                params.max_newton_iterations,
+            );
+            let cut = ahead.is_some_and(|f| f.load(Ordering::SeqCst));
+            if cut || cancel.load(Ordering::Relaxed) || out_of_time() {
+                return None;
+            }
+            let seconds = t0.elapsed().as_secs_f64();
+            if ahead.is_none() {
+                report(task.key.0, seconds);
+            }
+            Some((st, seconds))
+        };
     let threads = rayon::current_num_threads().max(1);
     let pool = Pool::new();
 
@@ -322,7 +323,7 @@ pub fn plan(
                 .min_by(|a, b| pose_distance(a, me).total_cmp(&pose_distance(b, me)))
                 .and_then(|s| s.positions.clone())
         };
-        let tasks: Vec<Task> = batch
+        let tasks: Vec<Task<EvaluatedState>> = batch
             .iter()
             .map(|&(l, i)| Task {
                 key: (l, i),
@@ -332,7 +333,7 @@ pub fn plan(
             .collect();
         // Ahead only what nothing solved or being solved could warm-start (it would be solved
         // warm when asked for, and the cold result could not stand in for it).
-        let ahead: Vec<Task> = if threads < 2 {
+        let ahead: Vec<Task<EvaluatedState>> = if threads < 2 {
             Vec::new()
         } else {
             ahead
