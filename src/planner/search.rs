@@ -7,7 +7,7 @@
 //! verified and every cheaper path ran through a state shown infeasible, so the result is the
 //! optimum over all feasible states — what evaluating every state first would give — at a
 //! fraction of the FEM solves. Threads a batch leaves idle solve states the search will likely
-//! ask for next into a cache (see `solve_batch`): that changes the wall time only.
+//! ask for next into a cache (`ahead.rs`): that changes the wall time only.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
