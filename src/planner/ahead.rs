@@ -128,8 +128,8 @@ impl<S: Clone> Pool<S> {
     /// Solves `batch` (results in its order) and queues `ahead` for threads the batch leaves
     /// idle (replacing the previous ahead queue; running ahead tasks that are in neither are
     /// interrupted). A task without a warm start is taken from the ahead results, or waited for
-    /// when it is running ahead. `taken(stage, seconds)` is called for each result the batch
-    /// takes from ahead (the batch's own solves report themselves).
+    /// when it is running ahead. `taken(stage, seconds)` is called (without the pool's lock held)
+    /// for each result the batch takes from ahead (the batch's own solves report themselves).
     pub fn batch(
         &self,
         batch: Vec<Task<S>>,
@@ -140,13 +140,15 @@ impl<S: Clone> Pool<S> {
         let n = batch.len();
         let mut out: Vec<Option<Solved<S>>> = vec![None; n];
         let mut awaited: Vec<(usize, (usize, usize))> = Vec::new();
+        // (stage, seconds) of the results taken from ahead: reported once the lock is released.
+        let mut notes: Vec<(usize, f64)> = Vec::new();
         g.results = vec![None; n];
         g.outstanding = 0;
         for (slot, task) in batch.into_iter().enumerate() {
             if task.warm.is_none() {
                 if let Some((st, s)) = g.cached.remove(&task.key) {
                     g.used_s += s;
-                    taken(task.key.0, s);
+                    notes.push((task.key.0, s));
                     out[slot] = Some(Some((st, s)));
                     continue;
                 }
@@ -193,11 +195,15 @@ impl<S: Clone> Pool<S> {
             let r = g.cached.remove(&k);
             if let Some((_, s)) = &r {
                 g.used_s += s;
-                taken(k.0, *s);
+                notes.push((k.0, *s));
             }
             out[slot] = Some(r);
         }
         let results = std::mem::take(&mut g.results);
+        drop(g);
+        for (stage, seconds) in notes {
+            taken(stage, seconds);
+        }
         out.into_iter()
             .zip(results)
             .map(|(o, r)| o.or(r).flatten())
