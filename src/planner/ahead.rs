@@ -229,6 +229,15 @@ impl<S: Clone> Pool<S> {
     }
 }
 
+/// Stops the pool's workers when dropped (however the search using them ends).
+pub(crate) struct ShutdownOnDrop<'a, S: Clone>(pub &'a Pool<S>);
+
+impl<S: Clone> Drop for ShutdownOnDrop<'_, S> {
+    fn drop(&mut self) {
+        self.0.shutdown();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use super::ahead::{Pool, Task};
+use super::ahead::{Pool, ShutdownOnDrop, Task};
 use super::candidates::{StageFrame, stage_candidates};
 use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
@@ -26,15 +26,6 @@ use super::plan::{
 };
 use crate::input::Job;
 use crate::shell::Workspace;
-
-/// Stops the pool's workers when dropped.
-struct ShutdownOnDrop<'a, S: Clone>(&'a Pool<S>);
-
-impl<S: Clone> Drop for ShutdownOnDrop<'_, S> {
-    fn drop(&mut self) {
-        self.0.shutdown();
-    }
-}
 
 /// Progress of a running search.
 #[derive(Clone, Debug, PartialEq)]
@@ -315,11 +306,12 @@ pub fn plan(
         // Warm start: the nearest already solved state of the same stage whose TCPs are all
         // within `warm_start_within_m` (chosen before the batch runs, so the result does not
         // depend on thread timing); none: a cold solve.
+        let near = |s: &EvaluatedState, me: &EvaluatedState| largest_tcp_move(s, me) <= warm_within;
         let warm_source = |l: usize, i: usize| {
             let me = &states[l][i];
             states[l]
                 .iter()
-                .filter(|s| s.positions.is_some() && largest_tcp_move(s, me) <= warm_within)
+                .filter(|s| s.positions.is_some() && near(s, me))
                 .min_by(|a, b| pose_distance(a, me).total_cmp(&pose_distance(b, me)))
                 .and_then(|s| s.positions.clone())
         };
@@ -343,8 +335,7 @@ pub fn plan(
                     me.outcome == StateOutcome::Pending
                         && !batch.contains(&(l, j))
                         && !states[l].iter().enumerate().any(|(k, s)| {
-                            (s.positions.is_some() || batch.contains(&(l, k)))
-                                && largest_tcp_move(s, me) <= warm_within
+                            (s.positions.is_some() || batch.contains(&(l, k))) && near(s, me)
                         })
                 })
                 .map(|(l, j)| Task {
