@@ -127,3 +127,36 @@ fn missing_file_is_bad_input() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// A solve stopped before it converged exits with code 1 and no shape; when the mesh's edges are
+/// longer than the sheet's bending length (B / (ρ_A·g))^(1/3) the message names it as the likely
+/// cause, with the length computed here from the scenario's material.
+#[test]
+fn an_unconverged_solve_on_a_mesh_coarser_than_the_bending_length_says_so() {
+    // B = 1e-6 N·m, 0.3 kg/m², g = 9.81 m/s²: bending length (1e-6 / 2.943)^(1/3) = 6.98 mm.
+    let bending_m: f64 = (1e-6f64 / (0.3 * 9.81)).cbrt();
+    let scenario = |edge_m: f64| {
+        format!(
+            r#"{{"ply": {{"outline": [[0, 0], [0.3, 0], [0.3, 0.2], [0, 0.2]], "edge_length": {edge_m}}},
+ "material": {{"areal_density": 0.3, "thickness": 2.5e-4,
+              "membrane": {{"young": 4e9, "poisson": 0.3}}, "bending_rigidity": 1e-6}},
+ "clamps": [{{"region": [[-0.01, -0.01], [0.03, -0.01], [0.03, 0.21], [-0.01, 0.21]],
+             "translation": [0, 0, 0.2], "rotation": [0, 0, 0]}}],
+ "gravity": [0, 0, -9.81], "solver": {{"max_iterations": 2}}}}"#
+        )
+    };
+    let (code, stdout, stderr) = run(&scenario(0.03));
+    assert_eq!(code, 1, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["converged"], false);
+    assert!(v["vertices"].is_null());
+    assert!(stderr.contains("did not converge"), "{stderr}");
+    let expected = format!("bending length (B / (areal density · g))^(1/3) = {bending_m:.4} m");
+    assert!(stderr.contains(&expected), "{stderr} lacks {expected}");
+    assert!(stderr.contains(&format!("ply.edge_length ≤ {:.4} m", 0.5 * bending_m)));
+    // A mesh finer than the bending length: the same stop, no such hint.
+    let (code, _, stderr) = run(&scenario(0.006));
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("did not converge"), "{stderr}");
+    assert!(!stderr.contains("bending length"), "{stderr}");
+}

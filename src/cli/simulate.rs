@@ -60,8 +60,20 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let text = serde_json::to_string(&out).map_err(|e| Failure::other(e.to_string()))?;
     super::print_stdout(&text)?;
     if !converged {
+        // A mesh coarser than the bending length cannot resolve the shape the sheet bends
+        // into (its curvature changes over that length): worth naming before anything else.
+        let edge_m = model.mesh().mean_edge_length();
+        let bending_m = sc.material.bending_length_m(sc.gravity.norm());
+        let hint = if edge_m > bending_m {
+            format!(
+                "; the mesh's edges (mean {edge_m:.4} m) are longer than the sheet's bending length (B / (areal density · g))^(1/3) = {bending_m:.4} m, over which its shape bends, so a mesh this coarse cannot resolve it: try ply.edge_length ≤ {:.4} m",
+                0.5 * bending_m
+            )
+        } else {
+            String::new()
+        };
         return Err(Failure::other(format!(
-            "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape",
+            "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape{hint}",
             report.status.as_str(),
             report.iterations,
             report.residual_n,

@@ -123,6 +123,17 @@ impl Material {
     pub fn bending_rigidity_nm(&self) -> f64 {
         self.bending_rigidity_nm
     }
+    /// The sheet's bending length (B / w)^(1/3), m, with w = areal density × `gravity_m_s2` its
+    /// weight per area (N/m²): the length over which bending and weight balance (half the
+    /// Peirce cantilever's overhang). Infinite without gravity.
+    pub fn bending_length_m(&self, gravity_m_s2: f64) -> f64 {
+        let w = self.areal_density_kg_m2 * gravity_m_s2.abs();
+        if w > 0.0 {
+            (self.bending_rigidity_nm / w).cbrt()
+        } else {
+            f64::INFINITY
+        }
+    }
     pub fn membrane(&self) -> &Membrane {
         &self.membrane
     }
