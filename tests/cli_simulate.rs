@@ -15,11 +15,15 @@ const GOOD: &str = r#"{"ply": {"outline": [[-0.02, 0], [0.2, 0], [0.2, 0.05], [-
  "gravity": [0, 0, -9.81]}"#;
 
 fn run(text: &str) -> (i32, String, String) {
-    let dir = std::env::temp_dir().join(format!("layup-sim-{}-{}", std::process::id(), text.len()));
+    // One directory per call: tests run in parallel and their texts may have equal lengths.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("layup-sim-{}-{call}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("s.json");
     std::fs::write(&path, text).unwrap();
     let out = layup().arg("simulate").arg(&path).output().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -129,8 +133,8 @@ fn missing_file_is_bad_input() {
 }
 
 /// A solve stopped before it converged exits with code 1 and no shape; when the mesh's edges are
-/// longer than the sheet's bending length (B / (ρ_A·g))^(1/3) the message names it as the likely
-/// cause, with the length computed here from the scenario's material.
+/// longer than the sheet's bending length (B / (ρ_A·g))^(1/3) the message says so and suggests
+/// half that length, both computed here from the scenario's material.
 #[test]
 fn an_unconverged_solve_on_a_mesh_coarser_than_the_bending_length_says_so() {
     // B = 1e-6 N·m, 0.3 kg/m², g = 9.81 m/s²: bending length (1e-6 / 2.943)^(1/3) = 6.98 mm.
