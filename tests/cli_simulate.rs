@@ -164,3 +164,36 @@ fn an_unconverged_solve_on_a_mesh_coarser_than_the_bending_length_says_so() {
     assert!(stderr.contains("did not converge"), "{stderr}");
     assert!(!stderr.contains("bending length"), "{stderr}");
 }
+
+/// Clamps farther apart than the sheet reaches: the message names them and the least stretch.
+/// A 1 m strip held over u ≤ 0.01 m and u ≥ 0.99 m (the mesh conforms to the regions, so
+/// vertices sit on u = 0.01 and 0.99 m), the far clamp pulled 0.2 m along it: held vertices
+/// 0.98 m apart along the straight edge end up 1.18 m apart, 0.2 / 0.98 = 20.41 %.
+#[test]
+fn an_unconverged_solve_names_clamps_farther_apart_than_the_sheet_reaches() {
+    let scenario = |dx_m: f64| {
+        format!(
+            r#"{{"ply": {{"outline": [[0, 0], [1, 0], [1, 0.1], [0, 0.1]], "edge_length": 0.05}},
+ "material": {{"areal_density": 0.3, "thickness": 2.5e-4,
+              "membrane": {{"young": 4e9, "poisson": 0.3}}, "bending_rigidity": 1e-3}},
+ "clamps": [{{"region": [[-0.01, -0.01], [0.01, -0.01], [0.01, 0.11], [-0.01, 0.11]],
+             "translation": [0, 0, 0.5], "rotation": [0, 0, 0]}},
+            {{"region": [[0.99, -0.01], [1.01, -0.01], [1.01, 0.11], [0.99, 0.11]],
+             "translation": [{dx_m}, 0, 0.5], "rotation": [0, 0, 0]}}],
+ "gravity": [0, 0, -9.81], "solver": {{"max_iterations": 2}}}}"#
+        )
+    };
+    let (code, _, stderr) = run(&scenario(0.2));
+    assert_eq!(code, 1, "{stderr}");
+    let expected = format!(
+        "clamps[0] and clamps[1] hold vertices {:.4} m apart that lie at most {:.4} m apart along the ply: the sheet must stretch by at least {:.2} %",
+        0.98 + 0.2,
+        0.98,
+        100.0 * 0.2 / 0.98
+    );
+    assert!(stderr.contains(&expected), "{stderr} lacks {expected}");
+    // Pushed together instead: the sheet can bend, nothing forced.
+    let (code, _, stderr) = run(&scenario(-0.2));
+    assert_eq!(code, 1, "{stderr}");
+    assert!(!stderr.contains("must stretch"), "{stderr}");
+}

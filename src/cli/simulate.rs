@@ -7,7 +7,10 @@ use serde_json::json;
 use super::Failure;
 use crate::geometry::obj::to_obj;
 use crate::input::Scenario;
-use crate::shell::{ShellModel, solve};
+use crate::shell::{ShellModel, forced_stretch, solve};
+
+/// Forced strains below this (−) are not worth naming (round-off of rigid clamps).
+const FORCED_STRAIN: f64 = 1e-4;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -72,6 +75,19 @@ pub fn run(args: Args) -> Result<(), Failure> {
         } else {
             String::new()
         };
+        // Clamps farther apart than the sheet reaches: no inextensible equilibrium exists.
+        let stretch = match forced_stretch(model.mesh(), &sc.clamps, FORCED_STRAIN) {
+            Some(f) => format!(
+                "; clamps[{}] and clamps[{}] hold vertices {:.4} m apart that lie at most {:.4} m apart along the ply: the sheet must stretch by at least {:.2} %",
+                f.sets.0,
+                f.sets.1,
+                f.target_distance_m,
+                f.sheet_distance_m,
+                100.0 * f.strain()
+            ),
+            None => String::new(),
+        };
+        let hint = format!("{stretch}{hint}");
         return Err(Failure::other(format!(
             "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape{hint}",
             report.status.as_str(),

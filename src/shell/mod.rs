@@ -3,6 +3,7 @@
 
 pub mod bending;
 pub mod boundary;
+pub mod forced_stretch;
 pub mod free_system;
 pub mod gravity;
 pub mod material;
@@ -14,6 +15,7 @@ pub mod report;
 pub mod sparse_cholesky;
 
 pub use boundary::FixedSet;
+pub use forced_stretch::{ForcedStretch, forced_stretch};
 pub use material::{Material, MaterialError, Membrane};
 pub use model::ShellModel;
 pub use model::{ModelError, Supports};
