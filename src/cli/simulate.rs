@@ -63,31 +63,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let text = serde_json::to_string(&out).map_err(|e| Failure::other(e.to_string()))?;
     super::print_stdout(&text)?;
     if !converged {
-        // A mesh coarser than the bending length cannot resolve the shape the sheet bends
-        // into (its curvature changes over that length): worth naming before anything else.
-        let edge_m = model.mesh().mean_edge_length();
-        let bending_m = sc.material.bending_length_m(sc.gravity.norm());
-        let hint = if edge_m > bending_m {
-            format!(
-                "; the mesh's edges (mean {edge_m:.4} m) are longer than the sheet's bending length (B / (areal density · g))^(1/3) = {bending_m:.4} m, over which its shape bends, so a mesh this coarse cannot resolve it: try ply.edge_length ≤ {:.4} m",
-                0.5 * bending_m
-            )
-        } else {
-            String::new()
-        };
-        // Clamps farther apart than the sheet reaches: no inextensible equilibrium exists.
-        let stretch = match forced_stretch(model.mesh(), &sc.clamps, FORCED_STRAIN) {
-            Some(f) => format!(
-                "; clamps[{}] and clamps[{}] hold vertices {:.4} m apart that lie at most {:.4} m apart along the ply: the sheet must stretch by at least {:.2} %",
-                f.sets.0,
-                f.sets.1,
-                f.target_distance_m,
-                f.sheet_distance_m,
-                100.0 * f.strain()
-            ),
-            None => String::new(),
-        };
-        let hint = format!("{stretch}{hint}");
+        let hint = unconverged_hints(&model, &sc);
         return Err(Failure::other(format!(
             "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape{hint}",
             report.status.as_str(),
@@ -101,4 +77,30 @@ pub fn run(args: Args) -> Result<(), Failure> {
             .map_err(|e| Failure::other(format!("{}: {e}", path.display())))?;
     }
     Ok(())
+}
+
+/// What a failed solve's message should add: clamps farther apart than the sheet reaches (no
+/// inextensible equilibrium exists), then a mesh coarser than the sheet's bending length (it
+/// cannot resolve the shape the sheet bends into). Each as "; …", empty when neither applies.
+fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
+    let mut hint = String::new();
+    if let Some(f) = forced_stretch(model.mesh(), &sc.clamps, FORCED_STRAIN) {
+        hint += &format!(
+            "; clamps[{}] and clamps[{}] hold vertices {:.4} m apart that lie at most {:.4} m apart along the ply: the sheet must stretch by at least {:.2} %",
+            f.sets.0,
+            f.sets.1,
+            f.target_distance_m,
+            f.sheet_distance_m,
+            100.0 * f.strain()
+        );
+    }
+    let edge_m = model.mesh().mean_edge_length();
+    let bending_m = sc.material.bending_length_m(sc.gravity.norm());
+    if edge_m > bending_m {
+        hint += &format!(
+            "; the mesh's edges (mean {edge_m:.4} m) are longer than the sheet's bending length (B / (areal density · g))^(1/3) = {bending_m:.4} m, over which its shape bends, so a mesh this coarse cannot resolve it: try ply.edge_length ≤ {:.4} m",
+            0.5 * bending_m
+        );
+    }
+    hint
 }

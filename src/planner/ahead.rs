@@ -51,6 +51,16 @@ struct Shared<S> {
     panic: Option<Box<dyn std::any::Any + Send>>,
 }
 
+impl<S> Shared<S> {
+    /// A worker's result, or no result with the panic kept for the searching thread.
+    fn unless_panicked(&mut self, r: std::thread::Result<Solved<S>>) -> Solved<S> {
+        r.unwrap_or_else(|p| {
+            self.panic.get_or_insert(p);
+            None
+        })
+    }
+}
+
 pub(crate) struct Pool<S> {
     shared: Mutex<Shared<S>>,
     wake: Condvar,
@@ -91,10 +101,7 @@ impl<S: Clone> Pool<S> {
                 drop(g);
                 let r = catch_unwind(AssertUnwindSafe(|| solve(&mut ws, &task, None)));
                 g = self.lock();
-                let r = r.unwrap_or_else(|p| {
-                    g.panic.get_or_insert(p);
-                    None
-                });
+                let r = g.unless_panicked(r);
                 g.results[slot] = Some(r);
                 g.outstanding -= 1;
                 self.wake.notify_all();
@@ -107,10 +114,7 @@ impl<S: Clone> Pool<S> {
                 let t0 = std::time::Instant::now();
                 let r = catch_unwind(AssertUnwindSafe(|| solve(&mut ws, &task, Some(&flag))));
                 g = self.lock();
-                let r = r.unwrap_or_else(|p| {
-                    g.panic.get_or_insert(p);
-                    None
-                });
+                let r = g.unless_panicked(r);
                 if r.is_none() {
                     g.cut_s += t0.elapsed().as_secs_f64();
                 }
