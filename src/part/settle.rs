@@ -1,8 +1,9 @@
 //! Solving a stage state with tack contact: prepreg is tacky, so sheet that comes down onto the
 //! mold next to the draped region sticks there. After each equilibrium, the free vertices that
 //! touch or pass through the mold (signed distance below the thickness) and connect to the draped
-//! region through such vertices are fixed where they touch (the closest mold point), and the state
-//! is solved again from the previous shape. Those solves stop at a loose tolerance (they only
+//! region through such vertices are fixed where they touch — where they are when they lie within
+//! the thickness above the mold, on their closest mold point when the contact-free solve took
+//! them through it — and the state is solved again from the previous shape. Those solves stop at a loose tolerance (they only
 //! decide what lands next); the shape the loop ends with is solved once more to the full
 //! tolerance. Only the zone being draped is tacked: a later zone touching the mold, or touching
 //! anywhere else, is a real collision and is left to constraints 2 and 5.
@@ -141,15 +142,14 @@ pub fn settle(
     }
 }
 
-/// How close to the mold surface a vertex of a settled shape lies when it was tacked there, m
-/// (tacked vertices sit on their closest mold point; free sheet practically never this close).
-const ON_MOLD_M: f64 = 1e-9;
-
 /// `supports` with the sheet that `shape` (a settled state of the same stage, e.g. the plan's
 /// archived one) has tacked onto the mold fixed where it lies: re-settling the stage from that
 /// shape then starts from the tack the state was found with instead of freeing it and tacking
 /// again, which lands wherever the first solve drops the sheet (and makes the state jump with
-/// small changes of the material or the grasps).
+/// small changes of the material or the grasps). The tacked sheet is recognised as the loop
+/// tacks it: the vertices of the zones draped so far within the thickness of the mold (tacked
+/// vertices lie on it or at most that far above it) connected to the draped region through such
+/// vertices; a settled state has no others unless its loop ran out of passes.
 pub fn with_tack_of(
     part: &Part,
     mut supports: StageSupports,
@@ -158,9 +158,8 @@ pub fn with_tack_of(
     if shape.len() != part.model.mesh().rest.len() || !supports.draped.iter().any(|&d| d) {
         return supports;
     }
-    let new = touching(part, &supports, &adjacency(part), shape, |d| {
-        d.abs() < ON_MOLD_M
-    });
+    let h = part.model.material().thickness_m();
+    let new = touching(part, &supports, &adjacency(part), shape, |d| d < h);
     if !new.is_empty() {
         add_tacked(part, &mut supports, &new, shape);
     }
@@ -217,8 +216,15 @@ fn touching(
     new
 }
 
-/// Fixes `new` where they touch: on the mold point closest to their current position (prepreg
-/// sticks where it lands, not necessarily on its draped target).
+/// Fixes `new` where they touch (prepreg sticks where it lands, not necessarily on its draped
+/// target): where they are when they lie above the mold (within the thickness, as `touching`
+/// found them), on their closest mold point when they passed through it. Pulling a vertex that
+/// hovers within the thickness down onto the surface would drag its free neighbours down too,
+/// into the next pass's reach, and so creep the contact line forward one ring per pass with no
+/// load doing it: part A's tack loops mostly ended that way at their pass cap, 56 late passes
+/// tacking 1–5 vertices 0.1–0.3 mm above the mold each (none through it), and the low holds at
+/// stages 0 and 1 failed the undraped-region distance on the dragged sheet; tacked in place
+/// they are feasible (`BENCHMARKS.md`, session 21).
 fn add_tacked(
     part: &Part,
     supports: &mut StageSupports,
@@ -230,7 +236,14 @@ fn add_tacked(
     }
     let targets: Vec<_> = new
         .iter()
-        .map(|&v| part.mold_query.closest(&x[v]).point)
+        .map(|&v| {
+            let closest = part.mold_query.closest(&x[v]);
+            if closest.signed_distance_m >= 0.0 {
+                x[v]
+            } else {
+                closest.point
+            }
+        })
         .collect();
     if supports.first_grasp_set == 0 {
         supports
