@@ -516,6 +516,56 @@ fn the_dome_flank_example_plans_with_the_grippers_on_its_far_end_coming_down_wit
     }
 }
 
+/// The shipped part A (a ramp tool, 9 zones across a 1.2 m × 0.5 m ply draped along +u), on a
+/// coarser mesh to keep the test quick: every grasp on the ply's far end u = 1.2 m (orthogonal to
+/// the draping direction, farthest downstream), every gripper above the mold, closer to the drape
+/// line behind it stage by stage and never farther from it than the sheet between them is long.
+#[test]
+fn the_ramp_tool_example_plans_with_the_grippers_on_its_far_end_closing_in_on_the_front() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/part_a.json")).unwrap())
+            .unwrap();
+    doc["ply"]["edge_length"] = serde_json::json!(0.035);
+    let stl = std::fs::read(format!("{dir}/part_a.stl")).unwrap();
+    let mold =
+        layup::input::mold_from_bytes(&stl, "part_a.stl", None, None, &Default::default()).unwrap();
+    let job = layup::input::JobDoc::from_json(&doc.to_string())
+        .unwrap()
+        .build(mold)
+        .unwrap();
+    let p = planned(&job);
+    assert_eq!(p.stages.len(), 9);
+    assert!(p.optimal);
+    let part = &job.part;
+    let mut previous = [f64::INFINITY; 2];
+    for s in &p.stages {
+        assert!(s.constraints.feasible(), "stage {}", s.stage);
+        // The drape line of stage i: the upstream edge of zone i.
+        let line_u = 1.2 * s.stage as f64 / 9.0;
+        for g in &s.grasps {
+            assert!(
+                (g.boundary_point[0] - 1.2).abs() < 1e-9,
+                "stage {} grasp at {:?}",
+                s.stage,
+                g.boundary_point
+            );
+            let behind = part.target_of(&layup::geometry::Point2::new(line_u, g.boundary_point[1]));
+            let tcp = nalgebra::Vector3::from(g.position);
+            let d = (tcp - behind).norm();
+            assert!(
+                d < 1.2 - line_u,
+                "stage {}: {d} m from the drape line",
+                s.stage
+            );
+            assert!(d < previous[g.robot], "stage {}: {d} m", s.stage);
+            previous[g.robot] = d;
+            let below = part.mold_query.closest(&tcp);
+            assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+        }
+    }
+}
+
 /// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
 /// heights 0.65 … 0.9 of the free length (as many as the default rung has), tried only after
 /// every ratio at the default heights 0.2 … 0.6; heights the job gives add no rung.
