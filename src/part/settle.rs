@@ -3,10 +3,10 @@
 //! touch or pass through the mold (signed distance below the thickness) and connect to the draped
 //! region through such vertices are fixed where they touch — where they are when they lie within
 //! the thickness above the mold, on their closest mold point when the contact-free solve took
-//! them through it — and the state is solved again from the previous shape. Those solves stop at a loose tolerance (they only
-//! decide what lands next); the shape the loop ends with is solved once more to the full
-//! tolerance. Only the zone being draped is tacked: a later zone touching the mold, or touching
-//! anywhere else, is a real collision and is left to constraints 2 and 5.
+//! them through it — and the state is solved again from the previous shape. Those solves stop at
+//! a loose tolerance (they only decide what lands next); the shape the loop ends with is solved
+//! once more to the full tolerance. Only the zone being draped is tacked: a later zone touching
+//! the mold, or touching anywhere else, is a real collision and is left to constraints 2 and 5.
 
 use nalgebra::Vector3;
 
@@ -222,9 +222,9 @@ fn touching(
 /// hovers within the thickness down onto the surface would drag its free neighbours down too,
 /// into the next pass's reach, and so creep the contact line forward one ring per pass with no
 /// load doing it: part A's tack loops mostly ended that way at their pass cap, 56 late passes
-/// tacking 1–5 vertices 0.1–0.3 mm above the mold each (none through it), and the low holds at
-/// stages 0 and 1 failed the undraped-region distance on the dragged sheet; tacked in place
-/// they are feasible (`BENCHMARKS.md`, session 21).
+/// tacking 1–5 vertices each (84 of the 93 logged 0.1–0.3 mm above the mold), and the low
+/// holds at stages 0 and 1 failed the undraped-region distance on the dragged sheet; tacked in
+/// place they are feasible (`BENCHMARKS.md`, session 21).
 fn add_tacked(
     part: &Part,
     supports: &mut StageSupports,
