@@ -415,47 +415,85 @@ fn the_result_does_not_depend_on_the_thread_count() {
     );
 }
 
+/// The shipped example part `name` (examples/parts/NAME.json with its STL), the job document
+/// changed by `edit` first (e.g. a coarser mesh to keep a test quick).
+fn example_job(name: &str, edit: impl FnOnce(&mut serde_json::Value)) -> Job {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/{name}.json")).unwrap())
+            .unwrap();
+    edit(&mut doc);
+    let stl_name = format!("{name}.stl");
+    let stl = std::fs::read(format!("{dir}/{stl_name}")).unwrap();
+    let mold =
+        layup::input::mold_from_bytes(&stl, &stl_name, None, None, &Default::default()).unwrap();
+    layup::input::JobDoc::from_json(&doc.to_string())
+        .unwrap()
+        .build(mold)
+        .unwrap()
+}
+
+/// Checks every stage of `p` is feasible and holds the ply on its edge where the (u, v)
+/// coordinate `axis` equals `edge` (m), with each TCP above the mold and nearer the drape line
+/// behind it (coordinate `axis` = `line(stage)`) than the sheet between them is long; returns
+/// per stage and robot the TCP and that distance (m) for the caller's own checks.
+fn grasps_on_the_far_edge(
+    job: &Job,
+    p: &layup::planner::Plan,
+    axis: usize,
+    edge: f64,
+    line: impl Fn(usize) -> f64,
+) -> Vec<Vec<(Vector3<f64>, f64)>> {
+    let part = &job.part;
+    p.stages
+        .iter()
+        .map(|s| {
+            assert!(s.constraints.feasible(), "stage {}", s.stage);
+            let line_at = line(s.stage);
+            s.grasps
+                .iter()
+                .enumerate()
+                .map(|(k, g)| {
+                    assert_eq!(g.robot, k, "grasps in robot order");
+                    assert!(
+                        (g.boundary_point[axis] - edge).abs() < 1e-9,
+                        "stage {} grasp at {:?}",
+                        s.stage,
+                        g.boundary_point
+                    );
+                    let mut behind = g.boundary_point;
+                    behind[axis] = line_at;
+                    let behind =
+                        part.target_of(&layup::geometry::Point2::new(behind[0], behind[1]));
+                    let tcp = Vector3::from(g.position);
+                    let d = (tcp - behind).norm();
+                    assert!(
+                        d < edge - line_at,
+                        "stage {}: {d} m from the drape line",
+                        s.stage
+                    );
+                    let below = part.mold_query.closest(&tcp);
+                    assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+                    (tcp, d)
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// The shipped part B (a hat stringer laid across its profile in strips along it) plans: every
 /// grasp on the ply's long edge v = 0.36 m (the edge orthogonal to the draping direction +v,
 /// farthest downstream), each gripper closer to the drape line behind it stage by stage and never
 /// farther from it than the sheet between them is long, above the mold.
 #[test]
 fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
-    let text = std::fs::read_to_string(format!("{dir}/part_b.json")).unwrap();
-    let stl = std::fs::read(format!("{dir}/part_b.stl")).unwrap();
-    let mold =
-        layup::input::mold_from_bytes(&stl, "part_b.stl", None, None, &Default::default()).unwrap();
-    let job = layup::input::JobDoc::from_json(&text)
-        .unwrap()
-        .build(mold)
-        .unwrap();
+    let job = example_job("part_b", |_| {});
     let p = planned(&job);
     assert_eq!(p.stages.len(), 6);
-    let part = &job.part;
-    let mut previous = [f64::INFINITY; 2];
-    for s in &p.stages {
-        assert!(s.constraints.feasible(), "stage {}", s.stage);
-        let line_v = 0.06 * s.stage as f64;
-        for g in &s.grasps {
-            assert!(
-                (g.boundary_point[1] - 0.36).abs() < 1e-9,
-                "stage {} grasp at {:?}",
-                s.stage,
-                g.boundary_point
-            );
-            let behind = part.target_of(&layup::geometry::Point2::new(g.boundary_point[0], line_v));
-            let tcp = nalgebra::Vector3::from(g.position);
-            let d = (tcp - behind).norm();
-            assert!(
-                d < 0.36 - line_v,
-                "stage {}: {d} m from the drape line",
-                s.stage
-            );
-            assert!(d < previous[g.robot], "stage {}: {d} m", s.stage);
-            previous[g.robot] = d;
-            let below = part.mold_query.closest(&tcp);
-            assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+    let held = grasps_on_the_far_edge(&job, &p, 1, 0.36, |stage| 0.06 * stage as f64);
+    for robot in 0..2 {
+        for k in 1..held.len() {
+            assert!(held[k][robot].1 < held[k - 1][robot].1, "stage {k}");
         }
     }
 }
@@ -467,51 +505,18 @@ fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
 /// between them is long.
 #[test]
 fn the_dome_flank_example_plans_with_the_grippers_on_its_far_end_coming_down_with_the_front() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
-    let mut doc: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/part_c.json")).unwrap())
-            .unwrap();
-    doc["ply"]["edge_length"] = serde_json::json!(0.03);
-    doc["draping"]["cell"] = serde_json::json!(0.02);
-    let stl = std::fs::read(format!("{dir}/part_c.stl")).unwrap();
-    let mold =
-        layup::input::mold_from_bytes(&stl, "part_c.stl", None, None, &Default::default()).unwrap();
-    let job = layup::input::JobDoc::from_json(&doc.to_string())
-        .unwrap()
-        .build(mold)
-        .unwrap();
+    let job = example_job("part_c", |doc| {
+        doc["ply"]["edge_length"] = serde_json::json!(0.03);
+        doc["draping"]["cell"] = serde_json::json!(0.02);
+    });
     let p = planned(&job);
     assert_eq!(p.stages.len(), 8);
     assert!(p.optimal);
-    let part = &job.part;
-    let mut previous_z = [f64::INFINITY; 2];
-    for s in &p.stages {
-        assert!(s.constraints.feasible(), "stage {}", s.stage);
-        let line_u = 0.5 * s.stage as f64 / 8.0;
-        for g in &s.grasps {
-            assert!(
-                (g.boundary_point[0] - 0.5).abs() < 1e-9,
-                "stage {} grasp at {:?}",
-                s.stage,
-                g.boundary_point
-            );
-            let behind = part.target_of(&layup::geometry::Point2::new(line_u, g.boundary_point[1]));
-            let tcp = nalgebra::Vector3::from(g.position);
-            let d = (tcp - behind).norm();
-            assert!(
-                d < 0.5 - line_u,
-                "stage {}: {d} m from the drape line",
-                s.stage
-            );
-            assert!(
-                tcp.z < previous_z[g.robot],
-                "stage {}: TCP at z = {} m",
-                s.stage,
-                tcp.z
-            );
-            previous_z[g.robot] = tcp.z;
-            let below = part.mold_query.closest(&tcp);
-            assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+    let held = grasps_on_the_far_edge(&job, &p, 0, 0.5, |stage| 0.5 * stage as f64 / 8.0);
+    for robot in 0..2 {
+        for k in 1..held.len() {
+            let (z, z_before) = (held[k][robot].0.z, held[k - 1][robot].0.z);
+            assert!(z < z_before, "stage {k}: TCP at z = {z} m");
         }
     }
 }
@@ -522,46 +527,17 @@ fn the_dome_flank_example_plans_with_the_grippers_on_its_far_end_coming_down_wit
 /// line behind it stage by stage and never farther from it than the sheet between them is long.
 #[test]
 fn the_ramp_tool_example_plans_with_the_grippers_on_its_far_end_closing_in_on_the_front() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
-    let mut doc: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/part_a.json")).unwrap())
-            .unwrap();
-    doc["ply"]["edge_length"] = serde_json::json!(0.035);
-    let stl = std::fs::read(format!("{dir}/part_a.stl")).unwrap();
-    let mold =
-        layup::input::mold_from_bytes(&stl, "part_a.stl", None, None, &Default::default()).unwrap();
-    let job = layup::input::JobDoc::from_json(&doc.to_string())
-        .unwrap()
-        .build(mold)
-        .unwrap();
+    let job = example_job("part_a", |doc| {
+        doc["ply"]["edge_length"] = serde_json::json!(0.035);
+    });
     let p = planned(&job);
     assert_eq!(p.stages.len(), 9);
     assert!(p.optimal);
-    let part = &job.part;
-    let mut previous = [f64::INFINITY; 2];
-    for s in &p.stages {
-        assert!(s.constraints.feasible(), "stage {}", s.stage);
-        // The drape line of stage i: the upstream edge of zone i.
-        let line_u = 1.2 * s.stage as f64 / 9.0;
-        for g in &s.grasps {
-            assert!(
-                (g.boundary_point[0] - 1.2).abs() < 1e-9,
-                "stage {} grasp at {:?}",
-                s.stage,
-                g.boundary_point
-            );
-            let behind = part.target_of(&layup::geometry::Point2::new(line_u, g.boundary_point[1]));
-            let tcp = nalgebra::Vector3::from(g.position);
-            let d = (tcp - behind).norm();
-            assert!(
-                d < 1.2 - line_u,
-                "stage {}: {d} m from the drape line",
-                s.stage
-            );
-            assert!(d < previous[g.robot], "stage {}: {d} m", s.stage);
-            previous[g.robot] = d;
-            let below = part.mold_query.closest(&tcp);
-            assert!(below.signed_distance_m > 0.0, "stage {}", s.stage);
+    // The drape line of stage i: the upstream edge of zone i.
+    let held = grasps_on_the_far_edge(&job, &p, 0, 1.2, |stage| 1.2 * stage as f64 / 9.0);
+    for robot in 0..2 {
+        for k in 1..held.len() {
+            assert!(held[k][robot].1 < held[k - 1][robot].1, "stage {k}");
         }
     }
 }

@@ -4,22 +4,27 @@
 mod common;
 
 use common::{flat_part, grasp_at, ur10_pair};
-use layup::part::{SettleParams, settle, stage_supports, with_tack_of};
+use layup::part::{Part, SettleParams, StageSupports, settle, stage_supports, with_tack_of};
 use layup::shell::Workspace;
 use nalgebra::Vector3;
 
-#[test]
-fn a_settled_states_tack_is_recovered_from_its_shape_and_re_settling_there_stays() {
+/// The flat part at stage 1 with its far edge held low and pushed in, so the free sheet sags
+/// onto the table past the drape line: the part, the stage and its supports.
+fn held_low_at_stage_1() -> (Part, usize, StageSupports) {
     let part = flat_part(0.04);
     let stage = 1;
-    // The far edge held low and pushed in: the free sheet sags onto the table past the drape
-    // line.
     let grasps: Vec<_> = [0.65, 0.85]
         .into_iter()
         .map(|s| grasp_at(&part, s, Vector3::new(-0.12, 0.0, 0.03), 0.0))
         .collect();
     let jaws: Vec<_> = ur10_pair().iter().map(|r| r.jaw).collect();
     let sup = stage_supports(&part, stage, &grasps, &jaws).unwrap();
+    (part, stage, sup)
+}
+
+#[test]
+fn a_settled_states_tack_is_recovered_from_its_shape_and_re_settling_there_stays() {
+    let (part, _, sup) = held_low_at_stage_1();
     let draped = sup.draped.iter().filter(|&&d| d).count();
     let params = SettleParams::default();
     let mut ws = Workspace::new(&part.model);
@@ -68,14 +73,7 @@ fn a_settled_states_tack_is_recovered_from_its_shape_and_re_settling_there_stays
 #[test]
 fn sheet_within_the_thickness_above_the_mold_is_tacked_where_it_is_sheet_through_it_on_the_surface()
 {
-    let part = flat_part(0.04);
-    let stage = 1;
-    let grasps: Vec<_> = [0.65, 0.85]
-        .into_iter()
-        .map(|s| grasp_at(&part, s, Vector3::new(-0.12, 0.0, 0.03), 0.0))
-        .collect();
-    let jaws: Vec<_> = ur10_pair().iter().map(|r| r.jaw).collect();
-    let sup = stage_supports(&part, stage, &grasps, &jaws).unwrap();
+    let (part, stage, sup) = held_low_at_stage_1();
     let h = part.model.material().thickness_m();
     let zone = &part.assignment.zone_of_vertex;
     let rest = &part.model.mesh().rest;
