@@ -122,7 +122,7 @@ fn sheet_within_the_thickness_above_the_mold_is_tacked_where_it_is_sheet_through
         let t = target_of(v);
         if v == through {
             // Put back on the table, straight above where it went through.
-            assert!((t - shape[v]).norm() - 2.0 * h < 1e-12, "{t:?}");
+            assert!(((t - shape[v]).norm() - 2.0 * h).abs() < 1e-12, "{t:?}");
             assert!(t[2].abs() < 1e-12, "{t:?}");
         } else {
             assert_eq!(t, shape[v], "vertex {v} moved when tacked");
