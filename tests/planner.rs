@@ -481,6 +481,16 @@ fn grasps_on_the_far_edge(
         .collect()
 }
 
+/// Each gripper of `held` ([`grasps_on_the_far_edge`]) nearer the drape line behind it at every
+/// stage than at the one before.
+fn each_gripper_closes_in_on_the_drape_line(held: &[Vec<(Vector3<f64>, f64)>]) {
+    for k in 1..held.len() {
+        for (robot, (now, before)) in held[k].iter().zip(&held[k - 1]).enumerate() {
+            assert!(now.1 < before.1, "stage {k}, robot {robot}: {} m", now.1);
+        }
+    }
+}
+
 /// The shipped part B (a hat stringer laid across its profile in strips along it) plans: every
 /// grasp on the ply's long edge v = 0.36 m (the edge orthogonal to the draping direction +v,
 /// farthest downstream), each gripper closer to the drape line behind it stage by stage and never
@@ -491,11 +501,7 @@ fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
     let p = planned(&job);
     assert_eq!(p.stages.len(), 6);
     let held = grasps_on_the_far_edge(&job, &p, 1, 0.36, |stage| 0.06 * stage as f64);
-    for robot in 0..2 {
-        for k in 1..held.len() {
-            assert!(held[k][robot].1 < held[k - 1][robot].1, "stage {k}");
-        }
-    }
+    each_gripper_closes_in_on_the_drape_line(&held);
 }
 
 /// The shipped part C (a dome's flank, draped from the top downhill), on a coarser mesh to keep
@@ -535,11 +541,7 @@ fn the_ramp_tool_example_plans_with_the_grippers_on_its_far_end_closing_in_on_th
     assert!(p.optimal);
     // The drape line of stage i: the upstream edge of zone i.
     let held = grasps_on_the_far_edge(&job, &p, 0, 1.2, |stage| 1.2 * stage as f64 / 9.0);
-    for robot in 0..2 {
-        for k in 1..held.len() {
-            assert!(held[k][robot].1 < held[k - 1][robot].1, "stage {k}");
-        }
-    }
+    each_gripper_closes_in_on_the_drape_line(&held);
 }
 
 /// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
