@@ -369,6 +369,39 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
     assert!(errors[2] < 0.02 && errors[2] < errors[0], "{errors:?}");
 }
 
+/// A stiff plate (B = 25 N·m on a 0.8 m × 0.04 m strip, λ = qL³/B = 0.2) meshed at 1 cm and held
+/// 1 m up: its bending forces cancel from terms ~500× larger than the membrane's E·h, so round-off
+/// leaves a residual of ~2e-9 N, above a tolerance derived from the membrane alone (1.2e-9 N). The
+/// solve must still converge (it ran to its 400-iteration cap before the bending stencils entered
+/// the round-off floor) and deflect as beam theory says (measured +5.4 % at this coarse mesh).
+#[test]
+fn a_stiff_plate_on_a_fine_mesh_converges_to_its_round_off_floor() {
+    let (l, w, c): (f64, f64, f64) = (0.8, 0.04, 0.02);
+    let rho_a = 1.0;
+    let q = rho_a * G;
+    let b = q * l.powi(3) / 0.2;
+    let mesh = overhang_strip_mesh(l, w, c, 0.01);
+    // Held 1 m up (the simulate scenario this was found with): coordinates of 1 m.
+    let (model, clamped) = strip_model(mesh, rho_a, b);
+    let lift = Vector3::new(0.0, 0.0, 1.0);
+    let set = FixedSet::rigid(model.mesh(), clamped, &Rotation3::identity(), &lift);
+    let r = solve(
+        &model,
+        &[set],
+        &Vector3::new(0.0, 0.0, -G),
+        None,
+        &NewtonParams::default(),
+    );
+    assert!(r.converged(), "{:?} residual {} N", r.status, r.residual_n);
+    assert!(r.iterations < 20, "{} iterations", r.iterations);
+    let expected = q * l.powi(4) / (8.0 * b);
+    let d = 1.0 - tip_z(&model, &r.positions, l);
+    assert!(
+        (d - expected).abs() < 0.1 * expected,
+        "tip {d} vs {expected}"
+    );
+}
+
 /// SPEC §3 bar: Peirce/ASTM D1388 cantilever, overhang l = 2(B/w)^(1/3) (λ = 8): the clamp-to-tip
 /// chord is 41.49° ± 0.5° below horizontal (exact inextensible elastica). Measured at l/h = 30:
 /// 41.34°.

@@ -54,6 +54,9 @@ pub struct ShellModel {
     /// Per stencil, the block indices of its 10 vertex pairs in `STENCIL_PAIRS` order.
     stencil_blocks: Vec<[u32; 10]>,
     mean_edge_m: f64,
+    /// The largest per-vertex sum of |B·wₚ|·Σ|w_q| over the bending stencils (and |B·v| over the
+    /// Poisson pairs), N/m: how strongly round-off in the positions shows in the bending forces.
+    bending_round_off_n_m: f64,
 }
 
 /// Prescribed values per vertex (increments δ or positions) and the output that receives
@@ -180,6 +183,20 @@ impl ShellModel {
             .collect();
         let mean_edge_m = mesh.mean_edge_length();
         let stiffness = material.membrane_stiffness();
+        let mut round_off = vec![0.0f64; n];
+        for st in &bending {
+            let wsum: f64 = st.w.iter().map(|w| w.abs()).sum();
+            for k in 0..4 {
+                round_off[st.v[k]] += b_nm * st.w[k].abs() * wsum;
+            }
+        }
+        if !poisson_pairs.is_empty() {
+            for &(a, b, v) in &poisson {
+                round_off[a] += (b_nm * v).abs();
+                round_off[b] += (b_nm * v).abs();
+            }
+        }
+        let bending_round_off_n_m = round_off.iter().fold(0.0f64, |m, &r| m.max(r));
         Ok(Self {
             mesh,
             material,
@@ -194,6 +211,7 @@ impl ShellModel {
             bending_entries,
             stencil_blocks,
             mean_edge_m,
+            bending_round_off_n_m,
         })
     }
 
@@ -325,6 +343,14 @@ impl ShellModel {
     }
 
     /// Mean rest edge length, m.
+    /// The largest per-vertex sum of |B·wₚ|·Σ|w_q| over the bending stencils (and of |B·v| over
+    /// the Poisson pairs), N/m: round-off of ε·|x| in the positions shows in a vertex's bending
+    /// force as at most ε·|x| times this (a stiff plate meshed finely has bending forces that
+    /// cancel from terms far larger than its membrane forces).
+    pub fn bending_round_off_n_m(&self) -> f64 {
+        self.bending_round_off_n_m
+    }
+
     pub fn mean_edge_m(&self) -> f64 {
         self.mean_edge_m
     }

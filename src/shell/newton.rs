@@ -30,8 +30,8 @@ pub struct NewtonParams {
     /// Iterations allowed per intermediate continuation stage (default 60).
     pub direct_iterations: usize,
     /// Residual tolerance relative to the largest lumped vertex weight (default 1e-6); never below
-    /// the round-off floor of the membrane forces (32 ε · E·h · the larger of the sheet size and
-    /// the farthest held target from the origin).
+    /// the round-off floor of the forces (ε · (32 E·h + the bending stencils' summed weights) ·
+    /// the larger of the sheet size and the farthest held target from the origin).
     pub tolerance_rel: f64,
     /// Where the exact Hessian is not positive definite, retry with the compressive stress clamped
     /// in the geometric stiffness (PSD) plus damping (default true; false: regularise only).
@@ -172,9 +172,11 @@ pub fn solve_with(
     let bc = Bc::new(model, sets);
     let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
     // Round-off floor of the residual: positions of magnitude |x| carry absolute errors of
-    // ε·|x|, which the membrane stiffness turns into forces of ~ ε·E·h·|x|; |x| is the larger of
-    // the sheet size and the farthest held target from the origin (a sheet held 1 m from the
-    // frame's origin has 1 m coordinates whatever its size).
+    // ε·|x|, which the membrane stiffness turns into forces of ~ ε·E·h·|x| and the bending
+    // stencils into at most ε·|x| times their summed weights (which dominate for a stiff plate
+    // on a fine mesh: B = 25 N·m at 1 cm edges, 8e7 N/m against E·h = 1.6e5 N/m); |x| is the
+    // larger of the sheet size and the farthest held target from the origin (a sheet held 1 m
+    // from the frame's origin has 1 m coordinates whatever its size).
     let reach_m = bc
         .target
         .iter()
@@ -183,7 +185,9 @@ pub fn solve_with(
         .map(|(t, _)| t.amax())
         .filter(|m| m.is_finite())
         .fold(model.extent_m(), f64::max);
-    let floor = 32.0 * f64::EPSILON * model.material().membrane_scale_n_m() * reach_m;
+    let floor = f64::EPSILON
+        * reach_m
+        * (32.0 * model.material().membrane_scale_n_m() + model.bending_round_off_n_m());
     let own_tol = (params.tolerance_rel * max_weight).max(floor);
     let tol = own_tol * params.tolerance_factor.max(1.0);
 
