@@ -165,6 +165,34 @@ fn an_unconverged_solve_on_a_mesh_coarser_than_the_bending_length_says_so() {
     assert!(!stderr.contains("bending length"), "{stderr}");
 }
 
+/// A ply only a couple of edges across cannot bend without stretching its few triangles: the
+/// message gives its width 2·area/perimeter (a 0.6 m × 0.05 m strip: 0.06 / 1.3 = 0.0462 m) and
+/// suggests a quarter of it; a budget-limited stop names `solver.max_iterations`.
+#[test]
+fn an_unconverged_solve_on_a_ply_few_edges_across_says_so() {
+    let scenario = |edge_m: f64| {
+        format!(
+            r#"{{"ply": {{"outline": [[0, 0], [0.6, 0], [0.6, 0.05], [0, 0.05]], "edge_length": {edge_m}}},
+ "material": {{"areal_density": 0.15, "thickness": 1.2e-3,
+              "membrane": {{"young": 2.8e10, "poisson": 0.3}}, "bending_rigidity": 3.8e-3}},
+ "clamps": [{{"region": [[-0.01, -0.01], [0.03, -0.01], [0.03, 0.06], [-0.01, 0.06]],
+             "translation": [0, 0, 0.5], "rotation": [0, 0, 0]}}],
+ "gravity": [0, 0, -9.81], "solver": {{"max_iterations": 2}}}}"#
+        )
+    };
+    let width_m: f64 = 2.0 * 0.6 * 0.05 / 1.3;
+    let (code, _, stderr) = run(&scenario(0.075));
+    assert_eq!(code, 1, "{stderr}");
+    let expected = format!("width 2·area/perimeter = {width_m:.4} m");
+    assert!(stderr.contains(&expected), "{stderr} lacks {expected}");
+    assert!(stderr.contains(&format!("ply.edge_length ≤ {:.4} m", 0.25 * width_m)));
+    assert!(stderr.contains("budget of 2 Newton iterations"), "{stderr}");
+    // Ten edges across: the same stop, no such hint.
+    let (code, _, stderr) = run(&scenario(0.005));
+    assert_eq!(code, 1, "{stderr}");
+    assert!(!stderr.contains("edges across"), "{stderr}");
+}
+
 /// Clamps farther apart than the sheet reaches: the message names them and the least stretch.
 /// A 1 m strip held over u ≤ 0.01 m and u ≥ 0.99 m (the mesh conforms to the regions, so
 /// vertices sit on u = 0.01 and 0.99 m), the far clamp pulled 0.2 m along it: held vertices

@@ -7,7 +7,7 @@ use serde_json::json;
 use super::Failure;
 use crate::geometry::obj::to_obj;
 use crate::input::Scenario;
-use crate::shell::{ShellModel, forced_stretch, solve};
+use crate::shell::{ShellModel, SolveStatus, forced_stretch, solve};
 
 /// Forced strains below this (−) are not worth naming (round-off of rigid clamps).
 const FORCED_STRAIN: f64 = 1e-4;
@@ -63,7 +63,13 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let text = serde_json::to_string(&out).map_err(|e| Failure::other(e.to_string()))?;
     super::print_stdout(&text)?;
     if !converged {
-        let hint = unconverged_hints(&model, &sc);
+        let mut hint = unconverged_hints(&model, &sc);
+        if report.status == SolveStatus::MaxIterations {
+            hint += &format!(
+                "; it used its whole budget of {} Newton iterations: a sheet that swings far from its flat start, or a very stiff membrane, can need more (solver.max_iterations)",
+                sc.solver.max_iterations
+            );
+        }
         return Err(Failure::other(format!(
             "the solve did not converge ({} after {} iterations, residual {:.3e} N > {:.3e} N); no valid shape{hint}",
             report.status.as_str(),
@@ -80,8 +86,9 @@ pub fn run(args: Args) -> Result<(), Failure> {
 }
 
 /// What a failed solve's message should add: clamps farther apart than the sheet reaches (no
-/// inextensible equilibrium exists), then a mesh coarser than the sheet's bending length (it
-/// cannot resolve the shape the sheet bends into). Each as "; …", empty when neither applies.
+/// inextensible equilibrium exists), a mesh coarser than the sheet's bending length (it cannot
+/// resolve the shape the sheet bends into), a ply only a couple of edges across. Each as "; …",
+/// empty when none applies.
 fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
     let mut hint = String::new();
     if let Some(f) = forced_stretch(model.mesh(), &sc.clamps, FORCED_STRAIN) {
@@ -101,6 +108,29 @@ fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
             "; the mesh's edges (mean {edge_m:.4} m) are longer than the sheet's bending length (B / (areal density · g))^(1/3) = {bending_m:.4} m, over which its shape bends, so a mesh this coarse cannot resolve it: try ply.edge_length ≤ {:.4} m",
             0.5 * bending_m
         );
+    }
+    // A ply only a couple of edges across (its width 2·area/perimeter, m) cannot bend without
+    // stretching its few triangles (membrane locking): nearly inextensible sheets then crawl.
+    let mesh = model.mesh();
+    if let Ok(topo) = mesh.edge_topology() {
+        let area: f64 = (0..mesh.triangles.len())
+            .map(|t| mesh.triangle_area(t))
+            .sum();
+        let perimeter: f64 = (0..topo.edges.len())
+            .filter(|&e| topo.is_boundary(e))
+            .map(|e| {
+                let [a, b] = topo.edges[e];
+                (mesh.rest[a] - mesh.rest[b]).norm()
+            })
+            .sum();
+        let width_m = 2.0 * area / perimeter.max(f64::MIN_POSITIVE);
+        if edge_m > 0.5 * width_m {
+            hint += &format!(
+                "; the ply is only about {:.1} edges across (width 2·area/perimeter = {width_m:.4} m, mean edge {edge_m:.4} m), too few to bend without stretching: try ply.edge_length ≤ {:.4} m",
+                width_m / edge_m,
+                0.25 * width_m
+            );
+        }
     }
     hint
 }
