@@ -284,13 +284,19 @@ fn strip_model(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, Vec<usize>) {
 }
 
 fn cantilever(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, layup::shell::SolveReport) {
+    cantilever_at(mesh, rho_a, b, Vector3::zeros())
+}
+
+/// The strip's clamp (u ≤ 0) moved rigidly by `offset` (m), solved under gravity from the
+/// default start.
+fn cantilever_at(
+    mesh: PlyMesh,
+    rho_a: f64,
+    b: f64,
+    offset: Vector3<f64>,
+) -> (ShellModel, layup::shell::SolveReport) {
     let (model, clamped) = strip_model(mesh, rho_a, b);
-    let set = FixedSet::rigid(
-        model.mesh(),
-        clamped,
-        &Rotation3::identity(),
-        &Vector3::zeros(),
-    );
+    let set = FixedSet::rigid(model.mesh(), clamped, &Rotation3::identity(), &offset);
     let report = solve(
         &model,
         &[set],
@@ -382,16 +388,7 @@ fn a_stiff_plate_on_a_fine_mesh_converges_to_its_round_off_floor() {
     let b = q * l.powi(3) / 0.2;
     let mesh = overhang_strip_mesh(l, w, c, 0.01);
     // Held 1 m up (the simulate scenario this was found with): coordinates of 1 m.
-    let (model, clamped) = strip_model(mesh, rho_a, b);
-    let lift = Vector3::new(0.0, 0.0, 1.0);
-    let set = FixedSet::rigid(model.mesh(), clamped, &Rotation3::identity(), &lift);
-    let r = solve(
-        &model,
-        &[set],
-        &Vector3::new(0.0, 0.0, -G),
-        None,
-        &NewtonParams::default(),
-    );
+    let (model, r) = cantilever_at(mesh, rho_a, b, Vector3::new(0.0, 0.0, 1.0));
     assert!(r.converged(), "{:?} residual {} N", r.status, r.residual_n);
     assert!(r.iterations < 20, "{} iterations", r.iterations);
     let expected = q * l.powi(4) / (8.0 * b);
@@ -606,15 +603,7 @@ fn a_solve_converges_to_the_same_shape_wherever_the_sheet_is_held() {
     let (l, w, c, b) = (0.2, 0.02, 0.02, 0.1);
     let shape_at = |offset: Vector3<f64>| {
         let mesh = overhang_strip_mesh(l, w, c, 0.0025);
-        let (model, clamped) = strip_model(mesh, 0.3, b);
-        let set = FixedSet::rigid(model.mesh(), clamped, &Rotation3::identity(), &offset);
-        let r = solve(
-            &model,
-            &[set],
-            &Vector3::new(0.0, 0.0, -G),
-            None,
-            &NewtonParams::default(),
-        );
+        let (model, r) = cantilever_at(mesh, 0.3, b, offset);
         assert!(
             r.converged(),
             "offset {offset}: {:?} {} N",

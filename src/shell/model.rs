@@ -342,7 +342,6 @@ impl ShellModel {
         (hi - lo).norm().max(self.mean_edge_m)
     }
 
-    /// Mean rest edge length, m.
     /// The largest per-vertex sum of |B·wₚ|·Σ|w_q| over the bending stencils (and of |B·v| over
     /// the Poisson pairs), N/m: round-off of ε·|x| in the positions shows in a vertex's bending
     /// force as at most ε·|x| times this (a stiff plate meshed finely has bending forces that
@@ -351,6 +350,7 @@ impl ShellModel {
         self.bending_round_off_n_m
     }
 
+    /// Mean rest edge length, m.
     pub fn mean_edge_m(&self) -> f64 {
         self.mean_edge_m
     }
