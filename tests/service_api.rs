@@ -632,6 +632,7 @@ async fn batches_molds_and_monitoring() {
                 job_id: "no-such-job".into(),
                 ..obs(5, 1, droop)
             },
+            obs(6, 1, droop),
         ]))
         .await
         .unwrap()
@@ -653,11 +654,33 @@ async fn batches_molds_and_monitoring() {
     let d4 = out.message().await.unwrap().unwrap();
     assert_eq!(d4.case, proto::DecisionCase::Continue as i32);
     assert_eq!(d4.sequence, 4);
-    // A job that does not exist ends the stream.
-    let e = out.message().await.unwrap_err();
+    // One stream monitors one job: an observation naming another is refused on it (stored with
+    // the stream's job) and the stream goes on with its session.
+    let d5 = out.message().await.unwrap().unwrap();
+    assert_eq!(d5.case, proto::DecisionCase::Rejected as i32);
+    assert_eq!(d5.rejected_field, "job_id");
+    assert_eq!(d5.job_id, id);
+    assert!(d5.reason.contains("no-such-job"), "{}", d5.reason);
+    let d6 = out.message().await.unwrap().unwrap();
+    assert_eq!(d6.case, proto::DecisionCase::Continue as i32);
+    assert_eq!(d6.sequence, 6);
+    assert!(
+        out.message().await.unwrap().is_none(),
+        "the stream ends with its input"
+    );
+    // A stream that opens on a job that does not exist ends with NOT_FOUND.
+    let mut missing = g
+        .monitor(tokio_stream::iter(vec![proto::Observation {
+            job_id: "no-such-job".into(),
+            ..obs(7, 1, droop)
+        }]))
+        .await
+        .unwrap()
+        .into_inner();
+    let e = missing.message().await.unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
-    // The refusal is stored with the judged observations, as `rejected` naming the field; the
-    // observation of a job that does not exist is not.
+    // The refusals are stored with the judged observations, as `rejected` naming the field; the
+    // observation of a stream opened on a job that does not exist is not.
     let (_, hist) = get_json(&s, &format!("/v1/jobs/{id}/decisions")).await;
     let rows = hist["decisions"].as_array().unwrap();
     let kinds: Vec<(&str, i64)> = rows
@@ -675,7 +698,9 @@ async fn batches_molds_and_monitoring() {
             ("continue", 1),
             ("halt", 2),
             ("rejected", 3),
-            ("continue", 4)
+            ("continue", 4),
+            ("rejected", 5),
+            ("continue", 6)
         ],
         "{hist}"
     );

@@ -298,6 +298,27 @@ impl Planner for PlannerService {
             while let Some(msg) = input.next().await {
                 let Ok(obs) = msg else { return };
                 let t0 = Instant::now();
+                // One stream monitors one job: an observation naming another (or none) once the
+                // session is open is refused on the stream, which keeps its session (a typo in
+                // the cell must not cost the corrections already sent).
+                if let Some(id) = session
+                    .as_ref()
+                    .map(|(id, _)| id)
+                    .filter(|id| **id != obs.job_id)
+                {
+                    let e = ApiError::bad_request(
+                        "job_id",
+                        format!(
+                            "this stream monitors job `{id}`, got `{}`: open another Monitor stream for another job",
+                            obs.job_id
+                        ),
+                    );
+                    let d = monitor::rejection(&app, id, obs.stage, obs.sequence, &e, t0).await;
+                    if tx.send(Ok(d)).await.is_err() {
+                        return;
+                    }
+                    continue;
+                }
                 if obs.job_id.is_empty() {
                     let _ = tx
                         .send(Err(Status::invalid_argument("job_id: required")))

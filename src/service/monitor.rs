@@ -344,8 +344,9 @@ pub async fn rejection(
 /// A refusal's reason: the field at fault, then what is wrong with it.
 fn refusal_reason(e: &ApiError) -> String {
     match &e.field {
-        Some(f) => format!("{f}: {}", e.detail),
-        None => e.detail.clone(),
+        // Many details already start with their field ("stage: the plan has …").
+        Some(f) if !e.detail.starts_with(&format!("{f}:")) => format!("{f}: {}", e.detail),
+        _ => e.detail.clone(),
     }
 }
 
