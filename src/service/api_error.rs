@@ -50,7 +50,7 @@ impl ApiError {
         Self::new(
             StatusCode::NOT_FOUND,
             "not_found",
-            format!("no {what} `{id}`"),
+            format!("no {what} `{}`", clip(id, ECHO_MAX_CHARS)),
         )
     }
 
@@ -70,9 +70,14 @@ impl ApiError {
     /// The gRPC status of the same refusal.
     pub fn to_status(&self) -> tonic::Status {
         let msg = match &self.field {
-            Some(f) => format!("{f}: {}", self.detail),
-            None => self.detail.clone(),
+            Some(f) if !self.detail.starts_with(&format!("{f}:")) => {
+                format!("{f}: {}", self.detail)
+            }
+            _ => self.detail.clone(),
         };
+        // The message travels in a header (grpc-message), and clients refuse headers beyond
+        // ~8 KB (grpc-core: "metadata size exceeds soft limit"), which would hide the refusal.
+        let msg = clip(&msg, STATUS_MAX_CHARS);
         match self.status {
             StatusCode::BAD_REQUEST
             | StatusCode::UNPROCESSABLE_ENTITY
@@ -141,5 +146,52 @@ impl From<JobInputError> for ApiError {
             }
             JobInputError::Store(s) => s.into(),
         }
+    }
+}
+
+/// Most characters of a caller's identifier echoed back in a message.
+const ECHO_MAX_CHARS: usize = 80;
+/// Most characters of a gRPC status message.
+const STATUS_MAX_CHARS: usize = 2000;
+
+/// `text` cut to at most `max` characters, marked with "…" when cut.
+fn clip(text: &str, max: usize) -> String {
+    match text.char_indices().nth(max) {
+        Some((at, _)) => format!("{}…", &text[..at]),
+        None => text.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 10,000-character id in a gRPC status once made Python clients fail with
+    /// RESOURCE_EXHAUSTED ("metadata size exceeds soft limit (10272 vs. 8192)") instead of
+    /// NOT_FOUND: echoed ids and status messages are clipped.
+    #[test]
+    fn long_ids_and_details_are_clipped_in_messages_and_statuses() {
+        let id = "x".repeat(10_000);
+        let e = ApiError::not_found("job", &id);
+        assert_eq!(
+            e.detail,
+            format!("no job `{}…`", "x".repeat(ECHO_MAX_CHARS))
+        );
+        assert_eq!(e.to_status().code(), tonic::Code::NotFound);
+        let long = ApiError::bad_request("job_json", "é".repeat(5_000));
+        let msg = long.to_status().message().to_string();
+        assert_eq!(
+            msg.chars().count(),
+            STATUS_MAX_CHARS + 1,
+            "clipped, with its mark"
+        );
+        assert!(msg.starts_with("job_json: é") && msg.ends_with('…'));
+        // A detail that already names its field is not prefixed twice.
+        let e = ApiError::bad_request("stage", "stage: the plan has stages 0..3, got 9");
+        assert_eq!(
+            e.to_status().message(),
+            "stage: the plan has stages 0..3, got 9"
+        );
+        assert_eq!(clip("short", 80), "short");
     }
 }
