@@ -150,12 +150,12 @@ impl From<JobInputError> for ApiError {
 }
 
 /// Most characters of a caller's identifier echoed back in a message.
-const ECHO_MAX_CHARS: usize = 80;
+pub(crate) const ECHO_MAX_CHARS: usize = 80;
 /// Most characters of a gRPC status message.
 const STATUS_MAX_CHARS: usize = 2000;
 
 /// `text` cut to at most `max` characters, marked with "…" when cut.
-fn clip(text: &str, max: usize) -> String {
+pub(crate) fn clip(text: &str, max: usize) -> String {
     match text.char_indices().nth(max) {
         Some((at, _)) => format!("{}…", &text[..at]),
         None => text.to_string(),

@@ -11,7 +11,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
 
-use super::api_error::ApiError;
+use super::api_error::{ApiError, ECHO_MAX_CHARS, clip};
 use super::app::App;
 use super::auth::{Access, Role};
 use super::jobs::{self, SubmitOptions};
@@ -310,7 +310,7 @@ impl Planner for PlannerService {
                         "job_id",
                         format!(
                             "this stream monitors job `{id}`, got `{}`: open another Monitor stream for another job",
-                            obs.job_id
+                            clip(&obs.job_id, ECHO_MAX_CHARS)
                         ),
                     );
                     let d = monitor::rejection(&app, id, obs.stage, obs.sequence, &e, t0).await;
