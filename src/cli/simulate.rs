@@ -113,9 +113,7 @@ fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
     // stretching its few triangles (membrane locking): nearly inextensible sheets then crawl.
     let mesh = model.mesh();
     if let Ok(topo) = mesh.edge_topology() {
-        let area: f64 = (0..mesh.triangles.len())
-            .map(|t| mesh.triangle_area(t))
-            .sum();
+        let area = mesh.area();
         let perimeter: f64 = (0..topo.edges.len())
             .filter(|&e| topo.is_boundary(e))
             .map(|e| {

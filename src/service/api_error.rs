@@ -67,17 +67,22 @@ impl ApiError {
         )
     }
 
-    /// The gRPC status of the same refusal.
-    pub fn to_status(&self) -> tonic::Status {
-        let msg = match &self.field {
+    /// The refusal as one line: the field at fault, then what is wrong with it (a detail that
+    /// already starts with its field, "stage: the plan has …", is not prefixed twice).
+    pub fn message(&self) -> String {
+        match &self.field {
             Some(f) if !self.detail.starts_with(&format!("{f}:")) => {
                 format!("{f}: {}", self.detail)
             }
             _ => self.detail.clone(),
-        };
+        }
+    }
+
+    /// The gRPC status of the same refusal.
+    pub fn to_status(&self) -> tonic::Status {
         // The message travels in a header (grpc-message), and clients refuse headers beyond
         // ~8 KB (grpc-core: "metadata size exceeds soft limit"), which would hide the refusal.
-        let msg = clip(&msg, STATUS_MAX_CHARS);
+        let msg = clip(&self.message(), STATUS_MAX_CHARS);
         match self.status {
             StatusCode::BAD_REQUEST
             | StatusCode::UNPROCESSABLE_ENTITY

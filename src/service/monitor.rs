@@ -310,7 +310,7 @@ pub async fn rejection(
     started: std::time::Instant,
 ) -> proto::Decision {
     let seconds = started.elapsed().as_secs_f64();
-    let reason = refusal_reason(e);
+    let reason = e.message();
     let detail = json!({"rejected_field": e.field, "latency_s": seconds});
     if let Err(err) = app
         .store
@@ -338,15 +338,6 @@ pub async fn rejection(
         rejected_field: e.field.clone().unwrap_or_default(),
         latency_s: seconds,
         ..Default::default()
-    }
-}
-
-/// A refusal's reason: the field at fault, then what is wrong with it.
-fn refusal_reason(e: &ApiError) -> String {
-    match &e.field {
-        // Many details already start with their field ("stage: the plan has …").
-        Some(f) if !e.detail.starts_with(&format!("{f}:")) => format!("{f}: {}", e.detail),
-        _ => e.detail.clone(),
     }
 }
 
