@@ -4,7 +4,13 @@
 mod common;
 
 use layup::geometry::{MeshOptions, PlyMesh, Point3, Polygon, mesh_ply};
-use layup::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, Supports, solve};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use layup::shell::{
+    FixedSet, Material, Membrane, NewtonParams, ShellModel, SolveStatus, Supports, Workspace,
+    solve, solve_with,
+};
 use nalgebra::{Rotation3, Vector3};
 
 const G: f64 = 9.81;
@@ -460,6 +466,49 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
     );
     let diff = max_distance_m(&warm.positions, &cold.positions);
     assert!(diff < 1e-6, "warm and cold differ by {diff} m");
+}
+
+/// A solve whose interrupt flag is set (a cancelled job) or whose deadline has passed stops at
+/// once: not reported as an equilibrium, and without the cold restart and the load stepping that
+/// follow a warm start that failed (each would begin with a factorisation of its own).
+#[test]
+fn an_interrupted_solve_stops_without_further_work() {
+    let (model, clamped) = clamped_strip_0_2m();
+    let g = Vector3::new(0.0, 0.0, -G);
+    let p = NewtonParams::default();
+    let set = FixedSet::rigid(
+        model.mesh(),
+        clamped,
+        &Rotation3::identity(),
+        &Vector3::zeros(),
+    );
+    let start: Vec<Point3> = model
+        .mesh()
+        .rest
+        .iter()
+        .map(|p| Point3::new(p.x, p.y, 0.0))
+        .collect();
+    for by_deadline in [false, true] {
+        let mut ws = Workspace::new(&model);
+        if by_deadline {
+            ws.deadline = Some(std::time::Instant::now());
+        } else {
+            ws.interrupts = vec![Arc::new(AtomicBool::new(true))];
+        }
+        for initial in [Some(&start[..]), None] {
+            let before = ws.factorisations;
+            let r = solve_with(&model, &mut ws, std::slice::from_ref(&set), &g, initial, &p);
+            assert_eq!(r.status, SolveStatus::Interrupted, "deadline {by_deadline}");
+            assert!(!r.converged());
+            assert_eq!(r.iterations, 0);
+            assert!(
+                ws.factorisations == before,
+                "{} factorisations after the interrupt (warm start {})",
+                ws.factorisations - before,
+                initial.is_some()
+            );
+        }
+    }
 }
 
 /// Carrying the membrane stress as its own iterate (`NewtonParams::mixed_stress`) changes only

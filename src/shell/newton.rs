@@ -191,17 +191,26 @@ pub fn solve_with(
     let own_tol = (params.tolerance_rel * max_weight).max(floor);
     let tol = own_tol * params.tolerance_factor.max(1.0);
 
+    // Interrupted before it began (a cancelled job): nothing is solved, not even the smooth start.
+    let stopped = interrupted(ws);
+    // The smooth start, computed once (a factorisation) and shared by the paths that need it.
+    let mut smooth: Option<Vec<Point3>> = None;
     let mut x = match initial {
         Some(x0) if x0.len() == n && x0.iter().all(|p| p.iter().all(|c| c.is_finite())) => {
             x0.to_vec()
         }
-        _ => initial_guess(model, ws, &bc),
+        _ if stopped => carried_along(model, &bc),
+        _ => smooth_start(&mut smooth, model, ws, &bc),
     };
     let budget = params.max_iterations;
     let mut iterations = 0;
     let mut load_steps = 0;
-    let mut status = SolveStatus::MaxIterations;
-    if initial.is_some() {
+    let mut status = if stopped {
+        SolveStatus::Interrupted
+    } else {
+        SolveStatus::MaxIterations
+    };
+    if initial.is_some() && !stopped {
         // Warm start from a neighbouring solution: Newton, the held vertices moving towards
         // their new targets in steps of at most `max_prescribed_step_m`.
         let mut xw = x.clone();
@@ -214,10 +223,13 @@ pub fn solve_with(
             x = xw;
         }
     }
-    if status != SolveStatus::Converged && iterations < budget {
+    // An interrupted solve stops there: the cold start and the load stepping would each begin
+    // with a factorisation (the smooth start) only to be interrupted again.
+    let go_on = |st: SolveStatus| st != SolveStatus::Converged && st != SolveStatus::Interrupted;
+    if go_on(status) && iterations < budget {
         // Cold start: a very soft membrane lets Newton take large rotations cheaply; the
         // stiffness is raised in steps, each solve warm-started from the previous one.
-        let mut xc = initial_guess(model, ws, &bc);
+        let mut xc = smooth_start(&mut smooth, model, ws, &bc);
         // The continuation pays where the start is far from isometric (a smooth surface
         // through targets the flat sheet cannot reach without stretching); a start that stores
         // little stretch is better solved at full stiffness directly (the soft stages let the
@@ -248,8 +260,8 @@ pub fn solve_with(
             x = xc;
         }
     }
-    if status != SolveStatus::Converged && params.load_stepping && iterations < budget {
-        let mut x_ok = initial_guess(model, ws, &bc);
+    if go_on(status) && params.load_stepping && iterations < budget {
+        let mut x_ok = smooth_start(&mut smooth, model, ws, &bc);
         let (mut s, mut ds) = (0.0f64, 0.25f64);
         while s < 1.0 && iterations < budget {
             let s_try = (s + ds).min(1.0);
@@ -268,6 +280,9 @@ pub fn solve_with(
             iterations += it;
             load_steps += 1;
             status = st;
+            if st == SolveStatus::Interrupted {
+                break;
+            }
             if st == SolveStatus::Converged {
                 x_ok = x_try;
                 s = s_try;
@@ -327,6 +342,12 @@ fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Resu
         };
     }
     Ok(())
+}
+
+/// True once an interrupt flag of `ws` is set or its deadline has passed.
+fn interrupted(ws: &Workspace) -> bool {
+    ws.interrupts.iter().any(|c| c.load(Ordering::Relaxed))
+        || ws.deadline.is_some_and(|d| Instant::now() >= d)
 }
 
 fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
@@ -410,6 +431,18 @@ fn continuation(
         }
     }
     (SolveStatus::Converged, iterations, stages)
+}
+
+/// [`initial_guess`], computed on the first call and copied from `cache` after it.
+fn smooth_start(
+    cache: &mut Option<Vec<Point3>>,
+    model: &ShellModel,
+    ws: &mut Workspace,
+    bc: &Bc,
+) -> Vec<Point3> {
+    cache
+        .get_or_insert_with(|| initial_guess(model, ws, bc))
+        .clone()
 }
 
 /// The flat sheet with fixed vertices at their targets and free vertices where the bending energy
@@ -618,9 +651,7 @@ fn newton(
         model.membrane_stresses(x, &bc.sup, &mut ws.stress);
     }
     for it in 0..max_iterations {
-        if ws.interrupts.iter().any(|c| c.load(Ordering::Relaxed))
-            || ws.deadline.is_some_and(|d| Instant::now() >= d)
-        {
+        if interrupted(ws) {
             return (SolveStatus::Interrupted, it);
         }
         let mut moving = false;
@@ -698,7 +729,11 @@ fn newton(
         let mut accepted = false;
         let mut projected = start_projected;
         let mut gain = 1.0;
-        for _attempt in 0..16 {
+        for attempt in 0..16 {
+            // A rejected attempt costs a factorisation: a cancellation need not wait for all 16.
+            if attempt > 0 && interrupted(ws) {
+                return (SolveStatus::Interrupted, it);
+            }
             ws.values.copy_from_slice(&ws.base);
             for v in (0..n).filter(|&v| !bc.fixed[v]) {
                 for &s in &slots[v] {
