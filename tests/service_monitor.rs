@@ -185,6 +185,41 @@ async fn recorded_observations_are_judged_and_stored() {
     )
     .await;
     assert_eq!((code, e["field"].as_str()), (422, Some("stage")), "{e}");
+    // A force no gripper can feel (a sensor fault, or kN read as N) and two readings for one
+    // robot are refused, not judged.
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "wrenches": [{"robot": 0, "force_n": [0.0, 0.0, 1e300]}]}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("wrenches[0].force_n")),
+        "{e}"
+    );
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "wrenches": [wrenches[0].clone(), {"robot": 1, "force_n": [0.0, 2e5, 0.0]}]}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("wrenches[1].force_n")),
+        "{e}"
+    );
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "wrenches": [wrenches[0].clone(), wrenches[0].clone()]}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("wrenches[1].robot")),
+        "{e}"
+    );
     let (code, _) = post(
         &s,
         "/v1/jobs/no-such-job/observations",

@@ -36,6 +36,12 @@ pub async fn open_session(app: &App, id: &str) -> Result<MonitorSession, ApiErro
     Ok(s)
 }
 
+/// The largest gripper force read as a load, N. A layup cell's grippers hold a sheet of a few
+/// kilograms with forces of newtons to hundreds of newtons, and force/torque sensors are rated to
+/// a few thousand; a larger reading is a fault or a unit error (kN, mN), and taken as a load it
+/// would read as an absurd material error and halt for the wrong reason.
+pub const MAX_FORCE_N: f64 = 1e5;
+
 fn bad(field: String, detail: impl Into<String>) -> ApiError {
     ApiError::new(
         axum::http::StatusCode::UNPROCESSABLE_ENTITY,
@@ -114,6 +120,7 @@ pub fn observation(
         });
     }
     let mut forces = vec![None; 0];
+    let mut given: Vec<Option<usize>> = vec![None; robots];
     for (i, w) in o.wrenches.iter().enumerate() {
         let r = w.robot as usize;
         if r >= robots {
@@ -122,10 +129,29 @@ pub fn observation(
                 format!("robot {r} does not exist ({robots} robots)"),
             ));
         }
+        if let Some(j) = given[r] {
+            return Err(bad(
+                format!("wrenches[{i}].robot"),
+                format!("robot {r} already has a reading (wrenches[{j}]); give one per robot"),
+            ));
+        }
+        given[r] = Some(i);
         if forces.len() < robots {
             forces.resize(robots, None);
         }
-        forces[r] = Some(vec3(&format!("wrenches[{i}].force_n"), w.force_n.as_ref())?);
+        let field = format!("wrenches[{i}].force_n");
+        let f = vec3(&field, w.force_n.as_ref())?;
+        if f.norm() > MAX_FORCE_N {
+            return Err(bad(
+                field,
+                format!(
+                    "{:.3e} N is not a plausible gripper force (a reading above {MAX_FORCE_N:.0e} N \
+                     is a sensor fault or a unit error: forces are in newtons)",
+                    f.norm()
+                ),
+            ));
+        }
+        forces[r] = Some(f);
     }
     let commanded = if o.commanded_poses.is_empty() {
         None
