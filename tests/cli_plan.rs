@@ -82,6 +82,35 @@ fn plan_then_export_a_stage() {
     std::fs::remove_file(&obj).ok();
 }
 
+/// The table job planned with the HHJ bending energy (`search.bending`): a feasible plan, every
+/// archived stage meeting every constraint.
+#[test]
+fn a_job_plans_with_the_hhj_bending_energy() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let mut job: serde_json::Value = serde_json::from_str(&text).unwrap();
+    job["search"]["bending"] = serde_json::json!("hhj");
+    let path = tmp("hhj_job.json");
+    std::fs::write(&path, job.to_string()).unwrap();
+    let r = layup()
+        .args(["plan", path.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    std::fs::remove_file(&path).ok();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let plan: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let stages = plan["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 3);
+    for s in stages {
+        for (name, c) in s["constraints"].as_object().unwrap() {
+            assert_eq!(c["satisfied"], true, "{name}");
+        }
+    }
+}
+
 #[test]
 fn an_infeasible_job_exits_1_with_the_account() {
     let text = std::fs::read_to_string(concat!(

@@ -113,6 +113,13 @@ fn bad_scenarios_exit_2_naming_the_field() {
         &GOOD.replace("\"poisson\": 0.3", "\"poisson\": \"x\""),
         "material.membrane",
     );
+    expect_bad(
+        &GOOD.replace(
+            "\"gravity\": [0, 0, -9.81]}",
+            "\"gravity\": [0, 0, -9.81], \"solver\": {\"bending\": \"plate\"}}",
+        ),
+        "solver.bending",
+    );
     expect_bad("{", "(document)");
     let unclamped = GOOD.replace(
         r#"[{"region": [[-0.03, -0.01], [0, -0.01], [0, 0.06], [-0.03, 0.06]],
@@ -121,6 +128,29 @@ fn bad_scenarios_exit_2_naming_the_field() {
     );
     assert_ne!(unclamped, GOOD);
     expect_bad(&unclamped, "clamps");
+}
+
+/// `solver.bending = "hhj"` runs the mixed element and says so; its clamp holds the same weight.
+#[test]
+fn the_hhj_bending_energy_is_selected_by_the_scenario() {
+    let hhj = GOOD.replace(
+        "\"gravity\": [0, 0, -9.81]}",
+        "\"gravity\": [0, 0, -9.81], \"solver\": {\"bending\": \"hhj\"}}",
+    );
+    assert_ne!(hhj, GOOD);
+    for (text, name) in [(GOOD, "edge"), (hhj.as_str(), "hhj")] {
+        let (code, stdout, stderr) = run(text);
+        assert_eq!(code, 0, "{stderr}");
+        let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(v["bending_model"], name);
+        assert_eq!(v["converged"], true);
+        let weight = 0.00127 * 0.22 * 0.05 * 9.81;
+        let fz = v["clamps"][0]["force"][2].as_f64().unwrap();
+        assert!(
+            (fz - weight).abs() < 1e-6 * weight,
+            "{name}: {fz} vs {weight}"
+        );
+    }
 }
 
 #[test]

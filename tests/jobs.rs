@@ -265,6 +265,7 @@ fn json_schema_describes_the_job_format() {
                 ("search", "lift_fractions") => serde_json::json!([0.3]),
                 ("search", "chord_ratios") => serde_json::json!([0.99, 0.9]),
                 ("search", "exhaustive") => serde_json::json!(false),
+                ("search", "bending") => serde_json::json!("hhj"),
                 ("search", "fraction") => serde_json::json!(0.05),
                 ("monitor", "gain_scales") => serde_json::json!([1.0]),
                 ("monitor", "min_coverage") => serde_json::json!(0.5),
@@ -289,6 +290,19 @@ fn search_warm_start_within_is_checked() {
     let mut j = base_job();
     j["search"]["warm_start_within"] = serde_json::json!(0.05);
     assert!(build(&j).is_ok());
+}
+
+#[test]
+fn search_bending_is_checked() {
+    let mut j = base_job();
+    j["search"]["bending"] = serde_json::json!("plate");
+    let e = build(&j).unwrap_err();
+    assert_eq!(e.field, "search.bending", "{e}");
+    for ok in ["edge", "hhj"] {
+        let mut j = base_job();
+        j["search"]["bending"] = serde_json::json!(ok);
+        assert!(build(&j).is_ok(), "{ok}");
+    }
 }
 
 #[test]

@@ -9,7 +9,9 @@ use nalgebra::{Rotation3, Vector3};
 use super::Failure;
 use crate::geometry::{MeshOptions, Point3, Polygon, mesh_ply};
 use crate::shell::newton::Workspace;
-use crate::shell::{FixedSet, Material, Membrane, NewtonParams, ShellModel, solve_with};
+use crate::shell::{
+    BendingModel, FixedSet, Material, Membrane, NewtonParams, ShellModel, solve_with,
+};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -21,6 +23,9 @@ pub struct Args {
     /// Skip the scaling table.
     #[arg(long)]
     quick: bool,
+    /// The bending discretisation: `edge` (the default) or `hhj`.
+    #[arg(long, default_value = "edge")]
+    bending: String,
 }
 
 fn rect(u0: f64, v0: f64, u1: f64, v1: f64) -> Polygon {
@@ -44,7 +49,7 @@ struct Case {
     sets: Vec<FixedSet>,
 }
 
-fn case(edge_length_m: f64) -> Case {
+fn case(edge_length_m: f64, bending: BendingModel) -> Case {
     let outline = rect(0.0, 0.0, 1.0, 0.6);
     let drape = rect(-0.01, -0.01, 0.1, 0.61);
     let g1 = rect(0.97, 0.08, 1.01, 0.14);
@@ -92,7 +97,7 @@ fn case(edge_length_m: f64) -> Case {
         &Rotation3::identity(),
         &lift,
     );
-    let model = ShellModel::new(mesh, material).expect("model");
+    let model = ShellModel::with_bending(mesh, material, bending).expect("model");
     Case {
         model,
         sets: vec![draped, s1, s2],
@@ -106,15 +111,28 @@ pub fn run(args: Args) -> Result<(), Failure> {
             args.what
         )));
     }
+    let bending = match args.bending.as_str() {
+        "edge" => BendingModel::Edge,
+        "hhj" => BendingModel::Hhj,
+        other => {
+            return Err(Failure::input(format!(
+                "bench: --bending must be edge or hhj, got '{other}'"
+            )));
+        }
+    };
     let g = Vector3::new(0.0, 0.0, -9.81);
     let params = NewtonParams::default();
     let runs = args.runs.max(1);
-    println!("# layup bench fem ({} runs per figure, median)", runs);
+    println!(
+        "# layup bench fem ({} runs per figure, median; {} bending)",
+        runs,
+        bending.as_str()
+    );
     let h0: f64 = std::env::var("LAYUP_BENCH_H")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0.019);
-    let c = case(h0);
+    let c = case(h0, bending);
     let n = c.model.vertex_count();
     println!(
         "mesh: {n} vertices, {} triangles, L nnz {}",
@@ -172,7 +190,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
         println!("\n| edge length (m) | vertices | cold solve (ms) | Newton iterations | status |");
         println!("|---|---|---|---|---|");
         for h in [0.037, 0.026, 0.0165, 0.0116, 0.0082] {
-            let c = case(h);
+            let c = case(h, bending);
             let mut times = Vec::new();
             let mut last = None;
             for _ in 0..runs.min(3) {

@@ -29,7 +29,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
     let text = std::fs::read_to_string(&args.scenario)
         .map_err(|e| Failure::input(format!("{}: {e}", args.scenario.display())))?;
     let sc = Scenario::from_json(&text).map_err(|e| Failure::input(e.to_string()))?;
-    let model = ShellModel::new(sc.mesh.clone(), sc.material.clone())
+    let model = ShellModel::with_bending(sc.mesh.clone(), sc.material.clone(), sc.bending)
         .map_err(|e| Failure::input(format!("ply: {e}")))?;
     let report = solve(&model, &sc.clamps, &sc.gravity, None, &sc.solver);
     let converged = report.converged();
@@ -38,6 +38,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
         "converged": converged,
         "status": report.status.as_str(),
         "iterations": report.iterations,
+        "bending_model": model.bending_model().as_str(),
         "load_steps": report.load_steps,
         "residual": report.residual_n,
         "tolerance": report.tolerance_n,

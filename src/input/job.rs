@@ -17,6 +17,7 @@ use crate::monitor::MonitorParams;
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
 use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
+use crate::shell::BendingModel;
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -255,6 +256,11 @@ pub struct SearchDoc {
     /// Drop the bounding heuristic (all boundary edges, no symmetry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exhaustive: Option<bool>,
+    /// The FEM's bending discretisation: `edge` (default: fast, a few per cent off on some
+    /// meshes) or `hhj` (the Hellan–Herrmann–Johnson element: converges on any mesh; planning
+    /// takes ~2–4× as long).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bending: Option<String>,
 }
 
 /// A validated job: the prepared part, the robots and the limits.
@@ -482,8 +488,19 @@ impl JobDoc {
                 DrapingSource::Samples { uv, xyz }
             }
         };
+        let bending = match self.search.bending.as_deref() {
+            None | Some("edge") => BendingModel::Edge,
+            Some("hhj") => BendingModel::Hhj,
+            Some(other) => {
+                return Err(InputError::new(
+                    "search.bending",
+                    format!("must be \"edge\" or \"hhj\", got {other:?}"),
+                ));
+            }
+        };
         let options = PartOptions {
             mesh: mesh_options,
+            bending,
             ..PartOptions::default()
         };
         let part =

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{InputError, parse_json};
 use crate::geometry::{MeshOptions, PlyMesh, Point2, Polygon, mesh_ply};
-use crate::shell::{FixedSet, Material, Membrane, NewtonParams};
+use crate::shell::{BendingModel, FixedSet, Material, Membrane, NewtonParams};
 
 /// The JSON document as written by users.
 #[derive(Debug, Clone, Deserialize)]
@@ -166,6 +166,8 @@ pub struct ClampDoc {
 pub struct SolverDoc {
     pub max_iterations: Option<usize>,
     pub tolerance_rel: Option<f64>,
+    /// The bending discretisation: `edge` (default) or `hhj`.
+    pub bending: Option<String>,
 }
 
 /// A validated scenario: meshed ply, material, clamps as fixed sets.
@@ -177,6 +179,8 @@ pub struct Scenario {
     /// m/s².
     pub gravity: Vector3<f64>,
     pub solver: NewtonParams,
+    /// The bending discretisation (`solver.bending`).
+    pub bending: BendingModel,
 }
 
 pub(crate) fn finite(field: &str, v: f64) -> Result<f64, InputError> {
@@ -288,12 +292,23 @@ impl Scenario {
             }
             solver.tolerance_rel = t;
         }
+        let bending = match doc.solver.bending.as_deref() {
+            None | Some("edge") => BendingModel::Edge,
+            Some("hhj") => BendingModel::Hhj,
+            Some(other) => {
+                return Err(InputError::new(
+                    "solver.bending",
+                    format!("must be \"edge\" or \"hhj\", got {other:?}"),
+                ));
+            }
+        };
         Ok(Self {
             mesh,
             material,
             clamps,
             gravity: Vector3::from(doc.gravity),
             solver,
+            bending,
         })
     }
 }

@@ -240,7 +240,12 @@ fn perturbed_from(job: &Job, bending: f64, density: f64) -> Option<Job> {
             m.bending_rigidity_nm() * (1.0 + bending),
         )
         .ok()?;
-        let model = crate::shell::ShellModel::new(job.part.model.mesh().clone(), material).ok()?;
+        let model = crate::shell::ShellModel::with_bending(
+            job.part.model.mesh().clone(),
+            material,
+            job.part.model.bending_model(),
+        )
+        .ok()?;
         let mut job = job.clone();
         job.part.model = model;
         Some(job)

@@ -7,7 +7,7 @@ use crate::geometry::{
     DrapeError, DrapingMap, DrapingSource, MeshError, MeshOptions, Mold, MoldQuery, Point3,
     Polygon, Zone, ZoneAssignment, ZoneError, assign_vertices, drape_ply, mesh_ply, validate_zones,
 };
-use crate::shell::{Material, ModelError, ShellModel};
+use crate::shell::{BendingModel, Material, ModelError, ShellModel};
 
 /// How a part is prepared.
 #[derive(Clone, Debug, PartialEq)]
@@ -15,6 +15,8 @@ pub struct PartOptions {
     pub mesh: MeshOptions,
     /// Geometric tolerance for "on a boundary" tests in (u, v) (m). Default 1e-6.
     pub tol_m: f64,
+    /// The FEM's bending discretisation (default the edge energy).
+    pub bending: BendingModel,
 }
 
 impl Default for PartOptions {
@@ -22,6 +24,7 @@ impl Default for PartOptions {
         Self {
             mesh: MeshOptions::default(),
             tol_m: 1e-6,
+            bending: BendingModel::Edge,
         }
     }
 }
@@ -68,7 +71,7 @@ impl Part {
         let mold_query = MoldQuery::new(&mold);
         let draping = drape_ply(&mesh, &mold_query, draping)?;
         let boundary = BoundaryLoop::new(&outline, &mesh, options.tol_m);
-        let model = ShellModel::new(mesh, material)?;
+        let model = ShellModel::with_bending(mesh, material, options.bending)?;
         Ok(Self {
             mold,
             mold_query: std::sync::Arc::new(mold_query),

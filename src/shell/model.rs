@@ -10,6 +10,7 @@ use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use super::bending::{self, BendingStencil};
 use super::boundary::FixedSet;
 use super::gravity;
+use super::hhj::{Hhj, HhjSupport};
 use super::material::Material;
 use super::membrane::MembraneElement;
 use super::pattern::BlockPattern;
@@ -41,6 +42,9 @@ pub struct ShellModel {
     /// Membrane stiffness h·C in the material frame, N/m.
     stiffness: Matrix3<f64>,
     bending: Vec<BendingStencil>,
+    /// With [`BendingModel::Hhj`], the mixed element's data; the edge energy then only
+    /// preconditions the Newton step.
+    hhj: Option<Hhj>,
     /// The consecutive boundary-triangle pairs of the Poisson boundary term (see
     /// [`bending::poisson_boundary_entries`]); empty when the term is not used on this mesh.
     poisson_pairs: Vec<(usize, usize)>,
@@ -57,6 +61,28 @@ pub struct ShellModel {
     /// The largest per-vertex sum of |B·wₚ|·Σ|w_q| over the bending stencils (and |B·v| over the
     /// Poisson pairs), N/m: how strongly round-off in the positions shows in the bending forces.
     bending_round_off_n_m: f64,
+}
+
+/// How the bending energy is discretised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BendingModel {
+    /// The quadratic edge (hinge) energy with a Poisson boundary term: a sparse constant
+    /// Hessian, but a mesh-dependent error of a few per cent (`BENCHMARKS.md`, session 23).
+    #[default]
+    Edge,
+    /// The Hellan–Herrmann–Johnson mixed element ([`super::hhj`]): converges as O(h²) on any
+    /// mesh; each energy and gradient costs a solve with the moment mass, each Newton step
+    /// conjugate-gradient refinements.
+    Hhj,
+}
+
+impl BendingModel {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Edge => "edge",
+            Self::Hhj => "hhj",
+        }
+    }
 }
 
 /// Prescribed values per vertex (increments δ or positions) and the output that receives
@@ -83,6 +109,8 @@ const STENCIL_PAIRS: [(usize, usize); 10] = [
 pub struct Supports {
     pub fixed: Vec<bool>,
     pub(crate) bending_extras: Vec<(usize, f64)>,
+    /// The factorised HHJ moment mass of these held vertices (models with [`BendingModel::Hhj`]).
+    pub(crate) hhj: Option<Arc<HhjSupport>>,
     /// Multiplier on the membrane stiffness (1 = physical; smaller during continuation).
     pub(crate) membrane_factor: f64,
     /// The membrane elements with the rest lengths of laid sets applied (see
@@ -92,6 +120,15 @@ pub struct Supports {
 
 impl ShellModel {
     pub fn new(mesh: PlyMesh, material: Material) -> Result<Self, ModelError> {
+        Self::with_bending(mesh, material, BendingModel::Edge)
+    }
+
+    /// The model with the bending energy discretised by `bending`.
+    pub fn with_bending(
+        mesh: PlyMesh,
+        material: Material,
+        bending_model: BendingModel,
+    ) -> Result<Self, ModelError> {
         let n = mesh.vertex_count();
         if mesh.triangles.is_empty() {
             return Err(ModelError::Empty);
@@ -112,6 +149,12 @@ impl ShellModel {
         }
         let topo = mesh.edge_topology().map_err(ModelError::Topology)?;
         let bending = bending::stencils(&mesh, &topo);
+        let hhj = match bending_model {
+            BendingModel::Edge => None,
+            BendingModel::Hhj => {
+                Some(Hhj::new(&mesh, &topo, &bending).map_err(ModelError::Topology)?)
+            }
+        };
         let (poisson, poisson_pairs) = bending::poisson_boundary_entries(&mesh, &topo);
         let masses_kg = gravity::lumped_masses(&mesh, material.areal_density_kg_m2());
 
@@ -203,6 +246,7 @@ impl ShellModel {
             membrane,
             stiffness,
             bending,
+            hhj,
             poisson_pairs,
             masses_kg,
             pattern,
@@ -247,9 +291,18 @@ impl ShellModel {
     /// The supports for a set of held vertices (`fixed[v]`), every element at its flat rest shape.
     pub fn supports(&self, fixed: Vec<bool>) -> Supports {
         let bending_extras = bending::rigid_side_extras(&self.bending, &self.mesh, &fixed);
+        // The moment mass is positive definite by construction (a sum of per-triangle Gram
+        // matrices of independent tensors); should its factorisation fail all the same, the
+        // edge energy stands in.
+        let hhj = self
+            .hhj
+            .as_ref()
+            .and_then(|h| h.support(&fixed).ok())
+            .map(Arc::new);
         Supports {
             fixed,
             bending_extras,
+            hhj,
             membrane_factor: 1.0,
             membrane: None,
         }
@@ -350,6 +403,61 @@ impl ShellModel {
         self.bending_round_off_n_m
     }
 
+    /// The bending energy (J) at `x`; with `grad`, adds its gradient (N).
+    fn bending_energy(
+        &self,
+        sup: &Supports,
+        x: &[Point3],
+        grad: Option<&mut [Vector3<f64>]>,
+    ) -> f64 {
+        let b_nm = self.material.bending_rigidity_nm();
+        if let (Some(h), Some(hs)) = (&self.hhj, &sup.hhj) {
+            return h.energy(hs, &self.bending, b_nm, x, grad);
+        }
+        match grad {
+            Some(g) => {
+                bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, g)
+                    + bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, x, Some(g))
+            }
+            None => {
+                bending::energy(&self.bending, &sup.bending_extras, b_nm, x)
+                    + bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, x, None)
+            }
+        }
+    }
+
+    /// With an HHJ bending energy on `sup`, adds B·(Q_hhj − Q_edge)·v to `out` for every vertex
+    /// (N for v in m): the exact bending Hessian minus the edge energy's that the assembled
+    /// Newton matrix carries. Returns false (and adds nothing) for the edge energy.
+    pub fn add_bending_correction(
+        &self,
+        sup: &Supports,
+        v: &[Vector3<f64>],
+        out: &mut [Vector3<f64>],
+    ) -> bool {
+        let (Some(h), Some(hs)) = (&self.hhj, &sup.hhj) else {
+            return false;
+        };
+        let b_nm = self.material.bending_rigidity_nm();
+        let mut edge = vec![Vector3::zeros(); out.len()];
+        bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, v, &mut edge);
+        bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, v, Some(&mut edge));
+        h.energy(hs, &self.bending, b_nm, v, Some(out));
+        for (o, e) in out.iter_mut().zip(&edge) {
+            *o -= e;
+        }
+        true
+    }
+
+    /// Which bending energy this model uses.
+    pub fn bending_model(&self) -> BendingModel {
+        if self.hhj.is_some() {
+            BendingModel::Hhj
+        } else {
+            BendingModel::Edge
+        }
+    }
+
     /// Mean rest edge length, m.
     pub fn mean_edge_m(&self) -> f64 {
         self.mean_edge_m
@@ -369,18 +477,7 @@ impl ShellModel {
         let c = &(self.stiffness * sup.membrane_factor);
         Energies {
             membrane_j: self.membrane_of(sup).iter().map(|e| e.energy(x, c)).sum(),
-            bending_j: bending::energy(
-                &self.bending,
-                &sup.bending_extras,
-                self.material.bending_rigidity_nm(),
-                x,
-            ) + bending::poisson_energy(
-                &self.mesh,
-                &self.poisson_pairs,
-                self.material.bending_rigidity_nm(),
-                x,
-                None,
-            ),
+            bending_j: self.bending_energy(sup, x, None),
             gravity_j: gravity::energy(&self.masses_kg, g, x),
         }
     }
@@ -398,12 +495,22 @@ impl ShellModel {
             .map(|e| e.energy(x, c))
             .sum();
         let b = self.material.bending_rigidity_nm();
-        let bending = self
-            .bending
-            .iter()
-            .filter(|s| s.v.iter().any(|&v| free[v]))
-            .map(|s| 0.5 * b * s.apply(x).norm_squared())
-            .sum();
+        let touches = |s: &BendingStencil| s.v.iter().any(|&v| free[v]);
+        let bending = match (&self.hhj, &sup.hhj) {
+            (Some(h), Some(hs)) => h
+                .edge_energies(hs, &self.bending, b, x)
+                .iter()
+                .zip(&self.bending)
+                .filter(|(_, s)| touches(s))
+                .map(|(e, _)| e)
+                .sum(),
+            _ => self
+                .bending
+                .iter()
+                .filter(|s| touches(s))
+                .map(|s| 0.5 * b * s.apply(x).norm_squared())
+                .sum(),
+        };
         (membrane, bending)
     }
 
@@ -427,19 +534,7 @@ impl ShellModel {
                 grad[e.v[k]] += ge[k];
             }
         }
-        let bending_j = bending::add_gradient(
-            &self.bending,
-            &sup.bending_extras,
-            self.material.bending_rigidity_nm(),
-            x,
-            grad,
-        ) + bending::poisson_energy(
-            &self.mesh,
-            &self.poisson_pairs,
-            self.material.bending_rigidity_nm(),
-            x,
-            Some(grad),
-        );
+        let bending_j = self.bending_energy(sup, x, Some(grad));
         Energies {
             membrane_j,
             bending_j,
@@ -491,8 +586,7 @@ impl ShellModel {
             values,
             coupling.as_mut().map(|(d, o)| (*d, &mut **o)),
         );
-        let bending_j = bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, x, grad)
-            + bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, x, Some(grad));
+        let bending_j = self.bending_energy(sup, x, Some(grad));
         // Membrane.
         let c = &(self.stiffness * sup.membrane_factor);
         let mut membrane_j = 0.0;

@@ -344,6 +344,106 @@ fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Resu
     Ok(())
 }
 
+/// Relative residual at which the conjugate-gradient refinement of a Newton step stops (an
+/// inexact Newton step: on the FEM bench 1e-2 takes as many Newton iterations as 1e-10, 61 / 48
+/// cold / warm, in half the time; no refinement at all takes 70 / 62).
+const REFINE_TOLERANCE: f64 = 1e-2;
+/// Most conjugate-gradient iterations of one refinement.
+const REFINE_ITERATIONS: usize = 200;
+
+/// With an HHJ bending energy ([`super::hhj`]), refines the Newton step in `ws.rhs` — solved with
+/// the assembled matrix P, whose bending part is the edge energy's — into the step of the exact
+/// damped matrix P + B·(Q_hhj − Q_edge), by conjugate gradients preconditioned with P's
+/// factorisation. The held vertices' entries (their prescribed moves) stay as they are.
+fn refine_step(model: &ShellModel, ws: &mut Workspace, bc: &Bc) {
+    let n = model.vertex_count();
+    let to_v3 = |a: &[f64]| -> Vec<Vector3<f64>> {
+        (0..n)
+            .map(|v| Vector3::new(a[3 * v], a[3 * v + 1], a[3 * v + 2]))
+            .collect()
+    };
+    let mut corr = vec![Vector3::zeros(); n];
+    if !model.add_bending_correction(&bc.sup, &to_v3(&ws.rhs), &mut corr) {
+        return;
+    }
+    let free = |v: usize| !bc.fixed[v];
+    // r = −(Q_hhj − Q_edge)·d on the free rows (the step already solves P·d = b there).
+    let mut r = vec![0.0; 3 * n];
+    for v in (0..n).filter(|&v| free(v)) {
+        for p in 0..3 {
+            r[3 * v + p] = -corr[v][p];
+        }
+    }
+    let norm = |a: &[f64]| a.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let scale = norm(&r).max(1e-300);
+    let (col_ptr, row_idx) = model.pattern_arrays();
+    let precondition = |ws: &mut Workspace, r: &[f64]| -> Vec<f64> {
+        let mut z = r.to_vec();
+        ws.system.solve_in_place(&mut z);
+        z
+    };
+    let apply = |ws: &Workspace, p: &[f64]| -> Vec<f64> {
+        let mut y = vec![0.0; 3 * n];
+        for c in 0..3 * n {
+            for k in col_ptr[c]..col_ptr[c + 1] {
+                let (row, a) = (row_idx[k], ws.values[k]);
+                y[row] += a * p[c];
+                if row != c {
+                    y[c] += a * p[row];
+                }
+            }
+        }
+        let mut corr = vec![Vector3::zeros(); n];
+        model.add_bending_correction(&bc.sup, &to_v3(p), &mut corr);
+        for v in 0..n {
+            for q in 0..3 {
+                y[3 * v + q] = if free(v) {
+                    y[3 * v + q] + corr[v][q]
+                } else {
+                    0.0
+                };
+            }
+        }
+        y
+    };
+    let mut e = vec![0.0; 3 * n];
+    let mut z = precondition(ws, &r);
+    let mut p = z.clone();
+    let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+    let mut used = 0;
+    for _ in 0..REFINE_ITERATIONS {
+        used += 1;
+        if norm(&r) <= REFINE_TOLERANCE * scale.max(norm(&ws.rhs)) {
+            break;
+        }
+        let ap = apply(ws, &p);
+        let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
+        if pap.is_nan() || pap <= 0.0 {
+            break;
+        }
+        let alpha = rz / pap;
+        for k in 0..3 * n {
+            e[k] += alpha * p[k];
+            r[k] -= alpha * ap[k];
+        }
+        z = precondition(ws, &r);
+        let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for k in 0..3 * n {
+            p[k] = z[k] + beta * p[k];
+        }
+    }
+    if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+        eprintln!("refine: {used} conjugate-gradient iterations");
+    }
+    for v in (0..n).filter(|&v| free(v)) {
+        for q in 0..3 {
+            ws.rhs[3 * v + q] += e[3 * v + q];
+        }
+    }
+}
+
 /// True once an interrupt flag of `ws` is set or its deadline has passed.
 fn interrupted(ws: &Workspace) -> bool {
     ws.interrupts.iter().any(|c| c.load(Ordering::Relaxed))
@@ -777,6 +877,7 @@ fn newton(
                 }
             }
             ws.system.solve_in_place(&mut ws.rhs);
+            refine_step(model, ws, bc);
             let d = |v: usize| Vector3::new(ws.rhs[3 * v], ws.rhs[3 * v + 1], ws.rhs[3 * v + 2]);
             for v in 0..n {
                 ws.trial[v] = if !bc.fixed[v] {
