@@ -130,15 +130,23 @@ fn bad_scenarios_exit_2_naming_the_field() {
     expect_bad(&unclamped, "clamps");
 }
 
-/// `solver.bending = "hhj"` runs the mixed element and says so; its clamp holds the same weight.
+/// The HHJ element is the default bending energy; `solver.bending = "edge"` selects the edge
+/// energy. The report says which ran; either clamp holds the same weight.
 #[test]
-fn the_hhj_bending_energy_is_selected_by_the_scenario() {
-    let hhj = GOOD.replace(
-        "\"gravity\": [0, 0, -9.81]}",
-        "\"gravity\": [0, 0, -9.81], \"solver\": {\"bending\": \"hhj\"}}",
-    );
-    assert_ne!(hhj, GOOD);
-    for (text, name) in [(GOOD, "edge"), (hhj.as_str(), "hhj")] {
+fn the_bending_energy_is_selected_by_the_scenario() {
+    let with = |name: &str| {
+        GOOD.replace(
+            "\"gravity\": [0, 0, -9.81]}",
+            &format!("\"gravity\": [0, 0, -9.81], \"solver\": {{\"bending\": \"{name}\"}}}}"),
+        )
+    };
+    let (edge, hhj) = (with("edge"), with("hhj"));
+    assert_ne!(edge, GOOD);
+    for (text, name) in [
+        (GOOD, "hhj"),
+        (hhj.as_str(), "hhj"),
+        (edge.as_str(), "edge"),
+    ] {
         let (code, stdout, stderr) = run(text);
         assert_eq!(code, 0, "{stderr}");
         let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();

@@ -243,9 +243,10 @@ fn chord_ratio_sets_how_taut_the_candidate_grasps_hold_the_sheet() {
 }
 
 /// Progressive widening over the chord ratios: a stage gets candidates at the next ratio only when
-/// every state at the ratios before is infeasible. The stages `[0.6]` alone blocks (a slack sheet
-/// sags onto the table at some stages) are exactly the ones `[0.6, 0.995]` widens, each widened
-/// stage is planned at 0.995 and every other at 0.6; when the first ratio is feasible everywhere,
+/// every state at the ratios before is infeasible. The stages `[0.65]` alone blocks (a slack sheet
+/// sags onto the table at some stages; with the HHJ bending energy stage 2 of 3, where 0.6 blocks
+/// all three) are exactly the ones `[0.65, 0.995]` widens, each widened
+/// stage is planned at 0.995 and every other at 0.65; when the first ratio is feasible everywhere,
 /// nothing widens and the plan is the single-ratio plan; when nothing is feasible, every ratio of
 /// every stage is tried.
 #[test]
@@ -258,22 +259,22 @@ fn a_stage_is_widened_to_the_next_chord_ratio_only_when_the_ones_before_fail() {
         }
         run(&job)
     };
-    let blocked: Vec<usize> = match with(vec![0.6], None) {
+    let blocked: Vec<usize> = match with(vec![0.65], None) {
         Err(PlanError::NoPlan(np)) => np.blocking.iter().map(|b| b.stage).collect(),
         Ok(_) => vec![],
         Err(e) => panic!("{e:?}"),
     };
     assert!(
         !blocked.is_empty() && blocked.len() < 3,
-        "the test needs some stages blocked at 0.6 and some not: {blocked:?}"
+        "the test needs some stages blocked at 0.65 and some not: {blocked:?}"
     );
     let widened =
-        with(vec![0.6, 0.995], None).unwrap_or_else(|e| panic!("widened to 0.995: {e:?}"));
+        with(vec![0.65, 0.995], None).unwrap_or_else(|e| panic!("widened to 0.995: {e:?}"));
     for (s, c) in widened.stages.iter().zip(&widened.counts.per_stage) {
         let expected = if blocked.contains(&s.stage) {
-            vec![0.6, 0.995]
+            vec![0.65, 0.995]
         } else {
-            vec![0.6]
+            vec![0.65]
         };
         assert_eq!(c.chord_ratios, expected, "stage {}", s.stage);
         assert_eq!(
@@ -285,7 +286,7 @@ fn a_stage_is_widened_to_the_next_chord_ratio_only_when_the_ones_before_fail() {
     }
     // Feasible at the first ratio everywhere: no widening, the single-ratio plan.
     let taut = with(vec![0.995], None).unwrap_or_else(|e| panic!("the near-taut job plans: {e:?}"));
-    let first = with(vec![0.995, 0.6], None).unwrap_or_else(|e| panic!("plans at 0.995: {e:?}"));
+    let first = with(vec![0.995, 0.65], None).unwrap_or_else(|e| panic!("plans at 0.995: {e:?}"));
     assert!((first.total_time_s - taut.total_time_s).abs() < 1e-9);
     assert!(
         first
@@ -296,14 +297,14 @@ fn a_stage_is_widened_to_the_next_chord_ratio_only_when_the_ones_before_fail() {
     );
     assert_eq!(
         first.counts.states_solved, taut.counts.states_solved,
-        "no state at 0.6 was solved"
+        "no state at 0.65 was solved"
     );
     // Nothing feasible (zones held within 1 mm of their targets): every ratio of every stage is
     // generated and every candidate that passed the cheap checks solved.
-    match with(vec![0.995, 0.6], Some(0.001)) {
+    match with(vec![0.995, 0.65], Some(0.001)) {
         Err(PlanError::NoPlan(np)) => {
             for c in &np.counts.per_stage {
-                assert_eq!(c.chord_ratios, vec![0.995, 0.6], "stage {}", c.stage);
+                assert_eq!(c.chord_ratios, vec![0.995, 0.65], "stage {}", c.stage);
                 assert_eq!(c.solved + c.pruned, c.candidates, "stage {}", c.stage);
             }
         }

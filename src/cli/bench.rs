@@ -23,8 +23,8 @@ pub struct Args {
     /// Skip the scaling table.
     #[arg(long)]
     quick: bool,
-    /// The bending discretisation: `edge` (the default) or `hhj`.
-    #[arg(long, default_value = "edge")]
+    /// The bending discretisation: `hhj` (the default, as in jobs and scenarios) or `edge`.
+    #[arg(long, default_value = "hhj")]
     bending: String,
 }
 

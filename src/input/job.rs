@@ -256,9 +256,9 @@ pub struct SearchDoc {
     /// Drop the bounding heuristic (all boundary edges, no symmetry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exhaustive: Option<bool>,
-    /// The FEM's bending discretisation: `edge` (default: fast, a few per cent off on some
-    /// meshes) or `hhj` (the Hellan–Herrmann–Johnson element: converges on any mesh; planning
-    /// takes ~2–4× as long).
+    /// The FEM's bending discretisation: `hhj` (default: the Hellan–Herrmann–Johnson element,
+    /// which converges on any mesh) or `edge` (the edge energy: planning ~1.5–3× faster, but a
+    /// few per cent off — up to ~12 % on narrow strips — depending on the mesh).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bending: Option<String>,
 }
@@ -489,8 +489,8 @@ impl JobDoc {
             }
         };
         let bending = match self.search.bending.as_deref() {
-            None | Some("edge") => BendingModel::Edge,
-            Some("hhj") => BendingModel::Hhj,
+            Some("edge") => BendingModel::Edge,
+            None | Some("hhj") => BendingModel::Hhj,
             Some(other) => {
                 return Err(InputError::new(
                     "search.bending",

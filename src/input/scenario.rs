@@ -166,7 +166,7 @@ pub struct ClampDoc {
 pub struct SolverDoc {
     pub max_iterations: Option<usize>,
     pub tolerance_rel: Option<f64>,
-    /// The bending discretisation: `edge` (default) or `hhj`.
+    /// The bending discretisation: `hhj` (default) or `edge`.
     pub bending: Option<String>,
 }
 
@@ -293,8 +293,8 @@ impl Scenario {
             solver.tolerance_rel = t;
         }
         let bending = match doc.solver.bending.as_deref() {
-            None | Some("edge") => BendingModel::Edge,
-            Some("hhj") => BendingModel::Hhj,
+            Some("edge") => BendingModel::Edge,
+            None | Some("hhj") => BendingModel::Hhj,
             Some(other) => {
                 return Err(InputError::new(
                     "solver.bending",

@@ -15,7 +15,7 @@ pub struct PartOptions {
     pub mesh: MeshOptions,
     /// Geometric tolerance for "on a boundary" tests in (u, v) (m). Default 1e-6.
     pub tol_m: f64,
-    /// The FEM's bending discretisation (default the edge energy).
+    /// The FEM's bending discretisation (default the HHJ element).
     pub bending: BendingModel,
 }
 
@@ -24,7 +24,7 @@ impl Default for PartOptions {
         Self {
             mesh: MeshOptions::default(),
             tol_m: 1e-6,
-            bending: BendingModel::Edge,
+            bending: BendingModel::Hhj,
         }
     }
 }

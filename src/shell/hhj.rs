@@ -179,12 +179,9 @@ impl Hhj {
 
     /// The moments per unit rigidity, m = A⁻¹ j, per coordinate (laid out as `jumps`).
     fn moments(&self, sup: &HhjSupport, j: &[f64]) -> Vec<f64> {
-        let m = self.scale.len();
         let mut out = j.to_vec();
         let mut factor = sup.factor.lock().unwrap_or_else(|e| e.into_inner());
-        for c in 0..3 {
-            factor.solve_in_place(&mut out[c * m..(c + 1) * m]);
-        }
+        factor.solve_columns_in_place(&mut out, 3);
         out
     }
 

@@ -68,11 +68,11 @@ pub struct ShellModel {
 pub enum BendingModel {
     /// The quadratic edge (hinge) energy with a Poisson boundary term: a sparse constant
     /// Hessian, but a mesh-dependent error of a few per cent (`BENCHMARKS.md`, session 23).
-    #[default]
     Edge,
     /// The Hellan–Herrmann–Johnson mixed element ([`super::hhj`]): converges as O(h²) on any
     /// mesh; each energy and gradient costs a solve with the moment mass, each Newton step
-    /// conjugate-gradient refinements.
+    /// conjugate-gradient refinements. The default of jobs, scenarios and the bench.
+    #[default]
     Hhj,
 }
 
@@ -119,6 +119,9 @@ pub struct Supports {
 }
 
 impl ShellModel {
+    /// The model with the edge bending energy (its constant sparse Hessian; the unit and theory
+    /// tests of that energy build it so). Jobs, scenarios and the bench choose with
+    /// [`ShellModel::with_bending`], by default the HHJ element.
     pub fn new(mesh: PlyMesh, material: Material) -> Result<Self, ModelError> {
         Self::with_bending(mesh, material, BendingModel::Edge)
     }

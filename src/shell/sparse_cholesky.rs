@@ -262,6 +262,34 @@ impl NumericFactor {
         Ok(())
     }
 
+    /// Solves A·X = RHS in place for `rhs` holding `k` right-hand sides one after another
+    /// (column-major n × k), with the last successful factorisation: one pass over the factor.
+    pub fn solve_columns_in_place(&mut self, rhs: &mut [f64], k: usize) {
+        assert!(self.factored, "solve before a successful factorisation");
+        let n = self.x.len();
+        assert_eq!(rhs.len(), n * k, "n × k right-hand sides");
+        let layout = &self.symbolic.layout;
+        let mut x = vec![0.0; n * k];
+        for c in 0..k {
+            for (xi, &old) in x[c * n..(c + 1) * n].iter_mut().zip(&layout.perm_fwd) {
+                *xi = rhs[c * n + old];
+            }
+        }
+        let llt = LltRef::<'_, usize, f64>::new(&self.symbolic.inner, &self.l_values);
+        let mut buffer = MemBuffer::new(
+            self.symbolic
+                .inner
+                .solve_in_place_scratch::<f64>(k, Par::Seq),
+        );
+        let mat = MatMut::from_column_major_slice_mut(&mut x, n, k);
+        llt.solve_in_place_with_conj(Conj::No, mat, Par::Seq, MemStack::new(&mut buffer));
+        for c in 0..k {
+            for (r, &new) in rhs[c * n..(c + 1) * n].iter_mut().zip(&layout.perm_inv) {
+                *r = x[c * n + new];
+            }
+        }
+    }
+
     /// Solves A·x = rhs in place with the last successful factorisation.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         assert!(self.factored, "solve before a successful factorisation");
