@@ -4,30 +4,15 @@
 //! strip, where the edge energy is off by ~12 %), the Peirce chord angle, and reactions that
 //! balance the weight.
 
-use layup::geometry::{MeshOptions, PlyMesh, Point3, Polygon, mesh_ply};
+mod common;
+
+use layup::geometry::{PlyMesh, Point3};
 use layup::shell::{
     BendingModel, FixedSet, Material, Membrane, NewtonParams, ShellModel, SolveReport, solve,
 };
 use nalgebra::{Rotation3, Vector3};
 
 const G: f64 = 9.81;
-
-fn rect(u0: f64, v0: f64, u1: f64, v1: f64) -> Polygon {
-    Polygon::rectangle(u0, v0, u1, v1).unwrap()
-}
-
-/// A strip u ∈ [−c, l] × [0, w] (m) meshed at `h` (m), conforming to the clamp region u ≤ 0.
-fn strip(l: f64, w: f64, c: f64, h: f64) -> PlyMesh {
-    mesh_ply(
-        &rect(-c, 0.0, l, w),
-        &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
-        &MeshOptions {
-            edge_length_m: h,
-            ..Default::default()
-        },
-    )
-    .unwrap()
-}
 
 fn model(mesh: PlyMesh, rho_a: f64, b: f64) -> ShellModel {
     let material = Material::new(
@@ -77,7 +62,11 @@ fn tip(model: &ShellModel, x: &[Point3], l: f64) -> Point3 {
 fn small_deflection_error(l: f64, w: f64, edges_along: f64) -> f64 {
     let b = 1e-3;
     let q = 0.1 * b / l.powi(3);
-    let (m, _, r) = cantilever(strip(l, w, 0.02, l / edges_along), q / G, b);
+    let (m, _, r) = cantilever(
+        common::overhang_strip_mesh(l, w, 0.02, l / edges_along),
+        q / G,
+        b,
+    );
     assert!(r.converged(), "{:?}", r.status);
     let expected = q * l.powi(4) / (8.0 * b);
     -tip(&m, &r.positions, l).z / expected - 1.0
@@ -85,7 +74,11 @@ fn small_deflection_error(l: f64, w: f64, edges_along: f64) -> f64 {
 
 #[test]
 fn the_gradient_matches_finite_differences_of_the_energy() {
-    let m = model(strip(0.1, 0.03, 0.02, 0.01), 0.3, 1e-3);
+    let m = model(
+        common::overhang_strip_mesh(0.1, 0.03, 0.02, 0.01),
+        0.3,
+        1e-3,
+    );
     let n = m.vertex_count();
     let held: Vec<bool> = (0..n).map(|i| m.mesh().rest[i].x <= 1e-12).collect();
     let sup = m.supports(held);
@@ -156,7 +149,7 @@ fn peirce_cantilever_chord_angle() {
     let (b, rho_a): (f64, f64) = (1e-3, 0.3);
     let l = 2.0 * (b / (rho_a * G)).powf(1.0 / 3.0);
     for n in [20.0, 44.0] {
-        let (m, _, r) = cantilever(strip(l, 0.03, 0.02, l / n), rho_a, b);
+        let (m, _, r) = cantilever(common::overhang_strip_mesh(l, 0.03, 0.02, l / n), rho_a, b);
         assert!(r.converged(), "{:?}", r.status);
         let p = tip(&m, &r.positions, l);
         let angle = (-p.z).atan2(p.x).to_degrees();
@@ -168,7 +161,7 @@ fn peirce_cantilever_chord_angle() {
 fn the_clamp_reaction_balances_the_weight() {
     let (l, w, c) = (0.2, 0.05, 0.02);
     let (rho_a, b) = (0.3, 1e-3);
-    let (m, _, r) = cantilever(strip(l, w, c, 0.01), rho_a, b);
+    let (m, _, r) = cantilever(common::overhang_strip_mesh(l, w, c, 0.01), rho_a, b);
     assert!(r.converged(), "{:?}", r.status);
     let weight = rho_a * G * (l + c) * w;
     let f = r.reactions[0].force_n;

@@ -313,20 +313,6 @@ fn cantilever_at(
     (model, report)
 }
 
-/// A strip u ∈ [−c, l] × [0, w] (m) meshed at `h` (m), conforming to the clamp region u ≤ 0
-/// (the overhang the cantilevers are held by).
-fn overhang_strip_mesh(l: f64, w: f64, c: f64, h: f64) -> PlyMesh {
-    mesh_ply(
-        &rect(-c, 0.0, l, w),
-        &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
-        &MeshOptions {
-            edge_length_m: h,
-            ..Default::default()
-        },
-    )
-    .unwrap()
-}
-
 /// The largest distance between corresponding vertices of two shapes, m.
 fn max_distance_m(a: &[Point3], b: &[Point3]) -> f64 {
     a.iter()
@@ -346,7 +332,7 @@ fn tip_z(model: &ShellModel, x: &[Point3], l: f64) -> f64 {
 fn cantilever_reaction_balances_the_weight_and_deflection_is_near_beam_theory() {
     let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.05, 0.02, 1e-3);
     let q = 0.1 * b / l.powi(3); // λ = qL³/B = 0.1, N/m²
-    let mesh = overhang_strip_mesh(l, w, c, 0.005);
+    let mesh = common::overhang_strip_mesh(l, w, c, 0.005);
     let (model, r) = cantilever(mesh, q / G, b);
     assert!(r.converged(), "{:?}", r.status);
     let weight = q * (l + c) * w;
@@ -373,7 +359,7 @@ fn small_deflection_cantilever_meets_the_two_percent_bar() {
     let expected = q * l.powi(4) / (8.0 * b);
     let mut errors = Vec::new();
     for h in [0.01, 0.005, 0.0025] {
-        let mesh = overhang_strip_mesh(l, w, c, h);
+        let mesh = common::overhang_strip_mesh(l, w, c, h);
         let (model, r) = cantilever(mesh, q / G, b);
         assert!(r.converged(), "h {h}: {:?}", r.status);
         errors.push((-tip_z(&model, &r.positions, l) - expected).abs() / expected);
@@ -392,7 +378,7 @@ fn a_stiff_plate_on_a_fine_mesh_converges_to_its_round_off_floor() {
     let rho_a = 1.0;
     let q = rho_a * G;
     let b = q * l.powi(3) / 0.2;
-    let mesh = overhang_strip_mesh(l, w, c, 0.01);
+    let mesh = common::overhang_strip_mesh(l, w, c, 0.01);
     // Held 1 m up (the simulate scenario this was found with): coordinates of 1 m.
     let (model, r) = cantilever_at(mesh, rho_a, b, Vector3::new(0.0, 0.0, 1.0));
     assert!(r.converged(), "{:?} residual {} N", r.status, r.residual_n);
@@ -414,7 +400,7 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     let wgt = rho_a * G;
     let l = 2.0 * (b / wgt).powf(1.0 / 3.0);
     let (w, c) = (0.03, 0.02);
-    let mesh = overhang_strip_mesh(l, w, c, l / 30.0);
+    let mesh = common::overhang_strip_mesh(l, w, c, l / 30.0);
     let (model, r) = cantilever(mesh, rho_a, b);
     assert!(r.converged(), "{:?}", r.status);
     let tip: Vec<usize> = (0..model.vertex_count())
@@ -429,7 +415,7 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
 /// the model and the tab's vertices.
 fn clamped_strip_0_2m() -> (ShellModel, Vec<usize>) {
     let (l, w, c) = (0.2, 0.05, 0.02);
-    let mesh = overhang_strip_mesh(l, w, c, 0.01);
+    let mesh = common::overhang_strip_mesh(l, w, c, 0.01);
     strip_model(mesh, 0.3, 1e-3)
 }
 
@@ -651,7 +637,7 @@ fn a_capped_intermediate_continuation_stage_still_leads_to_the_equilibrium() {
 fn a_solve_converges_to_the_same_shape_wherever_the_sheet_is_held() {
     let (l, w, c, b) = (0.2, 0.02, 0.02, 0.1);
     let shape_at = |offset: Vector3<f64>| {
-        let mesh = overhang_strip_mesh(l, w, c, 0.0025);
+        let mesh = common::overhang_strip_mesh(l, w, c, 0.0025);
         let (model, r) = cantilever_at(mesh, 0.3, b, offset);
         assert!(
             r.converged(),

@@ -111,15 +111,8 @@ pub fn run(args: Args) -> Result<(), Failure> {
             args.what
         )));
     }
-    let bending = match args.bending.as_str() {
-        "edge" => BendingModel::Edge,
-        "hhj" => BendingModel::Hhj,
-        other => {
-            return Err(Failure::input(format!(
-                "bench: --bending must be edge or hhj, got '{other}'"
-            )));
-        }
-    };
+    let bending = BendingModel::parse(Some(&args.bending))
+        .map_err(|e| Failure::input(format!("bench: --bending {e}")))?;
     let g = Vector3::new(0.0, 0.0, -9.81);
     let params = NewtonParams::default();
     let runs = args.runs.max(1);

@@ -488,16 +488,8 @@ impl JobDoc {
                 DrapingSource::Samples { uv, xyz }
             }
         };
-        let bending = match self.search.bending.as_deref() {
-            Some("edge") => BendingModel::Edge,
-            None | Some("hhj") => BendingModel::Hhj,
-            Some(other) => {
-                return Err(InputError::new(
-                    "search.bending",
-                    format!("must be \"edge\" or \"hhj\", got {other:?}"),
-                ));
-            }
-        };
+        let bending = BendingModel::parse(self.search.bending.as_deref())
+            .map_err(|e| InputError::new("search.bending", e))?;
         let options = PartOptions {
             mesh: mesh_options,
             bending,

@@ -292,16 +292,8 @@ impl Scenario {
             }
             solver.tolerance_rel = t;
         }
-        let bending = match doc.solver.bending.as_deref() {
-            Some("edge") => BendingModel::Edge,
-            None | Some("hhj") => BendingModel::Hhj,
-            Some(other) => {
-                return Err(InputError::new(
-                    "solver.bending",
-                    format!("must be \"edge\" or \"hhj\", got {other:?}"),
-                ));
-            }
-        };
+        let bending = BendingModel::parse(doc.solver.bending.as_deref())
+            .map_err(|e| InputError::new("solver.bending", e))?;
         Ok(Self {
             mesh,
             material,

@@ -77,6 +77,16 @@ pub enum BendingModel {
 }
 
 impl BendingModel {
+    /// The model named `name` (`"hhj"` or `"edge"`; none: the default), or why not.
+    pub fn parse(name: Option<&str>) -> Result<Self, String> {
+        match name {
+            None => Ok(Self::default()),
+            Some("hhj") => Ok(Self::Hhj),
+            Some("edge") => Ok(Self::Edge),
+            Some(other) => Err(format!("must be \"hhj\" or \"edge\", got {other:?}")),
+        }
+    }
+
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Edge => "edge",

@@ -2,7 +2,9 @@
 #![allow(dead_code)]
 
 use layup::geometry::surface::height_field;
-use layup::geometry::{DrapingSource, FishnetParams, MeshOptions, Point2, Point3, Polygon, Zone};
+use layup::geometry::{
+    DrapingSource, FishnetParams, MeshOptions, PlyMesh, Point2, Point3, Polygon, Zone, mesh_ply,
+};
 use layup::part::{Grasp, Part, PartOptions, grasp_frame_pose};
 use layup::robot::{ArmModel, Jaw, Pose, RobotSetup};
 use layup::shell::{Material, Membrane};
@@ -76,4 +78,19 @@ pub fn grasp_at(part: &Part, s: f64, offset: Vector3<f64>, tilt: f64) -> Grasp {
     let mut pose = flat.compose(&tilt);
     pose.translation += offset;
     Grasp { at, pose }
+}
+
+/// A strip u ∈ [−c, l] × [0, w] (m) meshed at `h` (m), conforming to the clamp region u ≤ 0
+/// (the overhang the cantilevers are held by).
+pub fn overhang_strip_mesh(l: f64, w: f64, c: f64, h: f64) -> PlyMesh {
+    let rect = |u0, v0, u1, v1| Polygon::rectangle(u0, v0, u1, v1).expect("valid rectangle");
+    mesh_ply(
+        &rect(-c, 0.0, l, w),
+        &[rect(-2.0 * c, -0.01, 0.0, w + 0.01)],
+        &MeshOptions {
+            edge_length_m: h,
+            ..Default::default()
+        },
+    )
+    .expect("strip mesh")
 }
