@@ -7,25 +7,13 @@
 mod common;
 
 use layup::geometry::{PlyMesh, Point3};
-use layup::shell::{
-    BendingModel, FixedSet, Material, Membrane, NewtonParams, ShellModel, SolveReport, solve,
-};
+use layup::shell::{BendingModel, FixedSet, NewtonParams, ShellModel, SolveReport, solve};
 use nalgebra::{Rotation3, Vector3};
 
 const G: f64 = 9.81;
 
 fn model(mesh: PlyMesh, rho_a: f64, b: f64) -> ShellModel {
-    let material = Material::new(
-        rho_a,
-        3e-4,
-        Membrane::Isotropic {
-            young_pa: 5e8,
-            poisson: 0.3,
-        },
-        b,
-    )
-    .unwrap();
-    ShellModel::with_bending(mesh, material, BendingModel::Hhj).unwrap()
+    ShellModel::with_bending(mesh, common::strip_material(rho_a, b), BendingModel::Hhj).unwrap()
 }
 
 /// The strip's clamp (u ≤ 0) held flat, solved under gravity.

@@ -272,16 +272,7 @@ fn upper_csc_times(model: &ShellModel, values: &[f64], x: &[Vector3<f64>]) -> Ve
 
 /// The strip model (E = 5e8 Pa, h = 0.3 mm, ν = 0.3) and its vertices at u ≤ 0 (the clamp).
 fn strip_model(mesh: PlyMesh, rho_a: f64, b: f64) -> (ShellModel, Vec<usize>) {
-    let material = Material::new(
-        rho_a,
-        3e-4,
-        Membrane::Isotropic {
-            young_pa: 5e8,
-            poisson: 0.3,
-        },
-        b,
-    )
-    .unwrap();
+    let material = common::strip_material(rho_a, b);
     let model = ShellModel::new(mesh, material).unwrap();
     let clamped: Vec<usize> = (0..model.vertex_count())
         .filter(|&i| model.mesh().rest[i].x <= 1e-12)

@@ -94,3 +94,18 @@ pub fn overhang_strip_mesh(l: f64, w: f64, c: f64, h: f64) -> PlyMesh {
     )
     .expect("strip mesh")
 }
+
+/// The cantilever strips' material: E = 5e8 Pa, h = 0.3 mm, ν = 0.3, areal density `rho_a`
+/// (kg/m²), bending rigidity `b` (N·m).
+pub fn strip_material(rho_a: f64, b: f64) -> Material {
+    Material::new(
+        rho_a,
+        3e-4,
+        Membrane::Isotropic {
+            young_pa: 5e8,
+            poisson: 0.3,
+        },
+        b,
+    )
+    .expect("strip material")
+}
