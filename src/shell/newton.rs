@@ -344,9 +344,10 @@ fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Resu
     Ok(())
 }
 
-/// Relative residual at which the conjugate-gradient refinement of a Newton step stops (an
-/// inexact Newton step: on the FEM bench 1e-2 takes as many Newton iterations as 1e-10, 61 / 48
-/// cold / warm, in half the time; no refinement at all takes 70 / 62).
+/// The share of its first residual at which the conjugate-gradient refinement of a Newton step
+/// stops (an inexact Newton step: on the FEM bench 1e-2 takes as many Newton iterations as
+/// 1e-10, 61 / 48 cold / warm, in half the time; no refinement at all takes 70 / 62, and a stop
+/// at 1e-2 or 1e-4 of the Newton system's right-hand side 62 / 68 or 58 / 57).
 const REFINE_TOLERANCE: f64 = 1e-2;
 /// Most conjugate-gradient iterations of one refinement.
 const REFINE_ITERATIONS: usize = 200;
@@ -354,7 +355,9 @@ const REFINE_ITERATIONS: usize = 200;
 /// With an HHJ bending energy ([`super::hhj`]), refines the Newton step in `ws.rhs` — solved with
 /// the assembled matrix P, whose bending part is the edge energy's — into the step of the exact
 /// damped matrix P + B·(Q_hhj − Q_edge), by conjugate gradients preconditioned with P's
-/// factorisation. The held vertices' entries (their prescribed moves) stay as they are.
+/// factorisation, until the residual has fallen to `REFINE_TOLERANCE` of the first one (the
+/// bending mismatch of the assembled step). The held vertices' entries (their prescribed moves)
+/// stay as they are.
 fn refine_step(model: &ShellModel, ws: &mut Workspace, bc: &Bc) {
     let n = model.vertex_count();
     let to_v3 = |a: &[f64]| -> Vec<Vector3<f64>> {
@@ -375,7 +378,7 @@ fn refine_step(model: &ShellModel, ws: &mut Workspace, bc: &Bc) {
         }
     }
     let norm = |a: &[f64]| a.iter().map(|x| x * x).sum::<f64>().sqrt();
-    let scale = norm(&r).max(1e-300);
+    let first = norm(&r);
     let (col_ptr, row_idx) = model.pattern_arrays();
     let precondition = |ws: &mut Workspace, r: &[f64]| -> Vec<f64> {
         let mut z = r.to_vec();
@@ -412,10 +415,10 @@ fn refine_step(model: &ShellModel, ws: &mut Workspace, bc: &Bc) {
     let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
     let mut used = 0;
     for _ in 0..REFINE_ITERATIONS {
-        used += 1;
-        if norm(&r) <= REFINE_TOLERANCE * scale.max(norm(&ws.rhs)) {
+        if norm(&r) <= REFINE_TOLERANCE * first {
             break;
         }
+        used += 1;
         let ap = apply(ws, &p);
         let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
         if pap.is_nan() || pap <= 0.0 {
