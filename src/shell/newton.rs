@@ -345,10 +345,11 @@ fn ensure_system(model: &ShellModel, ws: &mut Workspace, fixed: &[bool]) -> Resu
 }
 
 /// The share of its first residual at which the conjugate-gradient refinement of a Newton step
-/// stops (an inexact Newton step: on the FEM bench 1e-2 takes as many Newton iterations as
-/// 1e-10, 61 / 48 cold / warm, in half the time; no refinement at all takes 70 / 62, and a stop
-/// at 1e-2 or 1e-4 of the Newton system's right-hand side 62 / 68 or 58 / 57).
-const REFINE_TOLERANCE: f64 = 1e-2;
+/// stops (an inexact Newton step). On the FEM bench 1e-10 takes 63 / 48 Newton iterations cold /
+/// warm (~15 CG iterations a step), 1e-2 61 / 48 in half the time, 1e-1 61 / 47 in 12–18 % less
+/// again (1,150 / 770 ms against 1,300 / 940 ms, alternating runs); no refinement at all takes
+/// 70 / 62, and a stop at 1e-2 or 1e-4 of the Newton system's right-hand side 62 / 68 or 58 / 57.
+const REFINE_TOLERANCE: f64 = 1e-1;
 /// Most conjugate-gradient iterations of one refinement.
 const REFINE_ITERATIONS: usize = 200;
 
