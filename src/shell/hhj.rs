@@ -26,7 +26,7 @@ use nalgebra::Vector3;
 
 use super::bending::BendingStencil;
 use super::sparse_cholesky::{NumericFactor, SymbolicFactor};
-use crate::geometry::{EdgeTopology, PlyMesh};
+use crate::geometry::PlyMesh;
 
 /// One triangle's share of the moment mass.
 #[derive(Debug, Clone)]
@@ -62,24 +62,14 @@ impl std::fmt::Debug for HhjSupport {
 }
 
 impl Hhj {
-    /// `stencils` must be [`super::bending::stencils`] of the same mesh and topology.
-    pub fn new(
-        mesh: &PlyMesh,
-        topo: &EdgeTopology,
-        stencils: &[BendingStencil],
-    ) -> Result<Self, String> {
-        let mut stencil_of_edge = vec![None; topo.edges.len()];
-        let mut index = std::collections::HashMap::new();
-        for (e, &[a, b]) in topo.edges.iter().enumerate() {
-            index.insert((a, b), e);
-        }
-        for (i, s) in stencils.iter().enumerate() {
-            let (a, b) = (s.v[0].min(s.v[1]), s.v[0].max(s.v[1]));
-            let e = *index
-                .get(&(a, b))
-                .ok_or_else(|| format!("stencil {i} is not an edge of the mesh"))?;
-            stencil_of_edge[e] = Some(i);
-        }
+    /// `stencils` must be [`super::bending::stencils`] of `mesh` (one per interior edge).
+    pub fn new(mesh: &PlyMesh, stencils: &[BendingStencil]) -> Result<Self, String> {
+        // Interior edge (its vertex pair, smaller first) → its stencil.
+        let stencil_of: std::collections::HashMap<(usize, usize), usize> = stencils
+            .iter()
+            .enumerate()
+            .map(|(i, s)| ((s.v[0].min(s.v[1]), s.v[0].max(s.v[1])), i))
+            .collect();
         let mut elements = Vec::with_capacity(mesh.triangles.len());
         for (t, tri) in mesh.triangles.iter().enumerate() {
             let area = mesh.triangle_area(t);
@@ -94,9 +84,7 @@ impl Hhj {
                 rows[(k, 0)] = n.x * n.x;
                 rows[(k, 1)] = n.y * n.y;
                 rows[(k, 2)] = 2.0 * n.x * n.y;
-                edges[k] = index
-                    .get(&(p.min(q), p.max(q)))
-                    .and_then(|&e| stencil_of_edge[e]);
+                edges[k] = stencil_of.get(&(p.min(q), p.max(q))).copied();
             }
             let inv = rows
                 .try_inverse()

@@ -164,9 +164,7 @@ impl ShellModel {
         let bending = bending::stencils(&mesh, &topo);
         let hhj = match bending_model {
             BendingModel::Edge => None,
-            BendingModel::Hhj => {
-                Some(Hhj::new(&mesh, &topo, &bending).map_err(ModelError::Topology)?)
-            }
+            BendingModel::Hhj => Some(Hhj::new(&mesh, &bending).map_err(ModelError::Topology)?),
         };
         let (poisson, poisson_pairs) = bending::poisson_boundary_entries(&mesh, &topo);
         let masses_kg = gravity::lumped_masses(&mesh, material.areal_density_kg_m2());
@@ -452,13 +450,10 @@ impl ShellModel {
             return false;
         };
         let b_nm = self.material.bending_rigidity_nm();
-        let mut edge = vec![Vector3::zeros(); out.len()];
-        bending::add_gradient(&self.bending, &sup.bending_extras, b_nm, v, &mut edge);
-        bending::poisson_energy(&self.mesh, &self.poisson_pairs, b_nm, v, Some(&mut edge));
         h.energy(hs, &self.bending, b_nm, v, Some(out));
-        for (o, e) in out.iter_mut().zip(&edge) {
-            *o -= e;
-        }
+        // The edge energy's gradient is linear in B: −Q_edge·v is its gradient at rigidity −B.
+        bending::add_gradient(&self.bending, &sup.bending_extras, -b_nm, v, out);
+        bending::poisson_energy(&self.mesh, &self.poisson_pairs, -b_nm, v, Some(out));
         true
     }
 

@@ -194,6 +194,10 @@ impl SymbolicFactor {
     }
 }
 
+/// The most right-hand sides one solve takes (the three coordinates of the HHJ moments); the
+/// workspace is sized for them once.
+pub const SOLVE_COLUMNS_MAX: usize = 3;
+
 /// faer's `CHOLESKY_SUPERNODAL_RATIO_FACTOR` (not public): the analysis is supernodal when the
 /// flop count per factor entry exceeds the threshold times this.
 const SUPERNODAL_RATIO_FACTOR: f64 = 40.0;
@@ -205,13 +209,15 @@ impl NumericFactor {
             symbolic
                 .inner
                 .factorize_numeric_llt_scratch::<f64>(par, Default::default()),
-            symbolic.inner.solve_in_place_scratch::<f64>(1, par),
+            symbolic
+                .inner
+                .solve_in_place_scratch::<f64>(SOLVE_COLUMNS_MAX, par),
         ]);
         Self {
             symbolic: symbolic.clone(),
             a_values: vec![0.0; symbolic.layout.source.len()],
             l_values: vec![0.0; symbolic.inner.len_val()],
-            x: vec![0.0; symbolic.dim()],
+            x: vec![0.0; SOLVE_COLUMNS_MAX * symbolic.dim()],
             buffer: MemBuffer::new(req),
             factored: false,
         }
@@ -262,27 +268,27 @@ impl NumericFactor {
         Ok(())
     }
 
-    /// Solves A·X = RHS in place for `rhs` holding `k` right-hand sides one after another
-    /// (column-major n × k), with the last successful factorisation: one pass over the factor.
+    /// Solves A·X = RHS in place for `rhs` holding `k` ≤ [`SOLVE_COLUMNS_MAX`] right-hand sides
+    /// one after another (column-major n × k), with the last successful factorisation: one pass
+    /// over the factor.
     pub fn solve_columns_in_place(&mut self, rhs: &mut [f64], k: usize) {
         assert!(self.factored, "solve before a successful factorisation");
-        let n = self.x.len();
+        assert!(
+            k <= SOLVE_COLUMNS_MAX,
+            "at most {SOLVE_COLUMNS_MAX} columns"
+        );
+        let n = self.symbolic.dim();
         assert_eq!(rhs.len(), n * k, "n × k right-hand sides");
         let layout = &self.symbolic.layout;
-        let mut x = vec![0.0; n * k];
+        let x = &mut self.x[..n * k];
         for c in 0..k {
             for (xi, &old) in x[c * n..(c + 1) * n].iter_mut().zip(&layout.perm_fwd) {
                 *xi = rhs[c * n + old];
             }
         }
         let llt = LltRef::<'_, usize, f64>::new(&self.symbolic.inner, &self.l_values);
-        let mut buffer = MemBuffer::new(
-            self.symbolic
-                .inner
-                .solve_in_place_scratch::<f64>(k, Par::Seq),
-        );
-        let mat = MatMut::from_column_major_slice_mut(&mut x, n, k);
-        llt.solve_in_place_with_conj(Conj::No, mat, Par::Seq, MemStack::new(&mut buffer));
+        let mat = MatMut::from_column_major_slice_mut(x, n, k);
+        llt.solve_in_place_with_conj(Conj::No, mat, Par::Seq, MemStack::new(&mut self.buffer));
         for c in 0..k {
             for (r, &new) in rhs[c * n..(c + 1) * n].iter_mut().zip(&layout.perm_inv) {
                 *r = x[c * n + new];
@@ -292,18 +298,7 @@ impl NumericFactor {
 
     /// Solves A·x = rhs in place with the last successful factorisation.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
-        assert!(self.factored, "solve before a successful factorisation");
-        let layout = &self.symbolic.layout;
-        for (x, &old) in self.x.iter_mut().zip(&layout.perm_fwd) {
-            *x = rhs[old];
-        }
-        let llt = LltRef::<'_, usize, f64>::new(&self.symbolic.inner, &self.l_values);
-        let n = self.x.len();
-        let mat = MatMut::from_column_major_slice_mut(&mut self.x, n, 1);
-        llt.solve_in_place_with_conj(Conj::No, mat, Par::Seq, MemStack::new(&mut self.buffer));
-        for (r, &new) in rhs.iter_mut().zip(&layout.perm_inv) {
-            *r = self.x[new];
-        }
+        self.solve_columns_in_place(rhs, 1);
     }
 }
 
