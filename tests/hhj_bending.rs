@@ -106,6 +106,67 @@ fn the_gradient_matches_finite_differences_of_the_energy() {
     assert!(m.energies(&x, &g, &sup).bending_j > 0.0);
 }
 
+/// The line search's closed form of the bending energy along a direction (one moment solve for
+/// every step length) against the energy evaluated at each point: equal to round-off, for steps
+/// short, long and negative, with the held vertices left in place.
+#[test]
+fn the_bending_energy_along_a_line_is_its_quadratic() {
+    let m = model(
+        common::overhang_strip_mesh(0.1, 0.03, 0.02, 0.01),
+        0.3,
+        1e-3,
+    );
+    let n = m.vertex_count();
+    let held: Vec<bool> = (0..n).map(|i| m.mesh().rest[i].x <= 1e-12).collect();
+    let sup = m.supports(held.clone());
+    let x: Vec<Point3> = (0..n)
+        .map(|i| {
+            let p = m.mesh().rest[i];
+            Point3::new(p.x, p.y, -1.5 * p.x * p.x + 0.3 * p.x * p.y)
+        })
+        .collect();
+    let d: Vec<Vector3<f64>> = (0..n)
+        .map(|i| {
+            if held[i] {
+                return Vector3::zeros();
+            }
+            let a = ((i * 104_729) % 97) as f64 / 97.0 - 0.5;
+            Vector3::new(1e-3 * a, 2e-3 * a * a, 5e-3 * (a + 0.2))
+        })
+        .collect();
+    let (e1, e2) = m.bending_line(&sup, &x, &d).expect("an HHJ model");
+    let g = Vector3::new(0.0, 0.0, -G);
+    let e0 = m.energies(&x, &g, &sup).bending_j;
+    for alpha in [1e-3, 0.5, 1.0, 7.0, -2.0] {
+        let y: Vec<Point3> = x.iter().zip(&d).map(|(p, v)| p + v * alpha).collect();
+        let direct = m.energies(&y, &g, &sup).bending_j;
+        let line = e0 + alpha * e1 + alpha * alpha * e2;
+        assert!(
+            (line - direct).abs() <= 1e-10 * direct.abs(),
+            "α = {alpha}: closed form {line} J, evaluated {direct} J"
+        );
+    }
+    // e1 is the slope: the bending gradient along d.
+    let mut grad = vec![Vector3::zeros(); n];
+    m.gradient(&x, &Vector3::zeros(), &sup, &mut grad);
+    let membrane_slope = {
+        let eps = 1e-7;
+        let at = |s: f64| {
+            let y: Vec<Point3> = x.iter().zip(&d).map(|(p, v)| p + v * s).collect();
+            m.membrane_gravity_j(&y, &Vector3::zeros(), &sup)
+        };
+        (at(eps) - at(-eps)) / (2.0 * eps)
+    };
+    let slope: f64 = grad.iter().zip(&d).map(|(a, v)| a.dot(v)).sum();
+    assert!(
+        (slope - membrane_slope - e1).abs() <= 1e-6 * e1.abs(),
+        "slope {slope} N·m = membrane {membrane_slope} + bending {e1}"
+    );
+    // The edge energy has no closed form here.
+    let edge = ShellModel::new(m.mesh().clone(), common::strip_material(0.3, 1e-3)).unwrap();
+    assert!(edge.bending_line(&edge.supports(held), &x, &d).is_none());
+}
+
 /// SPEC §3: within 2 % at the finest mesh and closer than at the coarsest. The HHJ element does
 /// far better: measured +0.17 %, +0.06 %, +0.02 % at 20, 32 and 48 edges along the overhang
 /// (the edge energy: −0.6 %, −3.2 %, −1.4 % on these meshes).

@@ -201,6 +201,25 @@ impl Hhj {
         e
     }
 
+    /// The bending energy along the line x + α·d: E_b(x + α·d) = E_b(x) + α·e1 + α²·e2, returns
+    /// (e1, e2) in J. The jumps are linear in the positions, so one moment solve (for d) gives
+    /// the energy at every α: e1 = B·m_dᵀ j_x (= the gradient's slope along d, by symmetry of
+    /// A⁻¹) and e2 = ½B·m_dᵀ j_d.
+    pub fn along(
+        &self,
+        sup: &HhjSupport,
+        stencils: &[BendingStencil],
+        b_nm: f64,
+        x: &[Vector3<f64>],
+        d: &[Vector3<f64>],
+    ) -> (f64, f64) {
+        let jx = self.jumps(sup, stencils, x);
+        let jd = self.jumps(sup, stencils, d);
+        let md = self.moments(sup, &jd);
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
+        (b_nm * dot(&md, &jx), 0.5 * b_nm * dot(&md, &jd))
+    }
+
     /// Per stencil, its share ½·B·j_e·m_e (J) of the bending energy at `x`.
     pub fn edge_energies(
         &self,

@@ -457,6 +457,31 @@ impl ShellModel {
         true
     }
 
+    /// With an HHJ bending energy on `sup`, the coefficients (e1, e2) (J) of its energy along the
+    /// line x + α·d: E_b(x + α·d) = E_b(x) + α·e1 + α²·e2, exact for every α (one moment solve
+    /// instead of one per trial point of a line search). `None` for the edge energy.
+    pub fn bending_line(
+        &self,
+        sup: &Supports,
+        x: &[Point3],
+        d: &[Vector3<f64>],
+    ) -> Option<(f64, f64)> {
+        let (Some(h), Some(hs)) = (&self.hhj, &sup.hhj) else {
+            return None;
+        };
+        Some(h.along(hs, &self.bending, self.material.bending_rigidity_nm(), x, d))
+    }
+
+    /// Membrane plus gravity energy (J) at `x`: [`Self::energies`] without the bending term.
+    pub fn membrane_gravity_j(&self, x: &[Point3], g: &Vector3<f64>, sup: &Supports) -> f64 {
+        let c = &(self.stiffness * sup.membrane_factor);
+        self.membrane_of(sup)
+            .iter()
+            .map(|e| e.energy(x, c))
+            .sum::<f64>()
+            + gravity::energy(&self.masses_kg, g, x)
+    }
+
     /// Which bending energy this model uses.
     pub fn bending_model(&self) -> BendingModel {
         if self.hhj.is_some() {

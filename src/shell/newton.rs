@@ -415,10 +415,7 @@ fn refine_step(model: &ShellModel, ws: &mut Workspace, bc: &Bc) {
     let mut p = z.clone();
     let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
     let mut used = 0;
-    for _ in 0..REFINE_ITERATIONS {
-        if norm(&r) <= REFINE_TOLERANCE * first {
-            break;
-        }
+    while used < REFINE_ITERATIONS && norm(&r) > REFINE_TOLERANCE * first {
         used += 1;
         let ap = apply(ws, &p);
         let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
@@ -429,6 +426,10 @@ fn refine_step(model: &ShellModel, ws: &mut Workspace, bc: &Bc) {
         for k in 0..3 * n {
             e[k] += alpha * p[k];
             r[k] -= alpha * ap[k];
+        }
+        if used == REFINE_ITERATIONS || norm(&r) <= REFINE_TOLERANCE * first {
+            // Converged: the next direction (a preconditioner solve) is not needed.
+            break;
         }
         z = precondition(ws, &r);
         let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
@@ -892,6 +893,25 @@ fn newton(
                     bc.target[v]
                 };
             }
+            // With the HHJ energy, its bending part along d in closed form (one moment solve
+            // for every trial point below); the held vertices stay where they are.
+            let line = if moving {
+                None
+            } else {
+                for v in 0..n {
+                    ws.step[v] = if bc.fixed[v] { Vector3::zeros() } else { d(v) };
+                }
+                model.bending_line(&bc.sup, x, &ws.step)
+            };
+            let energy_at = |trial: &[Point3], alpha: f64| -> f64 {
+                match line {
+                    Some((e1, e2)) => {
+                        model.membrane_gravity_j(trial, g, &bc.sup)
+                            + (e0.bending_j + alpha * e1 + alpha * alpha * e2)
+                    }
+                    None => model.energies(trial, g, &bc.sup).total_j(),
+                }
+            };
             if moving {
                 if ws.trial.iter().all(|p| p.iter().all(|c| c.is_finite())) {
                     accepted = true;
@@ -920,7 +940,7 @@ fn newton(
                     1.0
                 })
             };
-            let e = model.energies(&ws.trial, g, &bc.sup).total_j();
+            let e = energy_at(&ws.trial, 1.0);
             if let Some(r) = armijo_gain(1.0, e) {
                 gain = r;
                 accepted = true;
@@ -938,7 +958,7 @@ fn newton(
                         for v in (0..n).filter(|&v| !bc.fixed[v]) {
                             ws.trial_far[v] = x[v] + d(v) * alpha;
                         }
-                        let e = model.energies(&ws.trial_far, g, &bc.sup).total_j();
+                        let e = energy_at(&ws.trial_far, alpha);
                         let armijo = e <= phi0 + 1e-4 * alpha * slope.min(0.0);
                         if !(e.is_finite() && armijo && e < e_best - slack) {
                             break;
@@ -976,7 +996,7 @@ fn newton(
                     for v in (0..n).filter(|&v| !bc.fixed[v]) {
                         ws.trial[v] = x[v] + d(v) * alpha;
                     }
-                    let e = model.energies(&ws.trial, g, &bc.sup).total_j();
+                    let e = energy_at(&ws.trial, alpha);
                     if let Some(r) = armijo_gain(alpha, e) {
                         gain = r;
                         accepted = true;
