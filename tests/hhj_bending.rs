@@ -146,21 +146,17 @@ fn the_bending_energy_along_a_line_is_its_quadratic() {
             "α = {alpha}: closed form {line} J, evaluated {direct} J"
         );
     }
-    // e1 is the slope: the bending gradient along d.
-    let mut grad = vec![Vector3::zeros(); n];
-    m.gradient(&x, &Vector3::zeros(), &sup, &mut grad);
-    let membrane_slope = {
-        let eps = 1e-7;
-        let at = |s: f64| {
-            let y: Vec<Point3> = x.iter().zip(&d).map(|(p, v)| p + v * s).collect();
-            m.membrane_gravity_j(&y, &Vector3::zeros(), &sup)
-        };
-        (at(eps) - at(-eps)) / (2.0 * eps)
+    // e1 is the slope along d: the central difference of the bending energy (exact up to
+    // round-off for a quadratic).
+    let eps = 1e-3;
+    let at = |s: f64| {
+        let y: Vec<Point3> = x.iter().zip(&d).map(|(p, v)| p + v * s).collect();
+        m.energies(&y, &g, &sup).bending_j
     };
-    let slope: f64 = grad.iter().zip(&d).map(|(a, v)| a.dot(v)).sum();
+    let slope = (at(eps) - at(-eps)) / (2.0 * eps);
     assert!(
-        (slope - membrane_slope - e1).abs() <= 1e-6 * e1.abs(),
-        "slope {slope} N·m = membrane {membrane_slope} + bending {e1}"
+        (slope - e1).abs() <= 1e-6 * e1.abs(),
+        "slope {slope} J vs e1 {e1} J"
     );
     // The edge energy has no closed form here.
     let edge = ShellModel::new(m.mesh().clone(), common::strip_material(0.3, 1e-3)).unwrap();

@@ -78,23 +78,29 @@ pub fn mesh_ply(
     let tol = 1e-9 * outline.size();
 
     // Outline edges, split where region edges cross them, so both share the crossing point exactly.
-    let mut outline_splits: Vec<Vec<f64>> = vec![vec![0.0, 1.0]; outline.len()];
+    let mut outline_splits: Vec<Vec<(f64, Point2)>> = (0..outline.len())
+        .map(|j| {
+            let (c, d) = outline.edge(j);
+            vec![(0.0, c), (1.0, d)]
+        })
+        .collect();
     let mut pieces: Vec<(Point2, Point2)> = Vec::new();
     for (r, region) in regions.iter().enumerate() {
         let mut any_inside = false;
         for i in 0..region.len() {
             let (a, b) = region.edge(i);
-            let mut ts = vec![0.0, 1.0];
+            let mut ts = vec![(0.0, a), (1.0, b)];
             for (j, splits) in outline_splits.iter_mut().enumerate() {
                 let (c, d) = outline.edge(j);
                 if let Some((t, s)) = segment_intersection(a, b, c, d) {
-                    ts.push(t);
-                    splits.push(s);
+                    let x = crossing(a, b, c, d, t, s);
+                    ts.push((t, x));
+                    splits.push((s, x));
                 }
             }
-            ts.sort_by(f64::total_cmp);
+            ts.sort_by(|x, y| x.0.total_cmp(&y.0));
             for w in ts.windows(2) {
-                let (p, q) = (a + (b - a) * w[0], a + (b - a) * w[1]);
+                let (p, q) = (w[0].1, w[1].1);
                 if (q - p).norm() <= tol {
                     continue;
                 }
@@ -110,11 +116,10 @@ pub fn mesh_ply(
             return Err(MeshError::RegionOutside(r));
         }
     }
-    for (j, mut splits) in outline_splits.into_iter().enumerate() {
-        let (c, d) = outline.edge(j);
-        splits.sort_by(f64::total_cmp);
+    for mut splits in outline_splits {
+        splits.sort_by(|x, y| x.0.total_cmp(&y.0));
         for w in splits.windows(2) {
-            let (p, q) = (c + (d - c) * w[0], c + (d - c) * w[1]);
+            let (p, q) = (w[0].1, w[1].1);
             if (q - p).norm() > tol {
                 pieces.push((p, q));
             }
@@ -124,56 +129,175 @@ pub fn mesh_ply(
     // Meshing happens in a frame shifted to positive coordinates (a run-away refinement was first
     // seen on inputs straddling an axis; the pre-split constraint edges, since removed, were the
     // likelier cause). Input points keep their exact coordinates.
-    let (lo, _) = outline.bounds();
+    let (lo, hi) = outline.bounds();
     let shift = Point2::new(outline.size() - lo.x, outline.size() - lo.y);
     // Ruppert refinement may not terminate near small input angles: fall back to weaker angle
-    // limits (area refinement still applies) rather than fail.
-    let budget = estimate
-        .saturating_mul(4)
-        .saturating_add(10_000)
-        .min(options.max_vertices.saturating_mul(2));
+    // limits (area refinement still applies) rather than fail. Last resort: constraint edges
+    // pre-split to the target length and kept, area refinement only (lower quality next to the
+    // small input angle, but it terminates).
+    let attempts: Vec<(f64, bool)> = [options.min_angle_deg, 20.0, 10.0, 0.0]
+        .into_iter()
+        .filter(|&a| a <= options.min_angle_deg)
+        .map(|a| (a, false))
+        .chain([(0.0, true)])
+        .collect();
+    // First the outline as the triangulation's hull; should that leave the boundary under-refined
+    // (see `Extracted::sound`), again inside a frame a few edge lengths outside the outline,
+    // whose triangles are dropped: a boundary vertex a rounding error inside the line of its
+    // neighbours (a region's crossing on a slanted outline edge, collinear input points) leaves
+    // a sliver triangle between the hull and the outline that the refinement chases, and
+    // boundary edges many times the target length stay unsplit. Inside the frame the outline
+    // is never the hull.
+    let margin = 3.0 * h;
+    let corners = [
+        Point2::new(lo.x - margin, lo.y - margin),
+        Point2::new(hi.x + margin, lo.y - margin),
+        Point2::new(hi.x + margin, hi.y + margin),
+        Point2::new(lo.x - margin, hi.y + margin),
+    ];
+    let frame_area = (hi.x - lo.x + 2.0 * margin) * (hi.y - lo.y + 2.0 * margin) - outline.area();
+    let mut framed = pieces.clone();
+    framed.extend((0..4).map(|k| (corners[k], corners[(k + 1) % 4])));
+    let budget_for = |extra_area: f64| {
+        (estimate + (extra_area / tri_area * 0.5) as usize)
+            .saturating_mul(4)
+            .saturating_add(10_000)
+            .min(options.max_vertices.saturating_mul(2))
+    };
     let mut built = None;
-    // Last resort: constraint edges pre-split to the target length and kept, area refinement only
-    // (lower quality next to the small input angle, but it terminates).
-    let attempts = [options.min_angle_deg, 20.0, 10.0, 0.0].map(|a| (a, false));
-    for (angle, keep) in attempts.into_iter().chain([(0.0, true)]) {
-        if angle > options.min_angle_deg {
-            continue;
-        }
-        let (cdt, originals, complete) =
-            triangulate(&pieces, h, tol, shift, angle, tri_area, budget, keep)?;
-        if complete {
-            built = Some((cdt, originals));
-            break;
+    let mut last_budget = 0;
+    let mut unsound = false;
+    let ladders = [
+        (&pieces, budget_for(0.0), false),
+        (&framed, budget_for(frame_area), true),
+    ];
+    'ladders: for (pieces, budget, in_frame) in ladders {
+        last_budget = budget;
+        for &(angle, keep) in &attempts {
+            let (cdt, originals, complete) =
+                triangulate(pieces, h, tol, shift, angle, tri_area, budget, keep)?;
+            if !complete {
+                continue;
+            }
+            let extracted = extract(&cdt, &originals, outline, shift, tol);
+            // Inside the frame the boundary edges' length is not checked: the weaker angle limits
+            // may leave long ones next to a small input angle.
+            if extracted.sound((!in_frame).then_some(h)) {
+                built = Some(extracted);
+                break 'ladders;
+            }
+            unsound = true;
+            if !in_frame {
+                // Unsound: the frame's ladder, not weaker angle limits.
+                break;
+            }
         }
     }
-    let Some((cdt, originals)) = built else {
+    let Some(Extracted {
+        rest,
+        triangles,
+        pinned,
+        ..
+    }) = built
+    else {
+        if unsound {
+            return Err(MeshError::Triangulation(format!(
+                "the refinement at edge length {h} m left flat triangles or vertices off the \
+                 mesh on the outline; try another edge length"
+            )));
+        }
         return Err(MeshError::TooManyVertices {
             edge_length_m: h,
-            estimate: budget,
+            estimate: last_budget,
             limit: options.max_vertices,
         });
     };
+    if rest.len() > options.max_vertices {
+        return Err(MeshError::TooManyVertices {
+            edge_length_m: h,
+            estimate: rest.len(),
+            limit: options.max_vertices,
+        });
+    }
+    let mut mesh = PlyMesh { rest, triangles };
+    smooth(&mut mesh, &pinned, options.smoothing_passes);
+    Ok(mesh)
+}
 
+/// The ply's share of a refined triangulation.
+struct Extracted {
+    rest: Vec<Point2>,
+    triangles: Vec<[usize; 3]>,
+    /// Vertices on constraint edges (outline, region boundaries): smoothing never moves them.
+    pinned: Vec<bool>,
+    /// Triangulation vertices on or inside the outline that no ply triangle uses.
+    stray: usize,
+}
+
+impl Extracted {
+    /// No stray vertex on the outline, no flat triangle, and (with `h`) no boundary edge longer
+    /// than 2 `h` (a 25° mesh of
+    /// triangles ≤ 1.25× the target area rarely has one; seen up to 21 h): what the refinement
+    /// leaves when it chased a sliver outside the outline (split points that fell outside the
+    /// hull). An unsound mesh is made again inside the frame, not handed out.
+    fn sound(&self, h: Option<f64>) -> bool {
+        if self.stray > 0 || self.triangles.is_empty() {
+            return false;
+        }
+        // A flat triangle (height under 1e-6 of its longest edge): the sliver itself, its
+        // points on one boundary line a rounding error apart.
+        let flat = self.triangles.iter().any(|t| {
+            let [a, b, c] = t.map(|k| self.rest[k]);
+            let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+            (b - a).perp(&(c - a)).abs() < 1e-6 * longest * longest
+        });
+        if flat {
+            return false;
+        }
+        let Some(h) = h else { return true };
+        boundary_edges(&self.triangles)
+            .iter()
+            .all(|&(a, b)| (self.rest[a] - self.rest[b]).norm() <= 2.0 * h)
+    }
+}
+
+/// The edges (vertex pairs, smaller first) that only one triangle uses.
+fn boundary_edges(triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
+    let mut uses: HashMap<(usize, usize), u32> = HashMap::new();
+    for t in triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            *uses.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+        }
+    }
+    uses.into_iter()
+        .filter(|&(_, c)| c == 1)
+        .map(|(e, _)| e)
+        .collect()
+}
+
+/// The triangles of `cdt` inside `outline` (centroid test), with the exact input coordinates of
+/// the inserted points (`originals`) and the others shifted back by `shift`.
+fn extract(
+    cdt: &Cdt,
+    originals: &HashMap<usize, Point2>,
+    outline: &Polygon,
+    shift: Point2,
+    tol: f64,
+) -> Extracted {
+    let position = |id: usize, p: SPoint<f64>| {
+        originals
+            .get(&id)
+            .copied()
+            .unwrap_or_else(|| Point2::new(p.x - shift.x, p.y - shift.y))
+    };
     let mut index: HashMap<usize, usize> = HashMap::new();
     let mut rest = Vec::new();
     let mut triangles = Vec::new();
-    // Vertices on constraint edges (outline, region boundaries) never move in smoothing.
-    let pinned_ids: std::collections::HashSet<usize> = cdt
-        .undirected_edges()
-        .filter(|e| e.is_constraint_edge())
-        .flat_map(|e| e.vertices().map(|v| v.fix().index()))
-        .collect();
     for face in cdt.inner_faces() {
         let vs = face.vertices();
-        let ps: Vec<Point2> = vs
-            .iter()
-            .map(|v| {
-                originals.get(&v.fix().index()).copied().unwrap_or_else(|| {
-                    Point2::new(v.position().x - shift.x, v.position().y - shift.y)
-                })
-            })
-            .collect();
+        let ps: [Point2; 3] =
+            std::array::from_fn(|k| position(vs[k].fix().index(), vs[k].position()));
         let centroid = (ps[0] + ps[1] + ps[2]) / 3.0;
         if !outline.winding_inside(centroid) {
             continue;
@@ -192,20 +316,54 @@ pub fn mesh_ply(
         }
         triangles.push(tri);
     }
-    if rest.len() > options.max_vertices {
-        return Err(MeshError::TooManyVertices {
-            edge_length_m: h,
-            estimate: rest.len(),
-            limit: options.max_vertices,
-        });
-    }
+    let stray = cdt
+        .vertices()
+        .filter(|v| !index.contains_key(&v.fix().index()))
+        .map(|v| position(v.fix().index(), v.position()))
+        .filter(|&p| outline.winding_inside(p) || outline.boundary_distance(p) <= tol)
+        .count();
+    let pinned_ids: std::collections::HashSet<usize> = cdt
+        .undirected_edges()
+        .filter(|e| e.is_constraint_edge())
+        .flat_map(|e| e.vertices().map(|v| v.fix().index()))
+        .collect();
     let mut pinned = vec![false; rest.len()];
     for (id, &i) in &index {
         pinned[i] = pinned_ids.contains(id);
     }
-    let mut mesh = PlyMesh { rest, triangles };
-    smooth(&mut mesh, &pinned, options.smoothing_passes);
-    Ok(mesh)
+    // And every vertex on the mesh's own boundary, constraint edge or not.
+    for (a, b) in boundary_edges(&triangles) {
+        pinned[a] = true;
+        pinned[b] = true;
+    }
+    Extracted {
+        rest,
+        triangles,
+        pinned,
+        stray,
+    }
+}
+
+/// The crossing of segment a–b (a region's edge, at parameter `t`) with c–d (the outline's, at
+/// `s`), as exactly as the inputs allow: an endpoint where the crossing is one, and on an
+/// axis-parallel segment its constant coordinate exactly. Computed along either segment the point
+/// is off the other by round-off; a boundary bent by a rounding error leaves a sliver outside it
+/// that the refinement chases (see `mesh_ply`), and an axis-parallel region line stays straight.
+fn crossing(a: Point2, b: Point2, c: Point2, d: Point2, t: f64, s: f64) -> Point2 {
+    let exact = [(s, 0.0, c), (s, 1.0, d), (t, 0.0, a), (t, 1.0, b)];
+    if let Some(&(_, _, p)) = exact.iter().find(|(u, at, _)| u == at) {
+        return p;
+    }
+    let mut p = c + (d - c) * s;
+    for (e, f) in [(c, d), (a, b)] {
+        if e.x == f.x {
+            p.x = e.x;
+        }
+        if e.y == f.y {
+            p.y = e.y;
+        }
+    }
+    p
 }
 
 /// Centroidal smoothing: each free vertex moves to the area-weighted centroid of its triangles'
@@ -491,6 +649,140 @@ mod tests {
                 assert!(mesh.triangle_area(t) > 0.0, "case {case}: triangle {t}");
             }
             mesh.edge_topology().unwrap();
+        }
+    }
+
+    /// The longest boundary edge of `mesh` (m) and its smallest triangle height over longest
+    /// edge (dimensionless).
+    fn boundary_and_flatness(mesh: &PlyMesh) -> (f64, f64) {
+        let longest = boundary_edges(&mesh.triangles)
+            .iter()
+            .map(|&(a, b)| (mesh.rest[a] - mesh.rest[b]).norm())
+            .fold(0.0, f64::max);
+        let flatness = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|k| mesh.rest[k]);
+                let l = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+                (b - a).perp(&(c - a)).abs() / (l * l)
+            })
+            .fold(f64::INFINITY, f64::min);
+        (longest, flatness)
+    }
+
+    /// Found with `layup simulate` (a Peirce cantilever read 30.9° instead of 41.5°): a clamp
+    /// band crossing a strip's long edges put the crossing a rounding error off the outline's
+    /// line, and the refinement, chasing the sliver between hull and outline, left the 0.35 m
+    /// long edge whole (73 vertices instead of ~250).
+    #[test]
+    fn a_region_crossing_leaves_the_outline_edge_straight_and_refined() {
+        let (l, w) = (0.35385862525565803, 0.054172951240884754);
+        let outline = rect(-0.03, 0.0, l, w);
+        let clamp = rect(-0.04, -0.01, 0.0, w + 0.01);
+        let h = 0.011795287508521934;
+        let mesh = mesh_ply(
+            &outline,
+            &[clamp],
+            &MeshOptions {
+                edge_length_m: h,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (longest, flatness) = boundary_and_flatness(&mesh);
+        assert!(longest <= 2.0 * h, "boundary edge {longest} m, h = {h} m");
+        assert!(flatness > 0.1, "flattest triangle {flatness}");
+        let top = mesh.rest.iter().filter(|p| (p.y - w).abs() < 1e-12).count();
+        assert!(
+            top as f64 >= (l + 0.03) / h,
+            "{top} vertices on the top edge"
+        );
+    }
+
+    /// Rotated rectangles, trapezoids and L shapes with a clamp band and a zone band across
+    /// them: every boundary edge within 2 h (the sliver failure left them up to 21 h), no flat
+    /// triangle, the area exact, on meshes of 100–1,500 vertices.
+    #[test]
+    fn slanted_outlines_crossed_by_regions_mesh_to_the_edge_length() {
+        let mut seed = 99u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % 1_000_000) as f64 / 1_000_000.0
+        };
+        for case in 0..40 {
+            let (l, w) = (0.2 + 0.6 * rnd(), 0.05 + 0.3 * rnd());
+            let pts: Vec<Point2> = match case % 3 {
+                0 => {
+                    let a = 3.0 * rnd();
+                    let (c, s) = (a.cos(), a.sin());
+                    [(0.0, 0.0), (l, 0.0), (l, w), (0.0, w)]
+                        .iter()
+                        .map(|&(x, y)| Point2::new(c * x - s * y + 0.3, s * x + c * y - 0.2))
+                        .collect()
+                }
+                1 => {
+                    let d = 0.3 * l * rnd();
+                    vec![
+                        Point2::new(0.0, 0.0),
+                        Point2::new(l, 0.0),
+                        Point2::new(l - d, w),
+                        Point2::new(0.5 * d, w),
+                    ]
+                }
+                _ => vec![
+                    Point2::new(0.0, 0.0),
+                    Point2::new(l, 0.0),
+                    Point2::new(l, 0.5 * w),
+                    Point2::new(0.5 * l, 0.5 * w),
+                    Point2::new(0.5 * l, w),
+                    Point2::new(0.0, w),
+                ],
+            };
+            let outline = Polygon::new(pts).unwrap();
+            let (lo, hi) = outline.bounds();
+            let cx = lo.x + (0.05 + 0.25 * rnd()) * (hi.x - lo.x);
+            let clamp = Polygon::new(vec![
+                Point2::new(lo.x - 0.05, lo.y - 0.05),
+                Point2::new(cx, lo.y - 0.05),
+                Point2::new(cx + 0.1 * rnd() - 0.05, hi.y + 0.05),
+                Point2::new(lo.x - 0.05, hi.y + 0.05),
+            ])
+            .unwrap();
+            let zy = lo.y + (0.2 + 0.6 * rnd()) * (hi.y - lo.y);
+            let zone = Polygon::new(vec![
+                Point2::new(lo.x - 0.05, lo.y - 0.05),
+                Point2::new(hi.x + 0.05, lo.y - 0.05),
+                Point2::new(hi.x + 0.05, zy),
+                Point2::new(lo.x - 0.05, zy + 0.04 * rnd() - 0.02),
+            ])
+            .unwrap();
+            let h = (0.01 + 0.03 * rnd()).min(0.3 * (hi.y - lo.y).min(hi.x - lo.x));
+            let mesh = mesh_ply(
+                &outline,
+                &[clamp, zone],
+                &MeshOptions {
+                    edge_length_m: h,
+                    ..Default::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("case {case}: {e}"));
+            let (longest, flatness) = boundary_and_flatness(&mesh);
+            assert!(
+                longest <= 2.0 * h,
+                "case {case}: boundary edge {:.2} h",
+                longest / h
+            );
+            assert!(
+                flatness > 1e-3,
+                "case {case}: flattest triangle {flatness:e}"
+            );
+            assert!(
+                (mesh.area() - outline.area()).abs() < 1e-9 * outline.area(),
+                "case {case}: area"
+            );
         }
     }
 }
