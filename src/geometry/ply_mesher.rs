@@ -85,15 +85,36 @@ pub fn mesh_ply(
         })
         .collect();
     let mut pieces: Vec<(Point2, Point2)> = Vec::new();
+    // Region points within `SNAP_M` of the outline are put on it (zones are accepted up to 1 µm
+    // outside the ply): a corner a rounding error off the outline would leave a sub-micrometre
+    // sliver no refinement resolves.
+    let snap = SNAP_M.max(tol);
     for (r, region) in regions.iter().enumerate() {
         let mut any_inside = false;
-        for i in 0..region.len() {
-            let (a, b) = region.edge(i);
+        let points: Vec<Point2> = region
+            .points()
+            .iter()
+            .map(|&p| {
+                let (q, on_edge) = snapped_onto(outline, p, snap);
+                if let Some((j, s)) = on_edge {
+                    // The outline edge is split where the point now lies.
+                    outline_splits[j].push((s, q));
+                }
+                q
+            })
+            .collect();
+        for i in 0..points.len() {
+            let (a, b) = (points[i], points[(i + 1) % points.len()]);
             let mut ts = vec![(0.0, a), (1.0, b)];
             for (j, splits) in outline_splits.iter_mut().enumerate() {
                 let (c, d) = outline.edge(j);
                 if let Some((t, s)) = segment_intersection(a, b, c, d) {
                     let x = crossing(a, b, c, d, t, s);
+                    // A crossing at an end put on the outline above is that end: computed
+                    // again it would be another point a rounding error away.
+                    if (x - a).norm() <= snap || (x - b).norm() <= snap {
+                        continue;
+                    }
                     ts.push((t, x));
                     splits.push((s, x));
                 }
@@ -105,7 +126,7 @@ pub fn mesh_ply(
                     continue;
                 }
                 let mid = (p + q) * 0.5;
-                if outline.winding_inside(mid) && outline.boundary_distance(mid) > tol {
+                if outline.winding_inside(mid) && outline.boundary_distance(mid) > snap {
                     pieces.push((p, q));
                     any_inside = true;
                 }
@@ -180,9 +201,7 @@ pub fn mesh_ply(
                 continue;
             }
             let extracted = extract(&cdt, &originals, outline, shift, tol);
-            // Inside the frame the boundary edges' length is not checked: the weaker angle limits
-            // may leave long ones next to a small input angle.
-            if extracted.sound((!in_frame).then_some(h)) {
+            if extracted.sound(in_frame, h) {
                 built = Some(extracted);
                 break 'ladders;
             }
@@ -230,18 +249,24 @@ struct Extracted {
     triangles: Vec<[usize; 3]>,
     /// Vertices on constraint edges (outline, region boundaries): smoothing never moves them.
     pinned: Vec<bool>,
-    /// Triangulation vertices on or inside the outline that no ply triangle uses.
-    stray: usize,
+    /// Triangulation vertices inside the outline that no ply triangle uses.
+    stray_inside: usize,
+    /// Triangulation vertices on the outline (within round-off, outside it) that no ply
+    /// triangle uses: split points of an outline edge that fell outside it.
+    stray_on: usize,
 }
 
 impl Extracted {
-    /// No stray vertex on the outline, no flat triangle, and (with `h`) no boundary edge longer
-    /// than 2 `h` (a 25° mesh of
-    /// triangles ≤ 1.25× the target area rarely has one; seen up to 21 h): what the refinement
-    /// leaves when it chased a sliver outside the outline (split points that fell outside the
-    /// hull). An unsound mesh is made again inside the frame, not handed out.
-    fn sound(&self, h: Option<f64>) -> bool {
-        if self.stray > 0 || self.triangles.is_empty() {
+    /// Whether this is a mesh of the ply: no flat triangle, no unused vertex inside the outline,
+    /// and unless `in_frame` also no unused vertex on the outline and no boundary edge longer
+    /// than 2 `h` (a 25° mesh of triangles ≤ 1.25× the target area rarely has one; seen up to
+    /// 21 h) — what the refinement leaves when it chased a sliver between the hull and the
+    /// outline (split points that fell outside the hull). Inside the frame a split point that
+    /// fell a rounding error outside the outline lies in the frame's triangles and the ply's
+    /// boundary is refined all the same, while the weaker angle limits may leave long boundary
+    /// edges next to a small input angle. An unsound plain mesh is made again inside the frame.
+    fn sound(&self, in_frame: bool, h: f64) -> bool {
+        if self.stray_inside > 0 || self.triangles.is_empty() {
             return false;
         }
         // A flat triangle (height under 1e-6 of its longest edge): the sliver itself, its
@@ -254,10 +279,13 @@ impl Extracted {
         if flat {
             return false;
         }
-        let Some(h) = h else { return true };
-        boundary_edges(&self.triangles)
-            .iter()
-            .all(|&(a, b)| (self.rest[a] - self.rest[b]).norm() <= 2.0 * h)
+        if in_frame {
+            return true;
+        }
+        self.stray_on == 0
+            && boundary_edges(&self.triangles)
+                .iter()
+                .all(|&(a, b)| (self.rest[a] - self.rest[b]).norm() <= 2.0 * h)
     }
 }
 
@@ -316,12 +344,18 @@ fn extract(
         }
         triangles.push(tri);
     }
-    let stray = cdt
-        .vertices()
-        .filter(|v| !index.contains_key(&v.fix().index()))
-        .map(|v| position(v.fix().index(), v.position()))
-        .filter(|&p| outline.winding_inside(p) || outline.boundary_distance(p) <= tol)
-        .count();
+    let (mut stray_inside, mut stray_on) = (0, 0);
+    for v in cdt.vertices() {
+        if index.contains_key(&v.fix().index()) {
+            continue;
+        }
+        let p = position(v.fix().index(), v.position());
+        if outline.winding_inside(p) {
+            stray_inside += 1;
+        } else if outline.boundary_distance(p) <= tol {
+            stray_on += 1;
+        }
+    }
     let pinned_ids: std::collections::HashSet<usize> = cdt
         .undirected_edges()
         .filter(|e| e.is_constraint_edge())
@@ -340,8 +374,40 @@ fn extract(
         rest,
         triangles,
         pinned,
-        stray,
+        stray_inside,
+        stray_on,
     }
+}
+
+/// How close to the outline (m) a region's point is taken to lie on it.
+const SNAP_M: f64 = 1e-6;
+
+/// `p`, or the nearest point of `outline`'s boundary when that is within `snap` (an outline
+/// vertex itself when `p` is within `snap` of one); with the outline edge and the parameter along
+/// it where the point was put on an edge's interior.
+fn snapped_onto(outline: &Polygon, p: Point2, snap: f64) -> (Point2, Option<(usize, f64)>) {
+    if let Some(&v) = outline.points().iter().find(|&&v| (v - p).norm() <= snap) {
+        return (v, None);
+    }
+    let mut best = (snap, p, None);
+    for j in 0..outline.len() {
+        let (a, b) = outline.edge(j);
+        let d = b - a;
+        let t = ((p - a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+        let mut q = a + d * t;
+        // On an axis-parallel edge: its constant coordinate, and p's other one, exactly.
+        if a.x == b.x {
+            q = Point2::new(a.x, p.y.clamp(a.y.min(b.y), a.y.max(b.y)));
+        }
+        if a.y == b.y {
+            q = Point2::new(p.x.clamp(a.x.min(b.x), a.x.max(b.x)), a.y);
+        }
+        let dist = (q - p).norm();
+        if dist <= best.0 {
+            best = (dist, q, Some((j, t)));
+        }
+    }
+    (best.1, best.2)
 }
 
 /// The crossing of segment a–b (a region's edge, at parameter `t`) with c–d (the outline's, at
@@ -782,6 +848,66 @@ mod tests {
             assert!(
                 (mesh.area() - outline.area()).abs() < 1e-9 * outline.area(),
                 "case {case}: area"
+            );
+        }
+    }
+
+    /// Zones given to six decimals on a rotated ply (a job as an MES writes it): their corners
+    /// on the outline's slanted edges lie up to 0.5 µm off them (zones are accepted up to 1 µm
+    /// outside). Put on the outline, the ply meshes (it failed with flat triangles along the
+    /// edge), the boundary is refined to the edge length and every triangle is a real one.
+    #[test]
+    fn zone_corners_a_rounding_off_the_outline_are_put_on_it() {
+        let poly = |v: &[[f64; 2]]| {
+            Polygon::new(v.iter().map(|p| Point2::new(p[0], p[1])).collect()).unwrap()
+        };
+        let outline = poly(&[
+            [0.0, 0.0],
+            [0.438052, 0.118304],
+            [0.330669, 0.515917],
+            [-0.107382, 0.397613],
+        ]);
+        let zones = [
+            poly(&[
+                [0.0, 0.0],
+                [0.146017, 0.039435],
+                [0.038635, 0.437048],
+                [-0.107382, 0.397613],
+            ]),
+            poly(&[
+                [0.146017, 0.039435],
+                [0.292035, 0.078869],
+                [0.184652, 0.476482],
+                [0.038635, 0.437048],
+            ]),
+            poly(&[
+                [0.292035, 0.078869],
+                [0.438052, 0.118304],
+                [0.330669, 0.515917],
+                [0.184652, 0.476482],
+            ]),
+        ];
+        let h = 0.05;
+        let mesh = mesh_ply(
+            &outline,
+            &zones,
+            &MeshOptions {
+                edge_length_m: h,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (longest, flatness) = boundary_and_flatness(&mesh);
+        assert!(longest <= 2.0 * h, "boundary edge {longest} m");
+        assert!(flatness > 1e-2, "flattest triangle {flatness:e}");
+        assert!((mesh.area() - outline.area()).abs() < 1e-6 * outline.area());
+        // The zone boundaries inside the ply are mesh edges: each interior corner of a zone
+        // boundary on the outline is a mesh vertex.
+        for z in &zones[1..] {
+            let p = z.points()[0];
+            assert!(
+                mesh.rest.iter().any(|q| (q - p).norm() < 1e-6),
+                "zone corner {p:?} is not a vertex"
             );
         }
     }
