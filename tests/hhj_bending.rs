@@ -60,15 +60,24 @@ fn small_deflection_error(l: f64, w: f64, edges_along: f64) -> f64 {
     -tip(&m, &r.positions, l).z / expected - 1.0
 }
 
-#[test]
-fn the_gradient_matches_finite_differences_of_the_energy() {
+/// A 0.1 m × 0.03 m overhang (1 cm mesh, 0.3 kg/m², B = 1e-3 N·m) and its clamp (u ≤ 0) as
+/// held vertices.
+fn short_strip() -> (ShellModel, Vec<bool>) {
     let m = model(
         common::overhang_strip_mesh(0.1, 0.03, 0.02, 0.01),
         0.3,
         1e-3,
     );
+    let held = (0..m.vertex_count())
+        .map(|i| m.mesh().rest[i].x <= 1e-12)
+        .collect();
+    (m, held)
+}
+
+#[test]
+fn the_gradient_matches_finite_differences_of_the_energy() {
+    let (m, held) = short_strip();
     let n = m.vertex_count();
-    let held: Vec<bool> = (0..n).map(|i| m.mesh().rest[i].x <= 1e-12).collect();
     let sup = m.supports(held);
     // A smooth bend with a twist plus a rough perturbation (deterministic).
     let x: Vec<Point3> = (0..n)
@@ -111,13 +120,8 @@ fn the_gradient_matches_finite_differences_of_the_energy() {
 /// short, long and negative, with the held vertices left in place.
 #[test]
 fn the_bending_energy_along_a_line_is_its_quadratic() {
-    let m = model(
-        common::overhang_strip_mesh(0.1, 0.03, 0.02, 0.01),
-        0.3,
-        1e-3,
-    );
+    let (m, held) = short_strip();
     let n = m.vertex_count();
-    let held: Vec<bool> = (0..n).map(|i| m.mesh().rest[i].x <= 1e-12).collect();
     let sup = m.supports(held.clone());
     let x: Vec<Point3> = (0..n)
         .map(|i| {

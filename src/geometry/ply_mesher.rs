@@ -247,7 +247,8 @@ pub fn mesh_ply(
 struct Extracted {
     rest: Vec<Point2>,
     triangles: Vec<[usize; 3]>,
-    /// Vertices on constraint edges (outline, region boundaries): smoothing never moves them.
+    /// Vertices on constraint edges (outline, region boundaries) or on the mesh boundary:
+    /// smoothing never moves them.
     pinned: Vec<bool>,
     /// Triangulation vertices inside the outline that no ply triangle uses.
     stray_inside: usize,
@@ -673,17 +674,21 @@ mod tests {
         assert_eq!(e, Err(MeshError::RegionOutside(0)));
     }
 
-    /// Deterministic pseudo-random star-shaped outlines with random rectangular regions: the mesh
-    /// covers exactly the outline, every triangle has positive area, and region edges are kept.
-    #[test]
-    fn random_star_outlines_mesh_exactly() {
-        let mut seed = 12345u64;
-        let mut rnd = || {
+    /// Deterministic pseudo-random numbers in [0, 1) (xorshift from `seed`).
+    fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
             seed ^= seed << 13;
             seed ^= seed >> 7;
             seed ^= seed << 17;
             (seed % 1_000_000) as f64 / 1_000_000.0
-        };
+        }
+    }
+
+    /// Deterministic pseudo-random star-shaped outlines with random rectangular regions: the mesh
+    /// covers exactly the outline, every triangle has positive area, and region edges are kept.
+    #[test]
+    fn random_star_outlines_mesh_exactly() {
+        let mut rnd = uniform(12345);
         for case in 0..25 {
             let k = 5 + (rnd() * 12.0) as usize;
             let (cx, cy) = (rnd() - 0.5, rnd() - 0.5);
@@ -771,13 +776,7 @@ mod tests {
     /// triangle, the area exact, on meshes of 100–1,500 vertices.
     #[test]
     fn slanted_outlines_crossed_by_regions_mesh_to_the_edge_length() {
-        let mut seed = 99u64;
-        let mut rnd = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed % 1_000_000) as f64 / 1_000_000.0
-        };
+        let mut rnd = uniform(99);
         for case in 0..40 {
             let (l, w) = (0.2 + 0.6 * rnd(), 0.05 + 0.3 * rnd());
             let pts: Vec<Point2> = match case % 3 {
