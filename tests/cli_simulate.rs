@@ -161,6 +161,42 @@ fn the_bending_energy_is_selected_by_the_scenario() {
     }
 }
 
+/// A Peirce cantilever of other dimensions than the theory tests' (0.354 m × 0.054 m overhang,
+/// B = 5.4e-2 N·m, λ = 8, l/h = 30): the clamp band's crossings of the strip's long edges once
+/// left the top edge one element long (73 vertices instead of ~250) and the chord read 30.9°.
+/// Exact elastica: 41.49°.
+#[test]
+fn a_peirce_cantilever_of_other_dimensions_reads_the_elastica_angle() {
+    let (l, w, c) = (0.35385862525565803_f64, 0.054172951240884754_f64, 0.03);
+    let b = 0.05377187455807102_f64;
+    let rho = 8.0 * b / (9.81 * l.powi(3));
+    let text = format!(
+        r#"{{"ply": {{"outline": [[{x0}, 0], [{l}, 0], [{l}, {w}], [{x0}, {w}]], "edge_length": {h}}},
+ "material": {{"areal_density": {rho}, "thickness": 3e-4,
+              "membrane": {{"young": 5e8, "poisson": 0.3}}, "bending_rigidity": {b}}},
+ "clamps": [{{"region": [[-0.04, -0.01], [0, -0.01], [0, {wc}], [-0.04, {wc}]],
+             "translation": [0, 0, 0], "rotation": [0, 0, 0]}}],
+ "gravity": [0, 0, -9.81]}}"#,
+        x0 = -c,
+        h = l / 30.0,
+        wc = w + 0.01
+    );
+    let (code, stdout, stderr) = run(&text);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["converged"], true);
+    let rest = v["rest"].as_array().unwrap();
+    let x = v["vertices"].as_array().unwrap();
+    assert!(rest.len() > 200, "{} vertices", rest.len());
+    let tip: Vec<usize> = (0..rest.len())
+        .filter(|&i| (rest[i][0].as_f64().unwrap() - l).abs() < 1e-9)
+        .collect();
+    let mean =
+        |k: usize| tip.iter().map(|&i| x[i][k].as_f64().unwrap()).sum::<f64>() / tip.len() as f64;
+    let angle = (-mean(2)).atan2(mean(0)).to_degrees();
+    assert!((angle - 41.49).abs() < 0.5, "chord angle {angle}°");
+}
+
 #[test]
 fn missing_file_is_bad_input() {
     let out = layup()
