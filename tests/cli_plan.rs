@@ -10,6 +10,25 @@ fn tmp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("layup-{}-{name}", std::process::id()))
 }
 
+/// `examples/table_job.json` as JSON, to edit.
+fn table_job() -> serde_json::Value {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// `layup plan -q` on `job` written to `path` (the plan or no-plan report on stdout).
+fn plan_quietly(job: &serde_json::Value, path: &std::path::Path) -> std::process::Output {
+    std::fs::write(path, job.to_string()).unwrap();
+    layup()
+        .args(["plan", path.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn plan_then_export_a_stage() {
     let job = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/table_job.json");
@@ -86,19 +105,10 @@ fn plan_then_export_a_stage() {
 /// archived stage meeting every constraint.
 #[test]
 fn a_job_plans_with_the_hhj_bending_energy() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/examples/table_job.json"
-    ))
-    .unwrap();
-    let mut job: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut job = table_job();
     job["search"]["bending"] = serde_json::json!("hhj");
     let path = tmp("hhj_job.json");
-    std::fs::write(&path, job.to_string()).unwrap();
-    let r = layup()
-        .args(["plan", path.to_str().unwrap(), "-q"])
-        .output()
-        .unwrap();
+    let r = plan_quietly(&job, &path);
     std::fs::remove_file(&path).ok();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let plan: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
@@ -113,19 +123,10 @@ fn a_job_plans_with_the_hhj_bending_energy() {
 
 #[test]
 fn an_infeasible_job_exits_1_with_the_account() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/examples/table_job.json"
-    ))
-    .unwrap();
-    let mut job: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut job = table_job();
     job["limits"] = serde_json::json!({"min_manipulability": 5.0});
     let path = tmp("infeasible.json");
-    std::fs::write(&path, job.to_string()).unwrap();
-    let r = layup()
-        .args(["plan", path.to_str().unwrap(), "-q"])
-        .output()
-        .unwrap();
+    let r = plan_quietly(&job, &path);
     assert_eq!(r.status.code(), Some(1));
     let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     assert_eq!(v["feasible"], false);
@@ -156,11 +157,7 @@ fn an_infeasible_job_exits_1_with_the_account() {
         (serde_json::json!({"time_limit": 0.5}), "search.time_limit"),
     ] {
         job["search"] = search;
-        std::fs::write(&path, job.to_string()).unwrap();
-        let r = layup()
-            .args(["plan", path.to_str().unwrap(), "-q"])
-            .output()
-            .unwrap();
+        let r = plan_quietly(&job, &path);
         assert_eq!(r.status.code(), Some(2));
         assert!(String::from_utf8_lossy(&r.stderr).contains(field));
     }
