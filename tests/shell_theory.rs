@@ -402,6 +402,69 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     assert!((angle - 41.49).abs() < 0.5, "chord angle {angle}°");
 }
 
+/// A nearly inextensible Peirce cantilever (E·h = 1e6 N/m as prepreg, B = 1e-4 N·m, overhang
+/// 0.25 m × 0.1 m, λ = qL³/B = 8, l/h = 30) clamped flat: at full load at once Newton swings the
+/// sheet down in line-search-limited steps of ~1 mm (a longer linear step along the rotation
+/// stretches the sheet) and needs 449 iterations, more than the default budget of 400; along
+/// the gravity path (`NewtonParams::gravity_path`, the default) it settles within the default
+/// budget — in 82 here — at the same equilibrium. (Fails on a solver that loads at once.)
+#[test]
+fn a_stiff_cantilever_from_flat_settles_along_the_gravity_path_at_the_full_load_equilibrium() {
+    let (l, w, c, b): (f64, f64, f64, f64) = (0.25, 0.1, 0.03, 1e-4);
+    let rho_a = 8.0 * b / l.powi(3) / G;
+    let material = Material::new(
+        rho_a,
+        2.5e-4,
+        Membrane::Isotropic {
+            young_pa: 4e9,
+            poisson: 0.3,
+        },
+        b,
+    )
+    .unwrap();
+    let mesh = common::overhang_strip_mesh(l, w, c, l / 30.0);
+    let model = ShellModel::new(mesh, material).unwrap();
+    let clamped: Vec<usize> = (0..model.vertex_count())
+        .filter(|&i| model.mesh().rest[i].x <= 1e-12)
+        .collect();
+    let set = FixedSet::rigid(
+        model.mesh(),
+        clamped,
+        &Rotation3::identity(),
+        &Vector3::zeros(),
+    );
+    let g = Vector3::new(0.0, 0.0, -G);
+    let sets = std::slice::from_ref(&set);
+    let path = solve(&model, sets, &g, None, &NewtonParams::default());
+    assert!(path.converged(), "{:?}", path.status);
+    assert!(path.iterations < 400, "{} iterations", path.iterations);
+    let at_once = NewtonParams {
+        gravity_path: false,
+        ..NewtonParams::default()
+    };
+    let short = solve(&model, sets, &g, None, &at_once);
+    assert!(
+        !short.converged(),
+        "full load at once settled in {}",
+        short.iterations
+    );
+    let long = solve(
+        &model,
+        sets,
+        &g,
+        None,
+        &NewtonParams {
+            max_iterations: 3000,
+            ..at_once
+        },
+    );
+    assert!(long.converged(), "{:?}", long.status);
+    let diff = max_distance_m(&path.positions, &long.positions);
+    assert!(diff < 1e-6, "the two equilibria differ by {diff} m");
+    let weight = model.masses_kg().iter().sum::<f64>() * G;
+    assert!((path.reactions[0].force_n.z - weight).abs() < 1e-6 * weight);
+}
+
 /// A 0.2 m × 0.05 m strip (1 cm mesh, 0.3 kg/m², B = 1e-3 N·m) with a 2 cm clamp tab at u < 0:
 /// the model and the tab's vertices.
 fn clamped_strip_0_2m() -> (ShellModel, Vec<usize>) {

@@ -168,6 +168,9 @@ pub struct SolverDoc {
     pub tolerance_rel: Option<f64>,
     /// The bending discretisation: `hhj` (default) or `edge`.
     pub bending: Option<String>,
+    /// Follow gravity from 0 on a cold solve from a stress-free start (default true; see
+    /// `NewtonParams::gravity_path`).
+    pub gravity_path: Option<bool>,
 }
 
 /// A validated scenario: meshed ply, material, clamps as fixed sets.
@@ -291,6 +294,9 @@ impl Scenario {
                 ));
             }
             solver.tolerance_rel = t;
+        }
+        if let Some(on) = doc.solver.gravity_path {
+            solver.gravity_path = on;
         }
         let bending = BendingModel::parse(doc.solver.bending.as_deref())
             .map_err(|e| InputError::new("solver.bending", e))?;

@@ -51,6 +51,14 @@ pub struct NewtonParams {
     /// Leonetti & Garcea 2017). The gradient, the energy and so the equilibrium are unchanged;
     /// only the Newton matrix differs away from it.
     pub mixed_stress: bool,
+    /// A cold solve from a start that stores no stretch (a flat sheet held by rigidly placed
+    /// clamps: a cantilever) follows gravity from 0 to its full value, each load level's
+    /// Newton started from the quadratic extrapolation of the last three equilibria (default
+    /// true). At full load at once, such a sheet must swing far from its start, and linear
+    /// steps along rotations of a nearly inextensible sheet stretch it: the line search holds
+    /// them at ~1 mm (Peirce's cantilever with E·h = 1e6 N/m: 153 iterations at full load, 45
+    /// along the path). Same equilibrium; solves from stretched starts are not affected.
+    pub gravity_path: bool,
 }
 
 impl Default for NewtonParams {
@@ -64,6 +72,7 @@ impl Default for NewtonParams {
             max_prescribed_step_m: 0.005,
             tolerance_factor: 1.0,
             mixed_stress: true,
+            gravity_path: true,
         }
     }
 }
@@ -242,17 +251,31 @@ pub fn solve_with(
         } else {
             &CONTINUATION
         };
-        let (st, it, steps) = continuation(
-            model,
-            ws,
-            &bc,
-            gravity,
-            &mut xc,
-            factors,
-            budget - iterations,
-            (tol, INTERMEDIATE_TOLERANCE * own_tol),
-            params,
-        );
+        let stress_free = start_stretch_j <= STRESS_FREE_START * weight_scale_j;
+        let (st, it, steps) = if params.gravity_path && stress_free {
+            gravity_path(
+                model,
+                ws,
+                &bc,
+                gravity,
+                &mut xc,
+                budget - iterations,
+                tol,
+                params,
+            )
+        } else {
+            continuation(
+                model,
+                ws,
+                &bc,
+                gravity,
+                &mut xc,
+                factors,
+                budget - iterations,
+                (tol, INTERMEDIATE_TOLERANCE * own_tol),
+                params,
+            )
+        };
         iterations += it;
         load_steps += steps;
         status = st;
@@ -477,6 +500,128 @@ const CONTINUATION: [f64; 3] = [1e-4, 1e-2, 1.0];
 /// the planner's states 4–61× on part A, 42–470× on part C (direct: part C planned in 38 s
 /// instead of 65 s), 4–14,000× on part B (`BENCHMARKS.md`, session 13).
 const CONTINUATION_STRETCH: f64 = 1e3;
+
+/// A cold start follows the gravity path ([`gravity_path`]) when its membrane energy is at
+/// most this multiple of the sheet's weight × its size (J): a start that stores no stretch
+/// (round-off only). The planner's starts store 4–14,000× (`CONTINUATION_STRETCH`), so it
+/// never applies to them.
+const STRESS_FREE_START: f64 = 1e-9;
+/// The gravity path's first load level (a fraction of full gravity).
+const PATH_FIRST_LOAD: f64 = 1e-4;
+/// Newton iterations allowed at one load level of the gravity path before the level is
+/// abandoned and a step a quarter as long tried.
+const PATH_LEVEL_ITERATIONS: usize = 25;
+
+/// Follows gravity from 0 (where the stress-free start `x` is the equilibrium) to `gravity`:
+/// at each load level s Newton starts from the quadratic (Lagrange) extrapolation in s of the
+/// last three equilibria, whose error is third order in the step, so a level settles in 2–5
+/// iterations where a full-load solve from the start takes hundreds of line-search-limited ones
+/// (the sheet swinging down along rotations that a linear step turns into stretch). The step in
+/// s grows ×4 after a level settled in ≤ 3 iterations and ×2 in ≤ 5, halves after more than
+/// 10 and is quartered when a level does not settle in `PATH_LEVEL_ITERATIONS`. The path may use
+/// half of `budget`; if it stalls before full load (steps below `PATH_FIRST_LOAD`, or out of its
+/// share), Newton at full load goes on from the last equilibrium reached with the rest.
+/// Intermediate levels are solved to the full tolerance `tol` (looser ones spoil the
+/// extrapolation: on 30 random cantilevers 3 then failed). Returns the status, the iterations
+/// and the load levels run. On 90 random cantilevers (L 0.1–1 m, B 1e-4–1e-1 N·m, λ 0.1–50,
+/// E·h 1e4–3e6 N/m, tilted clamps): 4,101 iterations against 8,234 at full load for the 87
+/// both settle, two that do not settle at full load within 400 settled (323 and 328), one
+/// settled by neither, the same equilibria within 6e-8 m; easy ones (< 30 iterations at full
+/// load) take ~10 more, very long stiff strips (λ in the hundreds) up to 25 % more
+/// (`BENCHMARKS.md`, session 25).
+#[allow(clippy::too_many_arguments)]
+fn gravity_path(
+    model: &ShellModel,
+    ws: &mut Workspace,
+    bc: &Bc,
+    gravity: &Vector3<f64>,
+    x: &mut [Point3],
+    budget: usize,
+    tol: f64,
+    params: &NewtonParams,
+) -> (SolveStatus, usize, usize) {
+    let n = x.len();
+    // (load level, equilibrium) of the last three levels settled; the start is level 0's.
+    let mut settled: Vec<(f64, Vec<Point3>)> = vec![(0.0, x.to_vec())];
+    let (mut iterations, mut levels) = (0, 0);
+    let (mut s, mut ds) = (0.0f64, PATH_FIRST_LOAD);
+    let share = budget / 2;
+    while s < 1.0 && ds >= PATH_FIRST_LOAD && iterations < share {
+        let s_try = (s + ds).min(1.0);
+        let mut xp = extrapolate(&settled, s_try, n);
+        for v in (0..n).filter(|&v| bc.fixed[v]) {
+            xp[v] = x[v];
+        }
+        let cap = PATH_LEVEL_ITERATIONS.min(budget - iterations);
+        let (st, it) = newton(
+            model,
+            ws,
+            bc,
+            &(gravity * s_try),
+            &mut xp,
+            cap,
+            tol,
+            params,
+            false,
+        );
+        iterations += it;
+        levels += 1;
+        if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
+            eprintln!("gravity path: load {s_try:.5} (step {ds:.5}) {st:?} after {it}");
+        }
+        match st {
+            SolveStatus::Converged => {
+                settled.push((s_try, xp));
+                if settled.len() > 3 {
+                    settled.remove(0);
+                }
+                s = s_try;
+                ds *= match it {
+                    0..=3 => 4.0,
+                    4..=5 => 2.0,
+                    6..=10 => 1.0,
+                    _ => 0.5,
+                };
+            }
+            SolveStatus::Interrupted => return (st, iterations, levels),
+            _ => ds *= 0.25,
+        }
+    }
+    let (_, last) = settled.pop().expect("the start is always there");
+    x.copy_from_slice(&last);
+    if s >= 1.0 {
+        return (SolveStatus::Converged, iterations, levels);
+    }
+    let (st, it) = newton(
+        model,
+        ws,
+        bc,
+        gravity,
+        x,
+        budget.saturating_sub(iterations),
+        tol,
+        params,
+        false,
+    );
+    (st, iterations + it, levels + 1)
+}
+
+/// The Lagrange polynomial through `points` (load level, positions) evaluated at `s`.
+fn extrapolate(points: &[(f64, Vec<Point3>)], s: f64, n: usize) -> Vec<Point3> {
+    let mut out = vec![Point3::zeros(); n];
+    for (i, (si, xi)) in points.iter().enumerate() {
+        let weight: f64 = points
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, (sj, _))| (s - sj) / (si - sj))
+            .product();
+        for (o, p) in out.iter_mut().zip(xi) {
+            *o += p * weight;
+        }
+    }
+    out
+}
 
 /// Newton solves with the membrane stiffness scaled by each of `factors` in turn (the last should
 /// be 1), each from the previous stage's last iterate (converged or not); the last stage gets the
