@@ -465,6 +465,78 @@ fn a_stiff_cantilever_from_flat_settles_along_the_gravity_path_at_the_full_load_
     assert!((path.reactions[0].force_n.z - weight).abs() < 1e-6 * weight);
 }
 
+/// The tip of the inextensible elastica of a cantilever under its own weight, (x, z) / L, with
+/// λ = qL³/B: B θ'' = −q (L − s) cos θ, θ(0) = 0, θ'(L) = 0 (θ below the horizontal), solved by
+/// shooting on θ'(0) (bisection) with 4th-order Runge–Kutta in the arc length.
+fn elastica_tip(lambda: f64) -> (f64, f64) {
+    let n = 4000;
+    let ds = 1.0 / n as f64;
+    // (θ, θ', x, z) at s = 1 from θ'(0) = k.
+    let shoot = |k: f64| {
+        let f = |s: f64, y: [f64; 4]| {
+            [
+                y[1],
+                -lambda * (1.0 - s) * y[0].cos(),
+                y[0].cos(),
+                -y[0].sin(),
+            ]
+        };
+        let mut y = [0.0, k, 0.0, 0.0];
+        for i in 0..n {
+            let s = i as f64 * ds;
+            let add = |y: [f64; 4], k: [f64; 4], h: f64| std::array::from_fn(|j| y[j] + h * k[j]);
+            let k1 = f(s, y);
+            let k2 = f(s + ds / 2.0, add(y, k1, ds / 2.0));
+            let k3 = f(s + ds / 2.0, add(y, k2, ds / 2.0));
+            let k4 = f(s + ds, add(y, k3, ds));
+            y = std::array::from_fn(|j| {
+                y[j] + ds / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            });
+        }
+        y
+    };
+    let (mut lo, mut hi) = (0.0, lambda);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if shoot(mid)[1] > 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let y = shoot(lo);
+    (y[2], y[3])
+}
+
+/// Large deflection beyond Peirce's λ = 8: the strip's tip (mean of the vertices at u = L) lies
+/// within 0.5 % of L of the inextensible elastica's at λ = 2, 20 and 50 (tip drops of 24 %,
+/// 83 % and 91 % of L; measured within 0.3 % at l/h = 20 and 30).
+#[test]
+fn a_cantilever_under_large_self_weight_follows_the_elastica() {
+    // The reference itself: at small λ the elastica is the linear beam, δ = qL⁴/(8B) = λL/8.
+    let (_, z_small) = elastica_tip(0.01);
+    assert!((z_small / (-0.01 / 8.0) - 1.0).abs() < 1e-4, "{z_small}");
+    let (l, w, c, b): (f64, f64, f64, f64) = (0.2, 0.03, 0.02, 1e-3);
+    for lambda in [2.0, 20.0, 50.0] {
+        let rho_a = lambda * b / l.powi(3) / G;
+        let mesh = common::overhang_strip_mesh(l, w, c, l / 24.0);
+        let (model, r) = cantilever(mesh, rho_a, b);
+        assert!(r.converged(), "λ = {lambda}: {:?}", r.status);
+        let tip: Vec<usize> = (0..model.vertex_count())
+            .filter(|&i| (model.mesh().rest[i].x - l).abs() < 1e-9)
+            .collect();
+        let p = tip.iter().map(|&i| r.positions[i]).sum::<Point3>() / tip.len() as f64;
+        let (x, z) = elastica_tip(lambda);
+        let (dx, dz) = (p.x / l - x, p.z / l - z);
+        assert!(
+            dx.abs() < 5e-3 && dz.abs() < 5e-3,
+            "λ = {lambda}: tip ({:.4}, {:.4}) L, elastica ({x:.4}, {z:.4}) L",
+            p.x / l,
+            p.z / l
+        );
+    }
+}
+
 /// A 0.2 m × 0.05 m strip (1 cm mesh, 0.3 kg/m², B = 1e-3 N·m) with a 2 cm clamp tab at u < 0:
 /// the model and the tab's vertices.
 fn clamped_strip_0_2m() -> (ShellModel, Vec<usize>) {
