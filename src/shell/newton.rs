@@ -57,7 +57,8 @@ pub struct NewtonParams {
     /// true). At full load at once, such a sheet must swing far from its start, and linear
     /// steps along rotations of a nearly inextensible sheet stretch it: the line search holds
     /// them at ~1 mm (Peirce's cantilever with E·h = 1e6 N/m: 153 iterations at full load, 45
-    /// along the path). Same equilibrium; solves from stretched starts are not affected.
+    /// along the path). Same equilibrium; taken up to a gravity number q·ℓ³/B of 100
+    /// (`PATH_GRAVITY_NUMBER`); solves from stretched starts are not affected.
     pub gravity_path: bool,
 }
 
@@ -252,7 +253,10 @@ pub fn solve_with(
             &CONTINUATION
         };
         let stress_free = start_stretch_j <= STRESS_FREE_START * weight_scale_j;
-        let (st, it, steps) = if params.gravity_path && stress_free {
+        let (st, it, steps) = if params.gravity_path
+            && stress_free
+            && gravity_number(model, &bc, gravity) <= PATH_GRAVITY_NUMBER
+        {
             gravity_path(
                 model,
                 ws,
@@ -506,6 +510,12 @@ const CONTINUATION_STRETCH: f64 = 1e3;
 /// (round-off only). The planner's starts store 4–14,000× (`CONTINUATION_STRETCH`), so it
 /// never applies to them.
 const STRESS_FREE_START: f64 = 1e-9;
+/// The gravity path is taken only up to this gravity number q·ℓ³/B ([`gravity_number`]): on
+/// cantilevers up to λ = 50 it halves the iterations, beyond a few hundred it costs more (the
+/// sheet hangs nearly straight down, which a full-load solve finds directly: λ = 368 106 → 117,
+/// λ = 635 546 → 675 iterations), and sheets hanging from one edge (10³–10⁵) took 20 % more and
+/// two of 25 no longer settled within the budget (`BENCHMARKS.md`, session 25).
+const PATH_GRAVITY_NUMBER: f64 = 100.0;
 /// The gravity path's first load level (a fraction of full gravity).
 const PATH_FIRST_LOAD: f64 = 1e-4;
 /// Newton iterations allowed at one load level of the gravity path before the level is
@@ -527,8 +537,8 @@ const PATH_LEVEL_ITERATIONS: usize = 25;
 /// E·h 1e4–3e6 N/m, tilted clamps): 4,101 iterations against 8,234 at full load for the 87
 /// both settle, two that do not settle at full load within 400 settled (323 and 328), one
 /// settled by neither, the same equilibria within 6e-8 m; easy ones (< 30 iterations at full
-/// load) take ~10 more, very long stiff strips (λ in the hundreds) up to 25 % more
-/// (`BENCHMARKS.md`, session 25).
+/// load) take ~10 more (`BENCHMARKS.md`, session 25). Taken only up to the gravity number
+/// `PATH_GRAVITY_NUMBER`.
 #[allow(clippy::too_many_arguments)]
 fn gravity_path(
     model: &ShellModel,
@@ -604,6 +614,31 @@ fn gravity_path(
         false,
     );
     (st, iterations + it, levels + 1)
+}
+
+/// The sheet's gravity number q·ℓ³/B (λ of a cantilever): q its weight per area (N/m²), B its
+/// bending rigidity (N·m), ℓ the largest distance in the flat ply from a free vertex to the
+/// nearest held one (m; a cantilever's overhang). Infinite without held vertices or bending.
+fn gravity_number(model: &ShellModel, bc: &Bc, gravity: &Vector3<f64>) -> f64 {
+    let rest = &model.mesh().rest;
+    let held: Vec<usize> = (0..rest.len()).filter(|&v| bc.fixed[v]).collect();
+    let reach_m = (0..rest.len())
+        .filter(|&v| !bc.fixed[v])
+        .map(|v| {
+            held.iter()
+                .map(|&h| (rest[v] - rest[h]).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0f64, f64::max)
+        .sqrt();
+    let material = model.material();
+    let q = material.areal_density_kg_m2() * gravity.norm();
+    let b = material.bending_rigidity_nm();
+    if held.is_empty() || b <= 0.0 {
+        f64::INFINITY
+    } else {
+        q * reach_m.powi(3) / b
+    }
 }
 
 /// The Lagrange polynomial through `points` (load level, positions) evaluated at `s`.
