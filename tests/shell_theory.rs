@@ -313,10 +313,15 @@ fn max_distance_m(a: &[Point3], b: &[Point3]) -> f64 {
 }
 
 fn tip_z(model: &ShellModel, x: &[Point3], l: f64) -> f64 {
+    tip_mean(model, x, l).z
+}
+
+/// The mean position of the vertices at u = `l` (the strip's free end), m.
+fn tip_mean(model: &ShellModel, x: &[Point3], l: f64) -> Point3 {
     let tip: Vec<usize> = (0..model.vertex_count())
         .filter(|&i| (model.mesh().rest[i].x - l).abs() < 1e-9)
         .collect();
-    tip.iter().map(|&i| x[i].z).sum::<f64>() / tip.len() as f64
+    tip.iter().map(|&i| x[i]).sum::<Point3>() / tip.len() as f64
 }
 
 #[test]
@@ -394,10 +399,7 @@ fn peirce_cantilever_chord_angle_is_41_5_degrees() {
     let mesh = common::overhang_strip_mesh(l, w, c, l / 30.0);
     let (model, r) = cantilever(mesh, rho_a, b);
     assert!(r.converged(), "{:?}", r.status);
-    let tip: Vec<usize> = (0..model.vertex_count())
-        .filter(|&i| (model.mesh().rest[i].x - l).abs() < 1e-9)
-        .collect();
-    let p = tip.iter().map(|&i| r.positions[i]).sum::<Point3>() / tip.len() as f64;
+    let p = tip_mean(&model, &r.positions, l);
     let angle = (-p.z).atan2(p.x).to_degrees();
     assert!((angle - 41.49).abs() < 0.5, "chord angle {angle}°");
 }
@@ -522,10 +524,7 @@ fn a_cantilever_under_large_self_weight_follows_the_elastica() {
         let mesh = common::overhang_strip_mesh(l, w, c, l / 24.0);
         let (model, r) = cantilever(mesh, rho_a, b);
         assert!(r.converged(), "λ = {lambda}: {:?}", r.status);
-        let tip: Vec<usize> = (0..model.vertex_count())
-            .filter(|&i| (model.mesh().rest[i].x - l).abs() < 1e-9)
-            .collect();
-        let p = tip.iter().map(|&i| r.positions[i]).sum::<Point3>() / tip.len() as f64;
+        let p = tip_mean(&model, &r.positions, l);
         let (x, z) = elastica_tip(lambda);
         let (dx, dz) = (p.x / l - x, p.z / l - z);
         assert!(
