@@ -558,7 +558,7 @@ fn gravity_path(
     let share = budget / 2;
     while s < 1.0 && ds >= PATH_FIRST_LOAD && iterations < share {
         let s_try = (s + ds).min(1.0);
-        let mut xp = extrapolate(&settled, s_try, n);
+        let mut xp = extrapolate(&settled, s_try);
         for v in (0..n).filter(|&v| bc.fixed[v]) {
             xp[v] = x[v];
         }
@@ -642,8 +642,8 @@ fn gravity_number(model: &ShellModel, bc: &Bc, gravity: &Vector3<f64>) -> f64 {
 }
 
 /// The Lagrange polynomial through `points` (load level, positions) evaluated at `s`.
-fn extrapolate(points: &[(f64, Vec<Point3>)], s: f64, n: usize) -> Vec<Point3> {
-    let mut out = vec![Point3::zeros(); n];
+fn extrapolate(points: &[(f64, Vec<Point3>)], s: f64) -> Vec<Point3> {
+    let mut out = vec![Point3::zeros(); points[0].1.len()];
     for (i, (si, xi)) in points.iter().enumerate() {
         let weight: f64 = points
             .iter()
