@@ -299,3 +299,40 @@ fn an_unconverged_solve_names_clamps_farther_apart_than_the_sheet_reaches() {
     assert_eq!(code, 1, "{stderr}");
     assert!(!stderr.contains("must stretch"), "{stderr}");
 }
+
+/// A membrane far too stiff for its load (E = 1e15 Pa, h = 0.3 mm: E·h/(1 − ν²) = 3.297e11 N/m,
+/// on a 1.37e-4 N strip held 1 m from the origin): the round-off of its forces,
+/// ε · 1 m · 32 · 3.297e11 N/m ≈ 2.3e-3 N, is 17 times the weight, so a tolerance at that floor
+/// accepted the flat start as an equilibrium (a 0.5 m strip held a twentieth of its weight). The
+/// solve must fail and say why.
+#[test]
+fn a_membrane_too_stiff_for_its_load_is_not_reported_as_settled() {
+    let text = GOOD.replace("\"young\": 5e8", "\"young\": 1e15").replace(
+        "\"gravity\": [0, 0, -9.81]}",
+        "\"gravity\": [0, 0, -9.81], \"solver\": {\"max_iterations\": 30}}",
+    );
+    assert!(text.contains("1e15") && text.contains("max_iterations"));
+    let (code, stdout, stderr) = run(&text);
+    assert_eq!(code, 1, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["converged"], false);
+    assert!(v["vertices"].is_null());
+    // The tolerance applied is at most 1e-3 of the weight (areal density × area × g).
+    let weight = 0.00127 * 0.22 * 0.05 * 9.81;
+    assert!(v["tolerance"].as_f64().unwrap() <= 1e-3 * weight * (1.0 + 1e-9));
+    assert!(stderr.contains("round-off of the forces"), "{stderr}");
+    let stiffness = 1e15 * 3e-4 / (1.0 - 0.3f64 * 0.3);
+    assert!(
+        stderr.contains(&format!("in-plane stiffness of {stiffness:.3e} N/m")),
+        "{stderr}"
+    );
+    let floor = f64::EPSILON * 32.0 * stiffness;
+    assert!(
+        stderr.contains(&format!("about {floor:.3e} N")),
+        "{stderr} lacks {floor:.3e}"
+    );
+    assert!(stderr.contains(&format!("({weight:.3e} N)")), "{stderr}");
+    // The same strip at a prepreg's stiffness settles (no such hint there).
+    let (code, _, stderr) = run(GOOD);
+    assert_eq!(code, 0, "{stderr}");
+}

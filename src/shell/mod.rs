@@ -20,5 +20,8 @@ pub use forced_stretch::{ForcedStretch, forced_stretch};
 pub use material::{Material, MaterialError, Membrane};
 pub use model::{BendingModel, ShellModel};
 pub use model::{ModelError, Supports};
-pub use newton::{NewtonParams, Workspace, solve, solve_with};
+pub use newton::{
+    NewtonParams, ROUND_OFF_LOAD_SHARE, Workspace, coordinate_reach_m, round_off_floor_n, solve,
+    solve_with,
+};
 pub use report::{Energies, Reaction, SolveReport, SolveStatus};

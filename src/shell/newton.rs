@@ -153,6 +153,34 @@ impl Bc {
     }
 }
 
+/// The largest residual tolerance a solve under gravity applies, as a share of the sheet's whole
+/// weight: the round-off floor ([`round_off_floor_n`]) of a membrane far too stiff for its load
+/// can exceed the weight itself (E = 1e15 Pa on a prepreg-weight strip: a floor of 2e-3 N against
+/// a 0.08 N strip), and a tolerance there would accept the flat start as an equilibrium.
+pub const ROUND_OFF_LOAD_SHARE: f64 = 1e-3;
+
+/// The round-off floor of the residual force (N) of `model` held by `sets`: positions of
+/// magnitude |x| carry absolute errors of ε·|x|, which the membrane stiffness turns into forces
+/// of ~ ε·E·h·|x| and the bending stencils into at most ε·|x| times their summed weights (which
+/// dominate for a stiff plate on a fine mesh: B = 25 N·m at 1 cm edges, 8e7 N/m against
+/// E·h = 1.6e5 N/m); |x| is the larger of the sheet size and the farthest held target from the
+/// origin (a sheet held 1 m from the frame's origin has 1 m coordinates whatever its size).
+pub fn round_off_floor_n(model: &ShellModel, sets: &[FixedSet]) -> f64 {
+    f64::EPSILON
+        * coordinate_reach_m(model, sets)
+        * (32.0 * model.material().membrane_scale_n_m() + model.bending_round_off_n_m())
+}
+
+/// The magnitude of the coordinates a solve of `model` held by `sets` works with, m: the larger
+/// of the sheet size and the farthest held target from the origin.
+pub fn coordinate_reach_m(model: &ShellModel, sets: &[FixedSet]) -> f64 {
+    sets.iter()
+        .flat_map(|s| s.targets.iter())
+        .map(|t| t.amax())
+        .filter(|m| m.is_finite())
+        .fold(model.extent_m(), f64::max)
+}
+
 /// Solves for static equilibrium with a fresh workspace. See [`solve_with`].
 pub fn solve(
     model: &ShellModel,
@@ -181,24 +209,15 @@ pub fn solve_with(
     let n = model.vertex_count();
     let bc = Bc::new(model, sets);
     let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
-    // Round-off floor of the residual: positions of magnitude |x| carry absolute errors of
-    // ε·|x|, which the membrane stiffness turns into forces of ~ ε·E·h·|x| and the bending
-    // stencils into at most ε·|x| times their summed weights (which dominate for a stiff plate
-    // on a fine mesh: B = 25 N·m at 1 cm edges, 8e7 N/m against E·h = 1.6e5 N/m); |x| is the
-    // larger of the sheet size and the farthest held target from the origin (a sheet held 1 m
-    // from the frame's origin has 1 m coordinates whatever its size).
-    let reach_m = bc
-        .target
-        .iter()
-        .zip(&bc.fixed)
-        .filter(|(_, f)| **f)
-        .map(|(t, _)| t.amax())
-        .filter(|m| m.is_finite())
-        .fold(model.extent_m(), f64::max);
-    let floor = f64::EPSILON
-        * reach_m
-        * (32.0 * model.material().membrane_scale_n_m() + model.bending_round_off_n_m());
-    let own_tol = (params.tolerance_rel * max_weight).max(floor);
+    let floor = round_off_floor_n(model, sets);
+    let mut own_tol = (params.tolerance_rel * max_weight).max(floor);
+    // Never looser than a small share of the sheet's weight: where the round-off floor is above
+    // it (a membrane far too stiff for its load), the solve fails instead of stopping at once
+    // at whatever state it started from.
+    let weight_n = model.masses_kg().iter().sum::<f64>() * gravity.norm();
+    if weight_n > 0.0 {
+        own_tol = own_tol.min(ROUND_OFF_LOAD_SHARE * weight_n);
+    }
     let tol = own_tol * params.tolerance_factor.max(1.0);
 
     // Interrupted before it began (a cancelled job): nothing is solved, not even the smooth start.
