@@ -311,6 +311,18 @@ async fn bad_input_is_refused_naming_the_field_and_nothing_stored_is_lost() {
         (422, Some("material.bending_rigidity")),
         "{e}"
     );
+    // A membrane far too stiff for the ply's weight: E·h/(1 − ν²) = 1e15 Pa · 0.3 mm / 0.91
+    // = 3.3e11 N/m, whose forces' round-off (ε · 0.9 m · 32 · 3.3e11 N/m = 2.1e-3 N) is 0.4 % of
+    // the 0.53 N ply: no solve could settle it.
+    let mut j = table_job();
+    j["material"]["membrane"]["young"] = json!(1e15);
+    let (code, e) = submit(&s, &j, None).await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("material.membrane")),
+        "{e}"
+    );
+    assert!(e["detail"].as_str().unwrap().contains("round-off"), "{e}");
     // An unknown mold id.
     let mut j = table_job();
     j["mold"] = json!({"id": "no-such-mold"});

@@ -106,12 +106,13 @@ fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
         );
     }
     let weight_n = model.masses_kg().iter().sum::<f64>() * sc.gravity.norm();
-    let floor_n = round_off_floor_n(model, &sc.clamps);
+    let reach_m = coordinate_reach_m(model, &sc.clamps);
+    let floor_n = round_off_floor_n(model, reach_m);
     if weight_n > 0.0 && floor_n > ROUND_OFF_LOAD_SHARE * weight_n {
         hint += &format!(
             "; the round-off of the forces in double precision (about {floor_n:.3e} N, from an in-plane stiffness of {:.3e} N/m, the largest plane-stress modulus times the thickness, over coordinates of up to {:.3e} m) is above {} of the sheet's weight ({weight_n:.3e} N): a membrane this stiff for its load cannot be balanced to that accuracy (check material.membrane and material.thickness, or hold the sheet nearer the origin)",
             sc.material.membrane_scale_n_m(),
-            coordinate_reach_m(model, &sc.clamps),
+            reach_m,
             ROUND_OFF_LOAD_SHARE
         );
     }

@@ -17,7 +17,7 @@ use crate::monitor::MonitorParams;
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
 use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
-use crate::shell::BendingModel;
+use crate::shell::{BendingModel, ROUND_OFF_LOAD_SHARE, round_off_floor_n};
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -547,6 +547,7 @@ impl JobDoc {
             return Err(InputError::new(format!("monitor.{field}"), why));
         }
         let gravity = v3("gravity", &self.gravity)?;
+        stiffness_resolvable(&part, &gravity)?;
         Ok(Job {
             name: self.name.clone().unwrap_or_else(|| "job".into()),
             part,
@@ -557,6 +558,29 @@ impl JobDoc {
             gravity,
         })
     }
+}
+
+/// Refuses a material whose membrane is far too stiff for the ply's weight to be balanced in
+/// double precision: the round-off of its forces over the cell's coordinates (the ply's size or
+/// the mold's farthest point from the origin, whichever is larger) above
+/// [`ROUND_OFF_LOAD_SHARE`] of the weight ([`round_off_floor_n`]), where every solve of the plan
+/// would fail.
+fn stiffness_resolvable(part: &Part, gravity: &Vector3<f64>) -> Result<(), InputError> {
+    let model = &part.model;
+    let weight_n = model.masses_kg().iter().sum::<f64>() * gravity.norm();
+    let (lo, hi) = part.mold.bounds();
+    let reach_m = lo.amax().max(hi.amax()).max(model.extent_m());
+    let stiffness = model.material().membrane_scale_n_m();
+    let floor_n = round_off_floor_n(model, reach_m);
+    if weight_n > 0.0 && floor_n > ROUND_OFF_LOAD_SHARE * weight_n {
+        return Err(InputError::new(
+            "material.membrane",
+            format!(
+                "an in-plane stiffness of {stiffness:.3e} N/m (the largest plane-stress modulus times the thickness) over coordinates of up to {reach_m:.3e} m gives forces whose double-precision round-off (about {floor_n:.3e} N) is above {ROUND_OFF_LOAD_SHARE} of the ply's weight ({weight_n:.3e} N): no solve could balance them (check material.membrane and material.thickness)"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Planner settings from the JOB's `search` section, naming a bad field.

@@ -159,15 +159,16 @@ impl Bc {
 /// a 0.08 N strip), and a tolerance there would accept the flat start as an equilibrium.
 pub const ROUND_OFF_LOAD_SHARE: f64 = 1e-3;
 
-/// The round-off floor of the residual force (N) of `model` held by `sets`: positions of
+/// The round-off floor of the residual force (N) of `model` at coordinates of magnitude
+/// `reach_m` (m; [`coordinate_reach_m`] for a solve): positions of
 /// magnitude |x| carry absolute errors of ε·|x|, which the membrane stiffness turns into forces
 /// of ~ ε·E·h·|x| and the bending stencils into at most ε·|x| times their summed weights (which
 /// dominate for a stiff plate on a fine mesh: B = 25 N·m at 1 cm edges, 8e7 N/m against
 /// E·h = 1.6e5 N/m); |x| is the larger of the sheet size and the farthest held target from the
 /// origin (a sheet held 1 m from the frame's origin has 1 m coordinates whatever its size).
-pub fn round_off_floor_n(model: &ShellModel, sets: &[FixedSet]) -> f64 {
+pub fn round_off_floor_n(model: &ShellModel, reach_m: f64) -> f64 {
     f64::EPSILON
-        * coordinate_reach_m(model, sets)
+        * reach_m
         * (32.0 * model.material().membrane_scale_n_m() + model.bending_round_off_n_m())
 }
 
@@ -209,7 +210,7 @@ pub fn solve_with(
     let n = model.vertex_count();
     let bc = Bc::new(model, sets);
     let max_weight = model.masses_kg().iter().fold(0.0f64, |m, &w| m.max(w)) * gravity.norm();
-    let floor = round_off_floor_n(model, sets);
+    let floor = round_off_floor_n(model, coordinate_reach_m(model, sets));
     let mut own_tol = (params.tolerance_rel * max_weight).max(floor);
     // Never looser than a small share of the sheet's weight: where the round-off floor is above
     // it (a membrane far too stiff for its load), the solve fails instead of stopping at once
