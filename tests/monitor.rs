@@ -103,6 +103,33 @@ fn pipeline_transforms_filters_and_keeps_the_sheet() {
     assert!(out.points.len() > 80 * 80 / 2, "{}", out.points.len());
 }
 
+/// A cloud ten voxels apart (a low-resolution sensor, or a client sending the predicted sheet's
+/// vertices): no point has a neighbour in the voxel shells around it, yet the sheet is there;
+/// the stray points far above it are outliers. (Before, every point was one.)
+#[test]
+fn a_sparse_cloud_keeps_the_sheet_and_drops_only_its_strays() {
+    let mold = table();
+    let sheet = grid(0.1, 0.3, 0.05); // 13 × 13 points 5 cm apart, 10 cm above the table
+    let strays = [Point3::new(0.0, 0.0, 0.8), Point3::new(0.25, -0.2, 1.1)];
+    let mut cell = sheet.clone();
+    cell.extend(strays);
+    let clouds = vec![SensorCloud {
+        sensor_id: "s".into(),
+        points: cell
+            .iter()
+            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect(),
+        sensor_to_cell: Pose::identity(),
+    }];
+    let out = process(&clouds, &mold, &CloudParams::default()).unwrap();
+    // The statistics also single out the grid's four corners (their 8 nearest neighbours lie
+    // 9.2 cm away on average, the interior's 6.0 cm): all else of the sheet is kept.
+    assert!(out.points.len() >= sheet.len() - 4, "{}", out.stats);
+    for p in &out.points {
+        assert!((p.z - 0.1).abs() < 1e-6, "{p}");
+    }
+}
+
 #[test]
 fn bad_clouds_are_refused() {
     let mold = table();

@@ -286,7 +286,18 @@ pub fn process_with(
         .enumerate()
         .map(|(i, p)| (key(p, v), i))
         .collect();
-    let mean_d: Vec<f64> = points
+    let nearest = |d: &mut Vec<f64>| -> (f64, usize) {
+        let found = d.len();
+        if d.is_empty() {
+            return (f64::INFINITY, 0);
+        }
+        if d.len() > k {
+            d.select_nth_unstable_by(k - 1, f64::total_cmp);
+            d.truncate(k);
+        }
+        (d.iter().sum::<f64>() / d.len() as f64, found)
+    };
+    let mut mean_d: Vec<(f64, usize)> = points
         .par_iter()
         .map_init(Vec::new, |d: &mut Vec<f64>, p| {
             let c = key(p, v);
@@ -308,16 +319,45 @@ pub fn process_with(
                     break;
                 }
             }
-            if d.is_empty() {
-                return f64::INFINITY;
-            }
-            if d.len() > k {
-                d.select_nth_unstable_by(k - 1, f64::total_cmp);
-                d.truncate(k);
-            }
-            d.iter().sum::<f64>() / d.len() as f64
+            nearest(d)
         })
         .collect();
+    // A cloud sparser than the voxels (a low-resolution sensor, a few sampled points: 5 cm
+    // apart, none has a neighbour within the two voxel shells) would all count as outliers:
+    // while most points find fewer than k neighbours, the search runs again on a grid of twice
+    // the cell, up to 256 voxels.
+    let mut cell = v;
+    let short = |m: &[(f64, usize)]| 2 * m.iter().filter(|(_, n)| *n < k).count() > m.len();
+    while short(&mean_d) && cell < 256.0 * v && points.len() > k {
+        cell *= 2.0;
+        let grid = PointGrid::new(&points, cell);
+        mean_d = points
+            .par_iter()
+            .enumerate()
+            .map_init(Vec::new, |d: &mut Vec<f64>, (i, p)| {
+                d.clear();
+                let c = key(p, cell);
+                for dx in -2..=2 {
+                    for dy in -2..=2 {
+                        for dz in -2..=2 {
+                            if let Some(js) = grid.map.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
+                                d.extend(
+                                    js.iter()
+                                        .filter(|&&j| j != i)
+                                        .map(|&j| (points[j] - p).norm()),
+                                );
+                            }
+                        }
+                    }
+                }
+                nearest(d)
+            })
+            .collect();
+    }
+    if debug && cell > v {
+        eprintln!("cloud: sparse, neighbours searched on a {cell} m grid");
+    }
+    let mean_d: Vec<f64> = mean_d.into_iter().map(|(m, _)| m).collect();
     let finite: Vec<f64> = mean_d.iter().copied().filter(|d| d.is_finite()).collect();
     let (mu, sigma) = if finite.is_empty() {
         (0.0, 0.0)
