@@ -296,7 +296,21 @@ impl Planner for PlannerService {
             // One session per stream: corrections sent on it become its stages' references.
             let mut session: Option<(String, MonitorSession)> = None;
             while let Some(msg) = input.next().await {
-                let Ok(obs) = msg else { return };
+                let obs = match msg {
+                    Ok(obs) => obs,
+                    Err(status) => {
+                        // A message that does not decode (tonic reports it as INTERNAL) is the
+                        // cell's to fix: say so on the stream rather than end it as if all went
+                        // well. A transport error has no one left to tell.
+                        let status = if status.code() == tonic::Code::Internal {
+                            Status::invalid_argument(format!("observation: {}", status.message()))
+                        } else {
+                            status
+                        };
+                        let _ = tx.send(Err(status)).await;
+                        return;
+                    }
+                };
                 let t0 = Instant::now();
                 // One stream monitors one job: an observation naming another (or none) once the
                 // session is open is refused on the stream, which keeps its session (a typo in
