@@ -299,14 +299,11 @@ impl Planner for PlannerService {
                 let obs = match msg {
                     Ok(obs) => obs,
                     Err(status) => {
-                        // A message that does not decode (tonic reports it as INTERNAL) is the
-                        // cell's to fix: say so on the stream rather than end it as if all went
-                        // well. A transport error has no one left to tell.
-                        let status = if status.code() == tonic::Code::Internal {
-                            Status::invalid_argument(format!("observation: {}", status.message()))
-                        } else {
-                            status
-                        };
+                        // A message that does not decode ends the stream with the library's
+                        // status (INTERNAL "failed to decode Protobuf message", as gRPC's status
+                        // codes document for a request that does not parse, and as the unary
+                        // calls answer), not with OK as if the cell had closed it. A transport
+                        // error has no one left to tell.
                         let _ = tx.send(Err(status)).await;
                         return;
                     }

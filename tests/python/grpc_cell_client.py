@@ -73,12 +73,13 @@ try:
     assert out[4].case==4 and out[4].rejected_field.startswith('clouds[0]')
     assert out[5].case==4 and 'wrenches' in out[5].rejected_field
     assert out[6].case==4 and out[6].rejected_field=='job_id'
-    # A message that does not decode ends the stream with INVALID_ARGUMENT, not a silent OK.
+    # A message that does not decode ends the stream with gRPC's status for a request that does
+    # not parse (INTERNAL, as the unary calls answer), not with a silent OK.
     raw=ch.stream_stream('/layup.v1.Planner/Monitor', request_serializer=lambda b: b, response_deserializer=lambda b: b)
     try:
         list(raw(iter([b'\xff\xff\xff']), timeout=30)); raise AssertionError('garbage observation ended OK')
     except grpc.RpcError as e:
-        assert e.code()==grpc.StatusCode.INVALID_ARGUMENT, (e.code(), e.details())
+        assert e.code()==grpc.StatusCode.INTERNAL and 'decode' in e.details(), (e.code(), e.details())
     print('python gRPC cell client: SubmitJob, StreamStages, Monitor (continue, halt, rejected): ok')
 finally:
     server.kill(); server.wait()
