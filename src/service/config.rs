@@ -256,6 +256,15 @@ impl Config {
                 ),
             ));
         }
+        if !self.db.starts_with("sqlite:") {
+            return Err((
+                "db".into(),
+                format!(
+                    "must be a SQLite URL (`sqlite://PATH`, e.g. sqlite://layup.db): the queue lives in one SQLite file; got `{}`",
+                    self.db
+                ),
+            ));
+        }
         if self.workers == 0 || self.workers > 256 {
             return Err((
                 "workers".into(),
@@ -440,6 +449,14 @@ key = "/etc/layup/key.pem"
         .unwrap();
         assert_eq!(c.max_planning_s, Some(3600.0));
         assert_eq!(Config::default().max_planning_s, None);
+        // The queue is one SQLite file: another database's URL is named, not tried as a file.
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_DB", "postgres://db.example/layup")]),
+        )
+        .unwrap_err();
+        assert_eq!(e.setting, "db");
+        assert!(e.reason.contains("sqlite://"), "{e}");
     }
 
     #[test]
