@@ -151,6 +151,10 @@ pub struct SheetCloud {
     pub stats: CloudStats,
 }
 
+/// Most points off the mold for which a cloud sparser than the voxels is searched on coarser
+/// grids (see [`process_with`]).
+const SPARSE_SEARCH_MAX_POINTS: usize = 200_000;
+
 /// A uniform hash grid over points for neighbour queries.
 type FastMap<K, V> = HashMap<K, V, foldhash::fast::RandomState>;
 
@@ -324,35 +328,52 @@ pub fn process_with(
         .collect();
     // A cloud sparser than the voxels (a low-resolution sensor, a few sampled points: 5 cm
     // apart, none has a neighbour within the two voxel shells) would all count as outliers:
-    // while most points find fewer than k neighbours, the search runs again on a grid of twice
-    // the cell, up to 256 voxels.
+    // while most points find fewer than k neighbours, those points search again on a grid of
+    // twice the cell (one shell of cells, then two), up to 256 voxels. A search stops taking
+    // candidates at 64·k, so a crowd next to sparse points costs a bounded amount per point.
+    // Only clouds of at most `SPARSE_SEARCH_MAX_POINTS` off the mold: a sheet seen at 1 cm or
+    // coarser gives at most 10,000 points per square metre, so a larger cloud that sparse is
+    // scattered noise, and its points stay outliers.
     let mut cell = v;
     let short = |m: &[(f64, usize)]| 2 * m.iter().filter(|(_, n)| *n < k).count() > m.len();
-    while short(&mean_d) && cell < 256.0 * v && points.len() > k {
+    let cap = 64 * k;
+    while short(&mean_d)
+        && cell < 256.0 * v
+        && points.len() > k
+        && points.len() <= SPARSE_SEARCH_MAX_POINTS
+    {
         cell *= 2.0;
         let grid = PointGrid::new(&points, cell);
-        mean_d = points
-            .par_iter()
+        mean_d
+            .par_iter_mut()
             .enumerate()
-            .map_init(Vec::new, |d: &mut Vec<f64>, (i, p)| {
-                d.clear();
-                let c = key(p, cell);
-                for dx in -2..=2 {
-                    for dy in -2..=2 {
-                        for dz in -2..=2 {
-                            if let Some(js) = grid.map.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
-                                d.extend(
-                                    js.iter()
-                                        .filter(|&&j| j != i)
-                                        .map(|&j| (points[j] - p).norm()),
-                                );
+            .filter(|(_, m)| m.1 < k)
+            .for_each_init(Vec::new, |d: &mut Vec<f64>, (i, m)| {
+                let p = points[i];
+                let c = key(&p, cell);
+                for reach in [1i64, 2] {
+                    d.clear();
+                    'cells: for dx in -reach..=reach {
+                        for dy in -reach..=reach {
+                            for dz in -reach..=reach {
+                                let Some(js) = grid.map.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) else {
+                                    continue;
+                                };
+                                for &j in js.iter().filter(|&&j| j != i) {
+                                    d.push((points[j] - p).norm());
+                                    if d.len() >= cap {
+                                        break 'cells;
+                                    }
+                                }
                             }
                         }
                     }
+                    if d.len() >= k {
+                        break;
+                    }
                 }
-                nearest(d)
-            })
-            .collect();
+                *m = nearest(d);
+            });
     }
     if debug && cell > v {
         eprintln!("cloud: sparse, neighbours searched on a {cell} m grid");
