@@ -419,6 +419,14 @@ async fn tokens_and_roles_on_rest_and_grpc() {
     let tokens = format!("{submitter}=submit+read,{reader}=read,{cell}=cell");
     let s = Server::start(1, &[("LAYUP_TOKENS", &tokens)]);
     let c = client();
+    // With tokens the contract declares the bearer scheme on the API's operations.
+    let (code, doc) = get_json(&s, "/openapi.json").await;
+    assert_eq!(code, 200);
+    assert_eq!(
+        doc["paths"]["/v1/jobs"]["post"]["security"],
+        json!([{"bearer": []}])
+    );
+    assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
     let r = c.get(s.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 401);
     let r = c
@@ -789,6 +797,51 @@ async fn health_reflection_openapi_and_metrics() {
         "#/components/schemas/Job"
     );
     assert!(doc["components"]["schemas"]["Job"]["properties"]["ply"].is_object());
+    // Without tokens the server takes every request unauthenticated: the contract asks for no
+    // token (a client generated from it sends none, a checker expects none).
+    assert!(!doc["paths"].to_string().contains("security"), "{doc}");
+    assert!(doc["components"]["securitySchemes"].is_null());
+    // The bounds the server enforces are in the contract (a schema-driven fuzzer's valid
+    // requests are then accepted).
+    let params = |path: &str, method: &str| -> Vec<serde_json::Value> {
+        doc["paths"][path][method]["parameters"]
+            .as_array()
+            .unwrap()
+            .clone()
+    };
+    let param = |path: &str, method: &str, name: &str| -> serde_json::Value {
+        params(path, method)
+            .into_iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("{method} {path} has no {name}"))["schema"]
+            .clone()
+    };
+    let priority = param("/v1/jobs", "post", "priority");
+    assert_eq!(
+        (priority["minimum"].as_i64(), priority["maximum"].as_i64()),
+        (Some(-1000), Some(1000))
+    );
+    let limit = param("/v1/jobs", "get", "limit");
+    assert_eq!(
+        (limit["minimum"].as_i64(), limit["maximum"].as_i64()),
+        (Some(1), Some(500))
+    );
+    assert_eq!(
+        param("/v1/molds", "post", "format")["pattern"],
+        "^(stl|obj|ply)$"
+    );
+    assert_eq!(
+        param("/v1/jobs", "post", "Idempotency-Key")["maxLength"],
+        200
+    );
+    let batch = &doc["components"]["schemas"]["BatchRequest"]["properties"];
+    assert_eq!(batch["jobs"]["minItems"], 1);
+    assert_eq!(batch["jobs"]["items"]["$ref"], "#/components/schemas/Job");
+    let wrench = &doc["components"]["schemas"]["WrenchBody"]["properties"]["force_n"];
+    assert_eq!(
+        (wrench["minItems"].as_i64(), wrench["maxItems"].as_i64()),
+        (Some(3), Some(3))
+    );
     let r = client().get(s.url("/docs/")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
     let (code, _) = get_json(&s, "/readyz").await;

@@ -29,10 +29,11 @@ pub struct BatchRequest {
     #[serde(default)]
     pub name: String,
     /// JOB documents (1..=1000).
-    #[schema(value_type = Vec<Object>)]
+    #[schema(value_type = Vec<Object>, min_items = 1, max_items = 1000)]
     pub jobs: Vec<serde_json::Value>,
-    /// Priority of every job of the batch (default 0).
+    /// Priority of every job of the batch (−1000..=1000, default 0).
     #[serde(default)]
+    #[schema(minimum = -1000, maximum = 1000)]
     pub priority: i64,
     #[serde(default)]
     pub exhaustive: bool,
@@ -96,7 +97,7 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
 /// already used for the same request, the batch stored then comes back (200).
 #[utoipa::path(
     post, path = "/v1/batches", tag = "batches",
-    params(("Idempotency-Key" = Option<String>, Header, description = "Re-submits with the same key return the same batch")),
+    params(("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 200, description = "Re-submits with the same key return the same batch (1 to 200 visible ASCII characters)")),
     request_body = BatchRequest,
     responses(
         (status = 202, description = "Queued", body = BatchView),

@@ -69,6 +69,7 @@ pub(super) fn utf8(b: &Bytes) -> Result<&str, ApiError> {
 #[into_params(parameter_in = Query)]
 pub struct SubmitQuery {
     /// Higher runs first (−1000..=1000, default 0).
+    #[param(minimum = -1000, maximum = 1000)]
     pub priority: Option<i64>,
     /// Drop the bounding heuristic (every edge, every grasp combination): slow, for checking.
     pub exhaustive: Option<bool>,
@@ -90,7 +91,7 @@ pub(super) fn idempotency_key(h: &HeaderMap) -> Result<Option<String>, ApiError>
 /// `Idempotency-Key` already used for the same body, the existing job comes back (200).
 #[utoipa::path(
     post, path = "/v1/jobs", tag = "jobs",
-    params(SubmitQuery, ("Idempotency-Key" = Option<String>, Header, description = "Re-submits with the same key return the same job")),
+    params(SubmitQuery, ("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 200, description = "Re-submits with the same key return the same job (1 to 200 visible ASCII characters)")),
     request_body(content = Object, content_type = "application/json", description = "A JOB document (schemas/job.schema.json; components.schemas.Job)"),
     responses(
         (status = 202, description = "Queued", body = JobView),
@@ -133,12 +134,14 @@ pub async fn submit(
 #[into_params(parameter_in = Query)]
 pub struct ListQuery {
     /// Only jobs in this status.
+    #[param(pattern = "^(queued|running|succeeded|failed|cancelled)$")]
     pub status: Option<String>,
     /// Only jobs of this batch.
     pub batch_id: Option<String>,
     /// Only jobs whose name contains this (case-insensitive).
     pub name: Option<String>,
     /// Page size, 1..=500 (default 50).
+    #[param(minimum = 1, maximum = 500)]
     pub limit: Option<i64>,
     /// `next_cursor` of the previous page.
     pub cursor: Option<String>,

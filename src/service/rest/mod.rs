@@ -71,6 +71,7 @@ async fn method_not_allowed(req: Request, next: Next) -> Response {
 /// The REST router.
 pub fn router(app: Arc<App>) -> Router {
     let limit = app.config.body_limit_bytes;
+    let auth = app.auth.enabled();
     let api = Router::new()
         .route("/v1/jobs", post(jobs::submit).get(jobs::list))
         .route("/v1/jobs/{id}", get(jobs::get_job))
@@ -99,5 +100,5 @@ pub fn router(app: Arc<App>) -> Router {
         .layer(middleware::from_fn_with_state(app.clone(), record_metrics))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(app);
-    api.merge(openapi::swagger())
+    api.merge(openapi::swagger(auth))
 }

@@ -26,8 +26,10 @@ use crate::service::store::MoldRow;
 #[into_params(parameter_in = Query)]
 pub struct UploadQuery {
     /// `stl`, `obj` or `ply`.
+    #[param(pattern = "^(stl|obj|ply)$")]
     pub format: String,
     /// Length unit of the file: `m` (default), `cm`, `mm`, `in`.
+    #[param(pattern = "^(m|cm|mm|in)$")]
     pub unit: Option<String>,
     /// A name for people.
     pub name: Option<String>,

@@ -27,8 +27,10 @@ use crate::service::store::DecisionRow;
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PoseBody {
+    #[schema(min_items = 3, max_items = 3)]
     pub position: [f64; 3],
     #[serde(default)]
+    #[schema(min_items = 3, max_items = 3)]
     pub rotation: [f64; 3],
 }
 
@@ -49,8 +51,10 @@ pub struct CloudBody {
 #[serde(deny_unknown_fields)]
 pub struct WrenchBody {
     pub robot: u32,
+    #[schema(min_items = 3, max_items = 3)]
     pub force_n: [f64; 3],
     #[serde(default)]
+    #[schema(min_items = 3, max_items = 3)]
     pub torque_nm: [f64; 3],
 }
 
@@ -190,6 +194,7 @@ pub async fn observe(
 #[into_params(parameter_in = Query)]
 pub struct CloudQuery {
     /// `ply` or `pcd`.
+    #[param(pattern = "^(ply|pcd)$")]
     pub format: String,
     pub sensor_id: Option<String>,
 }
@@ -266,6 +271,7 @@ pub async fn cloud_file(
 #[into_params(parameter_in = Query)]
 pub struct DecisionQuery {
     /// At most this many, oldest first (1..=10000, default 1000).
+    #[param(minimum = 1, maximum = 10000)]
     pub limit: Option<i64>,
 }
 

@@ -40,9 +40,23 @@ pub struct ApiDoc;
 
 const JOB_SCHEMA: &str = include_str!("../../../schemas/job.schema.json");
 
-/// The OpenAPI document as JSON, with the JOB schema spliced in.
-pub fn document() -> serde_json::Value {
+/// The OpenAPI document as JSON, with the JOB schema spliced in. Without `auth` (no tokens
+/// configured: the server answers every request unauthenticated, on loopback) it declares no
+/// security, so that a client generated from it sends no token and a checker expects none.
+pub fn document(auth: bool) -> serde_json::Value {
     let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("openapi serialises");
+    if !auth {
+        if let Some(paths) = doc["paths"].as_object_mut() {
+            for op in paths.values_mut().filter_map(|p| p.as_object_mut()) {
+                for o in op.values_mut().filter_map(|o| o.as_object_mut()) {
+                    o.remove("security");
+                }
+            }
+        }
+        if let Some(c) = doc["components"].as_object_mut() {
+            c.remove("securitySchemes");
+        }
+    }
     // The JOB schema's internal references point at its own `$defs`; re-root them.
     let text = JOB_SCHEMA.replace("\"#/$defs/", "\"#/components/schemas/Job/$defs/");
     let mut schema: serde_json::Value = serde_json::from_str(&text).expect("job schema is JSON");
@@ -57,13 +71,17 @@ pub fn document() -> serde_json::Value {
     {
         *c = serde_json::json!({"$ref": "#/components/schemas/Job"});
     }
+    // So are a batch's jobs.
+    if let Some(c) = doc.pointer_mut("/components/schemas/BatchRequest/properties/jobs/items") {
+        *c = serde_json::json!({"$ref": "#/components/schemas/Job"});
+    }
     doc
 }
 
 /// `GET /openapi.json` and the Swagger UI at `/docs`, its assets compiled into the binary (no download at build time).
-pub fn swagger<S: Clone + Send + Sync + 'static>() -> axum::Router<S> {
+pub fn swagger<S: Clone + Send + Sync + 'static>(auth: bool) -> axum::Router<S> {
     let ui: axum::Router = utoipa_swagger_ui::SwaggerUi::new("/docs")
-        .external_url_unchecked("/openapi.json", document())
+        .external_url_unchecked("/openapi.json", document(auth))
         .into();
     ui.with_state(())
 }
