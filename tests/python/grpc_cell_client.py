@@ -10,18 +10,14 @@ not decode ends a Monitor stream with gRPC's status for it (INTERNAL), not with 
 Run by .ci/run in a virtualenv; exits non-zero on any mismatch.
 """
 
-import json
 import os
 import struct
-import subprocess
 import sys
-import tempfile
 
 import grpc
-from google.protobuf import descriptor_pool, message_factory
-from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
-    ProtoReflectionDescriptorDatabase,
-)
+from google.protobuf import message_factory
+
+import layup_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONTINUE, HALT, REJECTED = 1, 3, 4  # layup.v1.DecisionCase
@@ -31,16 +27,9 @@ SUCCEEDED = 3  # layup.v1.JobStatus
 def main(binary):
     with open(os.path.join(ROOT, "examples", "table_job.json")) as f:
         job_json = f.read()
-    tmp = tempfile.mkdtemp()
-    server = subprocess.Popen(
-        [binary, "serve", "--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0",
-         "--db", f"sqlite://{tmp}/cell.db", "--workers", "1"],
-        stdout=subprocess.PIPE, env={**os.environ, "LAYUP_LOG": "warn"})
+    server, addrs = layup_server.start(binary)
     try:
-        addrs = json.loads(server.stdout.readline())
-        channel = grpc.insecure_channel(addrs["grpc"])
-        grpc.channel_ready_future(channel).result(timeout=10)
-        pool = descriptor_pool.DescriptorPool(ProtoReflectionDescriptorDatabase(channel))
+        channel, pool = layup_server.connect(addrs["grpc"])
         planner = pool.FindServiceByName("layup.v1.Planner")
 
         def message(name):

@@ -9,33 +9,22 @@ Run by .ci/run in a virtualenv; exits non-zero on any mismatch.
 
 import json
 import os
-import subprocess
 import sys
-import tempfile
 import urllib.request
 
 import grpc
-from google.protobuf import descriptor_pool, message_factory
-from grpc_reflection.v1alpha.proto_reflection_descriptor_database import (
-    ProtoReflectionDescriptorDatabase,
-)
+from google.protobuf import message_factory
+
+import layup_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(binary):
-    tmp = tempfile.mkdtemp()
-    server = subprocess.Popen(
-        [binary, "serve", "--http", "127.0.0.1:0", "--grpc", "127.0.0.1:0",
-         "--db", f"sqlite://{tmp}/py.db", "--workers", "1"],
-        stdout=subprocess.PIPE, env={**os.environ, "LAYUP_LOG": "warn"})
+    server, addrs = layup_server.start(binary)
     try:
-        addrs = json.loads(server.stdout.readline())
-        http, grpc_addr = "http://" + addrs["http"], addrs["grpc"]
-        channel = grpc.insecure_channel(grpc_addr)
-        grpc.channel_ready_future(channel).result(timeout=10)
-
-        pool = descriptor_pool.DescriptorPool(ProtoReflectionDescriptorDatabase(channel))
+        http = "http://" + addrs["http"]
+        channel, pool = layup_server.connect(addrs["grpc"])
         planner = pool.FindServiceByName("layup.v1.Planner")
         health = pool.FindServiceByName("grpc.health.v1.Health")
 
