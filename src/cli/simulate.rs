@@ -8,8 +8,8 @@ use super::Failure;
 use crate::geometry::obj::to_obj;
 use crate::input::Scenario;
 use crate::shell::{
-    ROUND_OFF_LOAD_SHARE, ShellModel, SolveStatus, coordinate_reach_m, forced_stretch,
-    round_off_floor_n, solve,
+    ROUND_OFF_LOAD_SHARE, ShellModel, SolveStatus, coordinate_reach_m, forced_stretch, solve,
+    unresolvable_round_off,
 };
 
 /// Forced strains below this (−) are not worth naming (round-off of rigid clamps).
@@ -105,10 +105,8 @@ fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
             100.0 * f.strain()
         );
     }
-    let weight_n = model.masses_kg().iter().sum::<f64>() * sc.gravity.norm();
     let reach_m = coordinate_reach_m(model, &sc.clamps);
-    let floor_n = round_off_floor_n(model, reach_m);
-    if weight_n > 0.0 && floor_n > ROUND_OFF_LOAD_SHARE * weight_n {
+    if let Some((floor_n, weight_n)) = unresolvable_round_off(model, reach_m, &sc.gravity) {
         hint += &format!(
             "; the round-off of the forces in double precision (about {floor_n:.3e} N, from an in-plane stiffness of {:.3e} N/m, the largest plane-stress modulus times the thickness, over coordinates of up to {:.3e} m) is above {} of the sheet's weight ({weight_n:.3e} N): a membrane this stiff for its load cannot be balanced to that accuracy (check material.membrane and material.thickness, or hold the sheet nearer the origin)",
             sc.material.membrane_scale_n_m(),

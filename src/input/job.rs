@@ -17,7 +17,7 @@ use crate::monitor::MonitorParams;
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
 use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
-use crate::shell::{BendingModel, ROUND_OFF_LOAD_SHARE, round_off_floor_n};
+use crate::shell::{BendingModel, ROUND_OFF_LOAD_SHARE, unresolvable_round_off};
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -563,16 +563,14 @@ impl JobDoc {
 /// Refuses a material whose membrane is far too stiff for the ply's weight to be balanced in
 /// double precision: the round-off of its forces over the cell's coordinates (the ply's size or
 /// the mold's farthest point from the origin, whichever is larger) above
-/// [`ROUND_OFF_LOAD_SHARE`] of the weight ([`round_off_floor_n`]), where every solve of the plan
-/// would fail.
+/// [`ROUND_OFF_LOAD_SHARE`] of the weight ([`unresolvable_round_off`]), where every solve of the
+/// plan would fail.
 fn stiffness_resolvable(part: &Part, gravity: &Vector3<f64>) -> Result<(), InputError> {
     let model = &part.model;
-    let weight_n = model.masses_kg().iter().sum::<f64>() * gravity.norm();
     let (lo, hi) = part.mold.bounds();
     let reach_m = lo.amax().max(hi.amax()).max(model.extent_m());
-    let stiffness = model.material().membrane_scale_n_m();
-    let floor_n = round_off_floor_n(model, reach_m);
-    if weight_n > 0.0 && floor_n > ROUND_OFF_LOAD_SHARE * weight_n {
+    if let Some((floor_n, weight_n)) = unresolvable_round_off(model, reach_m, gravity) {
+        let stiffness = model.material().membrane_scale_n_m();
         return Err(InputError::new(
             "material.membrane",
             format!(

@@ -283,6 +283,10 @@ impl ShellModel {
     pub fn masses_kg(&self) -> &[f64] {
         &self.masses_kg
     }
+    /// The whole sheet's weight under `gravity` (m/s²), N.
+    pub fn weight_n(&self, gravity: &Vector3<f64>) -> f64 {
+        self.masses_kg.iter().sum::<f64>() * gravity.norm()
+    }
     pub fn symbolic(&self) -> &SymbolicFactor {
         &self.symbolic
     }

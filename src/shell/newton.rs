@@ -172,6 +172,20 @@ pub fn round_off_floor_n(model: &ShellModel, reach_m: f64) -> f64 {
         * (32.0 * model.material().membrane_scale_n_m() + model.bending_round_off_n_m())
 }
 
+/// The round-off floor (N) and the weight (N) of `model` under `gravity` at coordinates of
+/// magnitude `reach_m` when the floor is above [`ROUND_OFF_LOAD_SHARE`] of the weight: no
+/// solve can balance such a sheet (its membrane is far too stiff for its load). None otherwise,
+/// and without gravity.
+pub fn unresolvable_round_off(
+    model: &ShellModel,
+    reach_m: f64,
+    gravity: &Vector3<f64>,
+) -> Option<(f64, f64)> {
+    let weight_n = model.weight_n(gravity);
+    let floor_n = round_off_floor_n(model, reach_m);
+    (weight_n > 0.0 && floor_n > ROUND_OFF_LOAD_SHARE * weight_n).then_some((floor_n, weight_n))
+}
+
 /// The magnitude of the coordinates a solve of `model` held by `sets` works with, m: the larger
 /// of the sheet size and the farthest held target from the origin.
 pub fn coordinate_reach_m(model: &ShellModel, sets: &[FixedSet]) -> f64 {
@@ -215,7 +229,7 @@ pub fn solve_with(
     // Never looser than a small share of the sheet's weight: where the round-off floor is above
     // it (a membrane far too stiff for its load), the solve fails instead of stopping at once
     // at whatever state it started from.
-    let weight_n = model.masses_kg().iter().sum::<f64>() * gravity.norm();
+    let weight_n = model.weight_n(gravity);
     if weight_n > 0.0 {
         own_tol = own_tol.min(ROUND_OFF_LOAD_SHARE * weight_n);
     }
@@ -264,8 +278,7 @@ pub fn solve_with(
         // through targets the flat sheet cannot reach without stretching); a start that stores
         // little stretch is better solved at full stiffness directly (the soft stages let the
         // sheet stretch away from it and the last stage then crawls back).
-        let weight_scale_j =
-            model.masses_kg().iter().sum::<f64>() * gravity.norm() * model.extent_m();
+        let weight_scale_j = model.weight_n(gravity) * model.extent_m();
         let start_stretch_j = model.energies(&xc, gravity, &bc.sup).membrane_j;
         let factors: &[f64] = if start_stretch_j < CONTINUATION_STRETCH * weight_scale_j {
             &[1.0]
