@@ -321,6 +321,10 @@ fn material_error_experiment_continues_corrects_and_halts() {
 
 /// The table job planned in-process, and a monitoring session over its plan.
 fn table_session() -> layup::monitor::MonitorSession {
+    table_session_and_plan().0
+}
+
+fn table_session_and_plan() -> (layup::monitor::MonitorSession, layup::planner::Plan) {
     use layup::input::{JobDoc, mold_inline};
     let text = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -335,7 +339,125 @@ fn table_session() -> layup::monitor::MonitorSession {
     let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let plan = layup::planner::plan(&job, &|_| {}, &cancel).unwrap();
     let archive = layup::monitor::StageArchive::from_plan(&job.part, &plan);
-    layup::monitor::MonitorSession::new(std::sync::Arc::new(job), archive)
+    (
+        layup::monitor::MonitorSession::new(std::sync::Arc::new(job), archive),
+        plan,
+    )
+}
+
+/// Points on the predicted sheet of a stage: its vertices and, per triangle, a barycentric
+/// grid of `k` steps per edge (m, cell frame).
+fn sheet_points(vertices: &[[f64; 3]], triangles: &[[usize; 3]], k: usize) -> Vec<[f32; 3]> {
+    let mut out = Vec::new();
+    for t in triangles {
+        let [a, b, c] = t.map(|i| Vector3::from(vertices[i]));
+        for i in 0..=k {
+            for j in 0..=(k - i) {
+                let (u, v) = (i as f64 / k as f64, j as f64 / k as f64);
+                let p = a + (b - a) * u + (c - a) * v;
+                out.push([p.x as f32, p.y as f32, p.z as f32]);
+            }
+        }
+    }
+    out
+}
+
+/// A real cell's cloud has the robots in it: the arms reach over the sheet to the grippers.
+/// Points on 5 cm tubes around each arm's links (the straight lines between its joint frames,
+/// from `joint_frames` at the plan's joint angles) and on a 3 cm tube around each tool from
+/// the flange to 6 cm short of the TCP, added to a dense sampling of the stage's predicted
+/// sheet: without the mask (radii 0) their distance from the sheet puts the deviation beyond
+/// its halt limit; with the default mask they are removed and the stage continues.
+#[test]
+fn the_robots_in_the_cloud_are_masked_out_and_the_stage_continues() {
+    use layup::monitor::{Case, ObservationInput};
+    use layup::robot::joint_frames;
+    let (mut s, plan) = table_session_and_plan();
+    let stage = 1;
+    let planned = &plan.stages[stage];
+    let triangles = s.job().part.model.mesh().triangles.clone();
+    let mut points = sheet_points(&planned.vertices, &triangles, 10);
+    let sheet_count = points.len();
+    let mut rng = Rng::new(7);
+    let mut tube = |a: Vector3<f64>, b: Vector3<f64>, radius: f64, out: &mut Vec<[f32; 3]>| {
+        let axis = b - a;
+        let len = axis.norm();
+        let e = axis / len;
+        let helper = if e.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let n1 = e.cross(&helper).normalize();
+        let n2 = e.cross(&n1);
+        for _ in 0..(len * 4000.0) as usize {
+            let t = rng.uniform();
+            let phi = std::f64::consts::TAU * rng.uniform();
+            let p = a + axis * t + (n1 * phi.cos() + n2 * phi.sin()) * radius;
+            out.push([p.x as f32, p.y as f32, p.z as f32]);
+        }
+    };
+    for (r, setup) in s.job().robots.clone().iter().enumerate() {
+        let q = &planned.grasps[r].joints;
+        assert_eq!(q.len(), setup.arm.dof(), "the plan has joint angles");
+        let frames: Vec<Vector3<f64>> = joint_frames(&setup.arm, q)
+            .iter()
+            .map(|f| setup.base.transform_point(&f.translation))
+            .collect();
+        for w in frames.windows(2) {
+            if (w[1] - w[0]).norm() > 1e-6 {
+                tube(w[0], w[1], 0.05, &mut points);
+            }
+        }
+        let flange = *frames.last().unwrap();
+        let tcp = setup.tcp_pose(q).translation;
+        let short = tcp + (flange - tcp).normalize() * 0.06;
+        tube(flange, short, 0.03, &mut points);
+    }
+    let robot_count = points.len() - sheet_count;
+    assert!(robot_count > sheet_count / 5, "{robot_count} robot points");
+    let observe = |points: &[[f32; 3]]| ObservationInput {
+        stage,
+        clouds: vec![SensorCloud {
+            sensor_id: "cell".into(),
+            points: points.to_vec(),
+            sensor_to_cell: Pose::identity(),
+        }],
+        ..ObservationInput::default()
+    };
+    let observation = observe(&points);
+    // The sheet alone: the mask takes (almost) none of it, the grasped edge included.
+    let alone = s.observe(&observe(&points[..sheet_count])).unwrap();
+    let alone_stats = alone.cloud.as_ref().unwrap();
+    assert!(
+        alone_stats.on_robots * 100 < alone_stats.after_voxel,
+        "{alone_stats}"
+    );
+    assert_eq!(alone.intervention.case, Case::Continue);
+
+    s.params.robot_mask_link_radius_m = 0.0;
+    s.params.robot_mask_tool_radius_m = 0.0;
+    let unmasked = s.observe(&observation).unwrap();
+    assert_eq!(unmasked.cloud.as_ref().unwrap().on_robots, 0);
+    let p95 = unmasked.deviation_p95_m.unwrap();
+    assert!(p95 > s.params.deviation_halt_m, "unmasked p95 {p95} m");
+    assert_eq!(unmasked.intervention.case, Case::Halt);
+
+    let defaults = layup::monitor::MonitorParams::default();
+    s.params.robot_mask_link_radius_m = defaults.robot_mask_link_radius_m;
+    s.params.robot_mask_tool_radius_m = defaults.robot_mask_tool_radius_m;
+    let masked = s.observe(&observation).unwrap();
+    let stats = masked.cloud.as_ref().unwrap();
+    let p95 = masked.deviation_p95_m.unwrap();
+    assert!(p95 < 0.005, "masked p95 {p95} m ({stats})");
+    assert!(stats.on_robots > 0, "{stats}");
+    assert_eq!(masked.coverage, alone.coverage);
+    assert_eq!(
+        masked.intervention.case,
+        Case::Continue,
+        "{}",
+        masked.intervention.reason
+    );
 }
 
 #[test]
@@ -667,6 +789,7 @@ fn a_stage_the_model_cannot_settle_halts_saying_so() {
             positions: s.resimulate(t, s.grasps(t)).unwrap().positions,
             report: Default::default(),
             forces: s.resimulate(t, s.grasps(t)).unwrap().forces,
+            joints: Vec::new(),
         })
         .collect();
     let mut s = MonitorSession::new(std::sync::Arc::new(job), archive);
@@ -870,6 +993,8 @@ fn the_jobs_monitor_section_sets_tolerances_and_is_checked() {
         ("material_halt_rel", serde_json::json!(0.01)),
         ("grasp_position_uncertainty_m", serde_json::json!(-1e-4)),
         ("grasp_position_uncertainty_m", serde_json::json!(0.5)),
+        ("robot_mask_link_radius_m", serde_json::json!(-0.01)),
+        ("robot_mask_tool_radius_m", serde_json::json!(0.8)),
     ] {
         v["monitor"] = serde_json::json!({ field: bad });
         let e = JobDoc::from_json(&v.to_string())

@@ -1,7 +1,7 @@
 //! The point-cloud pipeline (SPEC §6): decode each sensor's packed float32 xyz, transform it to
 //! the cell frame by the sensor's extrinsics, merge, drop non-finite points, crop to the
-//! workspace, voxel-downsample, remove the points on the mold surface, and remove statistical
-//! outliers of what is left. What is left is the sheet off the mold. Limits are parameters; bad clouds are errors.
+//! workspace, voxel-downsample, remove the points on the mold surface and on the robots, and
+//! remove statistical outliers of what is left. What is left is the sheet off the mold. Limits are parameters; bad clouds are errors.
 
 use std::collections::HashMap;
 
@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use super::mold_band::MoldBandCache;
 use super::voxel::{voxel_centroids, voxel_of};
 use crate::geometry::{MoldQuery, Point3};
-use crate::robot::Pose;
+use crate::robot::{Capsule, Pose};
 
 /// One sensor's cloud as received.
 #[derive(Clone, Debug)]
@@ -126,6 +126,8 @@ pub struct CloudStats {
     pub after_voxel: usize,
     pub outliers: usize,
     pub on_mold: usize,
+    /// Points inside the robots' body capsules.
+    pub on_robots: usize,
     pub kept: usize,
 }
 
@@ -133,13 +135,14 @@ impl std::fmt::Display for CloudStats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} in, {} non-finite, {} outside the workspace, {} after voxels, {} outliers, {} on the mold",
+            "{} in, {} non-finite, {} outside the workspace, {} after voxels, {} outliers, {} on the mold, {} on the robots",
             self.input,
             self.non_finite,
             self.outside_workspace,
             self.after_voxel,
             self.outliers,
-            self.on_mold
+            self.on_mold,
+            self.on_robots
         )
     }
 }
@@ -154,6 +157,26 @@ pub struct SheetCloud {
 /// Most points off the mold for which a cloud sparser than the voxels is searched on coarser
 /// grids (see [`process_with`]).
 const SPARSE_SEARCH_MAX_POINTS: usize = 200_000;
+
+/// The points outside every capsule (order kept).
+fn off_robots(points: Vec<Point3>, robots: &[Capsule]) -> Vec<Point3> {
+    if robots.is_empty() {
+        return points;
+    }
+    let bounds: Vec<(Point3, Point3)> = robots.iter().map(Capsule::bounds).collect();
+    let inside = |p: &Point3| {
+        robots.iter().zip(&bounds).any(|(c, (lo, hi))| {
+            p.iter().zip(lo.iter()).all(|(x, l)| x >= l)
+                && p.iter().zip(hi.iter()).all(|(x, h)| x <= h)
+                && c.contains(p)
+        })
+    };
+    points
+        .into_par_iter()
+        .with_min_len(4096)
+        .filter(|p| !inside(p))
+        .collect()
+}
 
 /// A uniform hash grid over points for neighbour queries.
 type FastMap<K, V> = HashMap<K, V, foldhash::fast::RandomState>;
@@ -200,19 +223,21 @@ fn finite_pose(p: &Pose) -> bool {
         && ((r.transpose() * r) - nalgebra::Matrix3::identity()).norm() < 1e-6
 }
 
-/// Runs the pipeline over the clouds of one observation.
+/// Runs the pipeline over the clouds of one observation (no robots in view).
 pub fn process(
     clouds: &[SensorCloud],
     mold: &MoldQuery,
     params: &CloudParams,
 ) -> Result<SheetCloud, CloudError> {
-    process_with(clouds, mold, params, &mut MoldBandCache::new())
+    process_with(clouds, mold, &[], params, &mut MoldBandCache::new())
 }
 
-/// [`process`] with the mold-band answers of earlier observations of the same mold.
+/// [`process`] with the robots' bodies (their points are removed after the mold's) and the
+/// mold-band answers of earlier observations of the same mold.
 pub fn process_with(
     clouds: &[SensorCloud],
     mold: &MoldQuery,
+    robots: &[Capsule],
     params: &CloudParams,
     cache: &mut MoldBandCache,
 ) -> Result<SheetCloud, CloudError> {
@@ -279,6 +304,8 @@ pub fn process_with(
     off.sort_unstable_by_key(|c| c.0);
     let points: Vec<Point3> = off.into_iter().map(|(_, p)| p).collect();
     stats.on_mold = stats.after_voxel - points.len();
+    let points = off_robots(points, robots);
+    stats.on_robots = stats.after_voxel - stats.on_mold - points.len();
     let t_mold = t0.elapsed();
 
     // Statistical outliers: mean distance to the k nearest neighbours far above the average.
@@ -399,7 +426,7 @@ pub fn process_with(
     stats.kept = kept.len();
     if debug {
         eprintln!(
-            "cloud: voxels {t_acc:?} ({} of {}), mold + sort {:?}, outliers {:?}",
+            "cloud: voxels {t_acc:?} ({} of {}), mold + robots + sort {:?}, outliers {:?}",
             stats.after_voxel,
             stats.input,
             t_mold - t_acc,

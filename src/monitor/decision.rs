@@ -58,6 +58,13 @@ pub struct MonitorParams {
     pub raise_gain: f64,
     pub gain_scales: Vec<f64>,
     pub max_correction_m: f64,
+    /// The robots are taken out of the clouds before the sheet is looked for in them: every
+    /// point within `robot_mask_link_radius_m` of an arm link (default 0.08 m) or within
+    /// `robot_mask_tool_radius_m` of the tool, flange to TCP (default 0.05 m; the tool's capsule
+    /// stops that far short of the TCP, so the sheet in the jaw stays), at the joint angles
+    /// that put each TCP where it is commanded. 0 turns that part of the mask off.
+    pub robot_mask_link_radius_m: f64,
+    pub robot_mask_tool_radius_m: f64,
 }
 
 impl Default for MonitorParams {
@@ -82,6 +89,8 @@ impl Default for MonitorParams {
             raise_gain: 1.0,
             gain_scales: vec![1.0, 0.5, 1.5, 2.0],
             max_correction_m: 0.1,
+            robot_mask_link_radius_m: 0.08,
+            robot_mask_tool_radius_m: 0.05,
         }
     }
 }
@@ -150,6 +159,14 @@ impl MonitorParams {
                     k,
                     format!("must be a number at least its tolerance {tol}, got {halt}"),
                 ));
+            }
+        }
+        for (k, r) in [
+            ("robot_mask_link_radius_m", self.robot_mask_link_radius_m),
+            ("robot_mask_tool_radius_m", self.robot_mask_tool_radius_m),
+        ] {
+            if !(0.0..=0.5).contains(&r) {
+                return Some((k, format!("must be a number in [0, 0.5], got {r}")));
             }
         }
         if !(0.0..=1.0).contains(&self.min_coverage) {

@@ -32,6 +32,10 @@ pub struct StageArchive {
     pub report: ConstraintReport,
     /// Simulated force of each gripper on the sheet (N).
     pub forces: Vec<Vector3<f64>>,
+    /// The plan's joint angles per robot (rad; empty where not known): the configuration the
+    /// robots' bodies are masked out of the clouds at, and the seed of the inverse kinematics
+    /// of any other commanded pose.
+    pub joints: Vec<Vec<f64>>,
 }
 
 /// One observation of a stage.
@@ -109,7 +113,13 @@ pub struct MonitorSession {
     /// Per stage: the sheet's shape as last seen (the predicted shape moved onto the cloud),
     /// where the model settles from when it does not from the predicted shape.
     seen: Vec<Option<Vec<Point3>>>,
+    /// Per stage and robot: the last TCP pose other than the plan's whose joint angles were
+    /// solved for the robot mask, with them (None: unreachable).
+    mask_joints: Vec<Vec<Option<MaskJoints>>>,
 }
+
+/// A TCP pose and the joint angles (rad) that reach it (None: unreachable).
+type MaskJoints = (Pose, Option<Vec<f64>>);
 
 #[derive(Clone)]
 struct Sensitivity {
@@ -156,6 +166,7 @@ impl MonitorSession {
             corrected: vec![false; n],
             mold_band: MoldBandCache::new(),
             seen: vec![None; n],
+            mask_joints: vec![Vec::new(); n],
         }
     }
 
@@ -174,6 +185,53 @@ impl MonitorSession {
     /// The grasps being executed at a stage (the plan's, or the last validated correction).
     pub fn grasps(&self, stage: usize) -> &[Grasp] {
         &self.grasps[stage]
+    }
+
+    /// The robots' body capsules at a stage with the TCPs at `grasps` (the plan's joint angles
+    /// where the pose is the plan's, else the inverse kinematics nearest to them; a robot that
+    /// cannot reach its pose is left out).
+    fn robot_bodies(&mut self, stage: usize, grasps: &[Grasp]) -> Vec<crate::robot::Capsule> {
+        let (link, tool) = (
+            self.params.robot_mask_link_radius_m,
+            self.params.robot_mask_tool_radius_m,
+        );
+        if link <= 0.0 && tool <= 0.0 {
+            return Vec::new();
+        }
+        let same = |a: &Pose, b: &Pose| {
+            let (dp, dr) = a.error_to(b);
+            dp <= 1e-9 && dr <= 1e-9
+        };
+        let archive = &self.archive[stage];
+        let cache = &mut self.mask_joints[stage];
+        cache.resize(grasps.len(), None);
+        let mut out = Vec::new();
+        for (r, (g, setup)) in grasps.iter().zip(&self.job.robots).enumerate() {
+            let planned = archive.joints.get(r).filter(|q| q.len() == setup.arm.dof());
+            let q = match (planned, archive.grasps.get(r)) {
+                (Some(q), Some(a)) if same(&a.pose, &g.pose) => Some(q.clone()),
+                _ => match &cache[r] {
+                    Some((pose, q)) if same(pose, &g.pose) => q.clone(),
+                    _ => {
+                        let params = crate::robot::IkParams {
+                            start: planned.cloned(),
+                            preference: planned
+                                .map_or(crate::robot::IkPreference::Manipulability, |q| {
+                                    crate::robot::IkPreference::Nearest(q.clone())
+                                }),
+                            ..crate::robot::IkParams::default()
+                        };
+                        let q = setup.reach(&g.pose, &params).map(|s| s.q);
+                        cache[r] = Some((g.pose, q.clone()));
+                        q
+                    }
+                },
+            };
+            if let Some(q) = q {
+                out.extend(crate::robot::body_capsules(setup, &q, link, tool));
+            }
+        }
+        out
     }
 
     /// The supports of a stage, with the vertices the prediction has on the mold (tacked next
@@ -348,12 +406,18 @@ impl MonitorSession {
             deviation_mean_m: None,
             deviation_p95_m: None,
         };
+        let robots = if input.clouds.is_empty() {
+            Vec::new()
+        } else {
+            self.robot_bodies(stage, &grasps)
+        };
         let part = &self.job.part;
         if !input.clouds.is_empty() {
             let t0 = std::time::Instant::now();
             let sheet = process_with(
                 &input.clouds,
                 &part.mold_query,
+                &robots,
                 &self.cloud,
                 &mut self.mold_band,
             )?;
@@ -1052,6 +1116,7 @@ impl StageArchive {
                     .iter()
                     .map(|g| Vector3::from(g.reaction_force_n))
                     .collect(),
+                joints: s.grasps.iter().map(|g| g.joints.clone()).collect(),
             })
             .collect()
     }

@@ -1,7 +1,9 @@
 //! Robot arms: DH chains of real industrial models, forward kinematics, the geometric Jacobian,
-//! Yoshikawa manipulability and damped-least-squares inverse kinematics. Pure numerics.
+//! Yoshikawa manipulability, damped-least-squares inverse kinematics and the arm's body as
+//! capsules. Pure numerics.
 
 mod arm;
+mod body;
 mod cell;
 mod ik;
 mod kinematics;
@@ -9,6 +11,7 @@ mod manipulability;
 mod pose;
 
 pub use arm::{ArmModel, DhJoint, UnknownModel};
+pub use body::{Capsule, body_capsules};
 pub use cell::{Jaw, RobotSetup};
 pub use ik::{IkParams, IkPreference, IkSolution, solve_ik};
 pub use kinematics::{forward, jacobian, joint_frames};

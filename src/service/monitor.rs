@@ -288,6 +288,7 @@ pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto:
             coverage: out.coverage.unwrap_or(f64::NAN),
             deviation_mean_m: out.deviation_mean_m.unwrap_or(f64::NAN),
             deviation_p95_m: out.deviation_p95_m.unwrap_or(f64::NAN),
+            on_robots: s.on_robots as u64,
         }),
     }
 }
@@ -319,6 +320,7 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
             "points_in": c.points_in, "points_kept": c.points_kept, "on_mold": c.on_mold,
             "outliers": c.outliers, "coverage": c.coverage,
             "deviation_mean_m": c.deviation_mean_m, "deviation_p95_m": c.deviation_p95_m,
+            "on_robots": c.on_robots,
         })),
         "latency_s": d.latency_s,
     })

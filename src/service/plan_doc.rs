@@ -239,6 +239,7 @@ impl PlanDoc {
                         .iter()
                         .map(|g| Vector3::from(g.reaction_force_n))
                         .collect(),
+                    joints: s.grasps.iter().map(|g| g.joints.clone()).collect(),
                 }
             })
             .collect()
