@@ -16,7 +16,8 @@ use std::time::Instant;
 use layup::geometry::MoldLimits;
 use layup::input::{JobDoc, mold_inline};
 use layup::monitor::experiment::{
-    MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, simulate_real,
+    MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, robot_bodies,
+    simulate_real,
 };
 use layup::monitor::sensor_sim::Rng;
 use layup::monitor::{Case, MonitorSession, StageArchive};
@@ -62,9 +63,11 @@ fn main() {
     let sensors = default_sensors(&job, 1024, 768);
     let mut rng = Rng::new(11);
     let stage = 1;
+    // The robots in view at the stage's planned grasps (every observation below is of those).
+    let robots = robot_bodies(&job, &archive[stage].grasps, &archive[stage].joints);
     let make_obs =
         |sheet: &[layup::geometry::Point3], forces: &[nalgebra::Vector3<f64>], rng: &mut Rng| {
-            let clouds = observe_clouds(&job, sheet, &sensors, rng);
+            let clouds = observe_clouds(&job, sheet, &robots, &sensors, rng);
             let forces = noisy_forces(forces, 0.01, rng);
             observation_message("bench", stage, 1, &clouds, &forces, &[])
         };

@@ -272,6 +272,10 @@ fn material_error_experiment_continues_corrects_and_halts() {
             .filter(|r| r["error"].as_f64() == Some(level) && r["direction"] == dir)
             .collect()
     };
+    // The sensors see the robots too: every observation had arm points, masked out.
+    for r in &rows {
+        assert!(r["on_robots"].as_u64().unwrap() > 100, "{r}");
+    }
     // 0 %: case 1 at every stage.
     let exact = run(0.0, "exact");
     assert_eq!(exact.len(), 3);

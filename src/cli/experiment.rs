@@ -16,7 +16,8 @@ use super::job_file::load_job;
 use crate::input::{Job, JobDoc};
 use crate::monitor::Case;
 use crate::monitor::experiment::{
-    MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, simulate_real,
+    MaterialError, default_sensors, noisy_forces, observe_clouds, real_job, robot_bodies,
+    simulate_real,
 };
 use crate::monitor::sensor_sim::Rng;
 use crate::part::Grasp;
@@ -330,7 +331,10 @@ async fn drive(
                     break 'stages;
                 };
                 last_real = Some(sheet.clone());
-                let clouds = observe_clouds(job, &sheet, &sensors, &mut rng);
+                let planned: Vec<Vec<f64>> =
+                    st.grasps.iter().map(|g| g.joints_rad.clone()).collect();
+                let robots = robot_bodies(job, &grasps, &planned);
+                let clouds = observe_clouds(job, &sheet, &robots, &sensors, &mut rng);
                 let forces = noisy_forces(&forces, a.force_noise, &mut rng);
                 seq += 1;
                 let poses: Vec<Pose> = grasps.iter().map(|g| g.pose).collect();
@@ -370,6 +374,7 @@ async fn drive(
                     "material_error_estimate": find("material_error").map(|e| e.observed),
                     "deviation_p95_m": d.cloud.map(|c| c.deviation_p95_m),
                     "coverage": d.cloud.map(|c| c.coverage),
+                    "on_robots": d.cloud.map(|c| c.on_robots),
                     "latency_s": d.latency_s,
                     "reason": d.reason,
                 }));

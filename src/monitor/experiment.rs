@@ -1,16 +1,18 @@
 //! The paper's material-error experiment (§V), as pure helpers: the "real" sheet is the job's
 //! sheet with bending rigidity and areal density off by a relative error, simulated at the
-//! grasps the cell executes, and seen by simulated depth sensors; its gripper forces carry
-//! force/torque-sensor noise.
+//! grasps the cell executes, and seen by simulated depth sensors together with the mold and the
+//! robots (tubes around their links and tools); its gripper forces carry force/torque-sensor
+//! noise.
 
 use nalgebra::Vector3;
 
 use super::cloud::SensorCloud;
 use super::held::settle_held;
-use super::sensor_sim::{DepthSensor, Rng, render, trimesh};
+use super::sensor_sim::{DepthSensor, Rng, render, trimesh, tube_mesh};
 use crate::geometry::Point3;
 use crate::input::{InputError, Job, JobDoc};
 use crate::part::Grasp;
+use crate::robot::{Capsule, body_capsules};
 
 /// A relative material error: the real value is the model's × (1 + error).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -69,20 +71,55 @@ pub fn default_sensors(job: &Job, width: usize, height: usize) -> Vec<DepthSenso
     .collect()
 }
 
-/// What the sensors see of the mold and a sheet shape.
+/// Radius of the robots' links as the experiment's sensors see them (m): inside the monitor's
+/// default mask of 0.08 m with room for the sensors' noise.
+pub const SEEN_LINK_RADIUS_M: f64 = 0.05;
+/// Radius of the tools (flange to TCP) as seen (m), inside the default 0.05 m tool mask.
+pub const SEEN_TOOL_RADIUS_M: f64 = 0.03;
+
+/// The robots' bodies as the sensors see them with the TCPs at `grasps`, the joint angles those
+/// a cell running `planned` (per robot, rad; empty where not known) takes there.
+pub fn robot_bodies(job: &Job, grasps: &[Grasp], planned: &[Vec<f64>]) -> Vec<Capsule> {
+    grasps
+        .iter()
+        .zip(&job.robots)
+        .enumerate()
+        .filter_map(|(r, (g, setup))| {
+            let q = setup.joints_near(&g.pose, planned.get(r).map(Vec::as_slice))?;
+            Some(body_capsules(
+                setup,
+                &q,
+                SEEN_LINK_RADIUS_M,
+                SEEN_TOOL_RADIUS_M,
+            ))
+        })
+        .flatten()
+        .collect()
+}
+
+/// What the sensors see of the mold, a sheet shape and the robots' bodies.
 pub fn observe_clouds(
     job: &Job,
     sheet: &[Point3],
+    robots: &[Capsule],
     sensors: &[DepthSensor],
     rng: &mut Rng,
 ) -> Vec<SensorCloud> {
     let mesh = job.part.model.mesh();
     let sheet_mesh = trimesh(sheet, &mesh.triangles);
     let mold = job.part.mold_query.trimesh();
+    let bodies: Vec<_> = robots
+        .iter()
+        .filter_map(|c| {
+            let (v, t) = tube_mesh(c, 16);
+            trimesh(&v, &t)
+        })
+        .collect();
     let mut scene = vec![mold];
     if let Some(m) = &sheet_mesh {
         scene.push(m);
     }
+    scene.extend(bodies.iter());
     sensors
         .iter()
         .map(|s| SensorCloud {

@@ -9,7 +9,7 @@ use parry3d_f64::query::{Ray, RayCast};
 use parry3d_f64::shape::TriMesh;
 
 use crate::geometry::Point3;
-use crate::robot::Pose;
+use crate::robot::{Capsule, Pose};
 
 /// A depth camera: looks along +z of its frame (x right, y down in the image).
 #[derive(Clone, Debug, PartialEq)]
@@ -98,6 +98,38 @@ pub fn trimesh(vertices: &[Point3], triangles: &[[usize; 3]]) -> Option<TriMesh>
     .ok()
 }
 
+/// A capsule drawn as a closed tube (`sides` facets around, flat ends) of its radius, for the
+/// scene: a robot's link or tool. Every surface point is within the capsule.
+pub fn tube_mesh(c: &Capsule, sides: usize) -> (Vec<Point3>, Vec<[usize; 3]>) {
+    let axis = c.b - c.a;
+    let e = axis.normalize();
+    let helper = if e.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let n1 = e.cross(&helper).normalize();
+    let n2 = e.cross(&n1);
+    let sides = sides.max(3);
+    let mut v = vec![c.a, c.b];
+    for k in 0..sides {
+        let phi = std::f64::consts::TAU * k as f64 / sides as f64;
+        let off = (n1 * phi.cos() + n2 * phi.sin()) * c.radius_m;
+        v.push(c.a + off);
+        v.push(c.b + off);
+    }
+    let mut t = Vec::with_capacity(4 * sides);
+    for k in 0..sides {
+        let (a0, b0) = (2 + 2 * k, 3 + 2 * k);
+        let (a1, b1) = (2 + 2 * ((k + 1) % sides), 3 + 2 * ((k + 1) % sides));
+        t.push([a0, a1, b1]);
+        t.push([a0, b1, b0]);
+        t.push([0, a1, a0]);
+        t.push([1, b0, b1]);
+    }
+    (v, t)
+}
+
 /// Renders the scene (meshes in the cell frame) into points in the sensor frame (m).
 pub fn render(sensor: &DepthSensor, scene: &[&TriMesh], rng: &mut Rng) -> Vec<[f32; 3]> {
     let f = 0.5 * sensor.width as f64 / (0.5 * sensor.fov_x_rad).tan();
@@ -136,4 +168,46 @@ pub fn render(sensor: &DepthSensor, scene: &[&TriMesh], rng: &mut Rng) -> Vec<[f
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tube seen by a noiseless sensor: every point lies on its surface (at its radius from
+    /// the axis, or on an end disc), and the front half of the tube is seen.
+    #[test]
+    fn a_rendered_tube_lies_on_its_capsule() {
+        let c = Capsule {
+            a: Point3::new(-0.3, 0.0, 0.5),
+            b: Point3::new(0.3, 0.1, 0.7),
+            radius_m: 0.05,
+        };
+        let (v, t) = tube_mesh(&c, 32);
+        let mesh = trimesh(&v, &t).unwrap();
+        let mut s = DepthSensor::look_at(
+            "s",
+            Point3::new(0.0, -1.0, 1.0),
+            Point3::new(0.0, 0.05, 0.6),
+            160,
+            120,
+        );
+        s.noise_at_1m_m = 0.0;
+        s.dropout = 0.0;
+        let pts = render(&s, &[&mesh], &mut Rng::new(1));
+        assert!(pts.len() > 200, "{} points", pts.len());
+        for p in &pts {
+            let q = s
+                .pose
+                .transform_point(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            let d = c.axis_distance_m(&q);
+            let along = (q - c.a).dot(&(c.b - c.a).normalize());
+            // f32 points 1 m away: 0.1 mm. On the side, the facets of a 32-gon lie between
+            // r·cos(π/32) and r from the axis; an end disc anywhere within r.
+            let on_side = d >= c.radius_m * (std::f64::consts::PI / 32.0).cos() - 1e-4;
+            let on_end = along.abs() < 1e-4 || (along - (c.b - c.a).norm()).abs() < 1e-4;
+            assert!(d <= c.radius_m + 1e-4, "{d} m from the axis");
+            assert!(on_side || on_end, "{d} m from the axis, {along} m along it");
+        }
+    }
 }

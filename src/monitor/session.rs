@@ -113,8 +113,8 @@ pub struct MonitorSession {
     /// Per stage: the sheet's shape as last seen (the predicted shape moved onto the cloud),
     /// where the model settles from when it does not from the predicted shape.
     seen: Vec<Option<Vec<Point3>>>,
-    /// Per stage and robot: the last TCP pose other than the plan's whose joint angles were
-    /// solved for the robot mask, with them (None: unreachable).
+    /// Per stage and robot: the last TCP pose the robot mask was made for, with its joint
+    /// angles (None: unreachable).
     mask_joints: Vec<Vec<Option<MaskJoints>>>,
 }
 
@@ -198,34 +198,19 @@ impl MonitorSession {
         if link <= 0.0 && tool <= 0.0 {
             return Vec::new();
         }
-        let same = |a: &Pose, b: &Pose| {
-            let (dp, dr) = a.error_to(b);
-            dp <= 1e-9 && dr <= 1e-9
-        };
         let archive = &self.archive[stage];
         let cache = &mut self.mask_joints[stage];
         cache.resize(grasps.len(), None);
         let mut out = Vec::new();
         for (r, (g, setup)) in grasps.iter().zip(&self.job.robots).enumerate() {
-            let planned = archive.joints.get(r).filter(|q| q.len() == setup.arm.dof());
-            let q = match (planned, archive.grasps.get(r)) {
-                (Some(q), Some(a)) if same(&a.pose, &g.pose) => Some(q.clone()),
-                _ => match &cache[r] {
-                    Some((pose, q)) if same(pose, &g.pose) => q.clone(),
-                    _ => {
-                        let params = crate::robot::IkParams {
-                            start: planned.cloned(),
-                            preference: planned
-                                .map_or(crate::robot::IkPreference::Manipulability, |q| {
-                                    crate::robot::IkPreference::Nearest(q.clone())
-                                }),
-                            ..crate::robot::IkParams::default()
-                        };
-                        let q = setup.reach(&g.pose, &params).map(|s| s.q);
-                        cache[r] = Some((g.pose, q.clone()));
-                        q
-                    }
-                },
+            let planned = archive.joints.get(r).map(Vec::as_slice);
+            let q = match &cache[r] {
+                Some((pose, q)) if *pose == g.pose => q.clone(),
+                _ => {
+                    let q = setup.joints_near(&g.pose, planned);
+                    cache[r] = Some((g.pose, q.clone()));
+                    q
+                }
             };
             if let Some(q) = q {
                 out.extend(crate::robot::body_capsules(setup, &q, link, tool));

@@ -1,7 +1,7 @@
 //! A robot in the cell: its arm model, base pose in the cell frame, TCP offset on the flange and
 //! gripper jaw. Maps a TCP pose Ψ in the cell frame to a flange target in the base frame.
 
-use super::{ArmModel, IkParams, IkSolution, Pose, solve_ik};
+use super::{ArmModel, IkParams, IkPreference, IkSolution, Pose, solve_ik};
 
 /// The gripper jaw: the patch of sheet it clamps around the grasp point Φ.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,5 +52,27 @@ impl RobotSetup {
     /// Inverse kinematics for a TCP pose in the cell frame; `None` when unreachable.
     pub fn reach(&self, tcp_in_cell: &Pose, params: &IkParams) -> Option<IkSolution> {
         solve_ik(&self.arm, &self.flange_target(tcp_in_cell), params)
+    }
+
+    /// The joint angles (rad) a cell running `planned` (a plan's angles for a nearby pose)
+    /// takes to `tcp_in_cell`: `planned` itself where it puts the TCP there (within 1e-5 m and
+    /// rad: the plan's angles are solved to 1e-6), else the inverse kinematics nearest to it (best manipulability without it);
+    /// `None` when unreachable.
+    pub fn joints_near(&self, tcp_in_cell: &Pose, planned: Option<&[f64]>) -> Option<Vec<f64>> {
+        let planned = planned.filter(|q| q.len() == self.arm.dof());
+        if let Some(q) = planned {
+            let (dp, dr) = self.tcp_pose(q).error_to(tcp_in_cell);
+            if dp <= 1e-5 && dr <= 1e-5 {
+                return Some(q.to_vec());
+            }
+        }
+        let params = IkParams {
+            start: planned.map(<[f64]>::to_vec),
+            preference: planned.map_or(IkPreference::Manipulability, |q| {
+                IkPreference::Nearest(q.to_vec())
+            }),
+            ..IkParams::default()
+        };
+        self.reach(tcp_in_cell, &params).map(|s| s.q)
     }
 }
