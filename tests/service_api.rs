@@ -553,7 +553,7 @@ async fn batches_molds_and_monitoring() {
 
     let r = client()
         .post(s.url("/v1/batches"))
-        .json(&json!({"name": "night", "jobs": [table_job(), by_id]}))
+        .json(&json!({"name": "night", "jobs": [table_job(), by_id], "priority": 5.0}))
         .send()
         .await
         .unwrap();
@@ -571,6 +571,10 @@ async fn batches_molds_and_monitoring() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!(batch["counts"]["succeeded"], 2, "{batch}");
+    // The priority written as 5.0 (JSON Schema's integer) is every job's priority 5.
+    for j in batch["jobs"].as_array().unwrap() {
+        assert_eq!(j["priority"], 5, "{j}");
+    }
 
     // An MES retrying a batch POST with its Idempotency-Key gets the batch stored the first
     // time (200), not a second copy; the same key with another request is a conflict.

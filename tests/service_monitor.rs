@@ -83,6 +83,24 @@ async fn recorded_observations_are_judged_and_stored() {
     assert_eq!(code, 200, "{d}");
     assert_eq!(d["decision"], "continue", "{d}");
     assert_eq!(d["sequence"], 5);
+    // Integers written as floats (JSON Schema counts 1.0 as an integer): the same decision.
+    let float_wrenches: Vec<Value> = wrenches
+        .iter()
+        .map(|w| json!({"robot": w["robot"].as_f64().unwrap(), "force_n": w["force_n"]}))
+        .collect();
+    let (code, d2) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1.0, "sequence": 6.0, "clouds": [{"sensor_id": "rec", "xyz_f32_base64": b64}],
+               "wrenches": float_wrenches}),
+    )
+    .await;
+    assert_eq!(code, 200, "{d2}");
+    assert_eq!(
+        (&d2["decision"], &d2["sequence"]),
+        (&d["decision"], &json!(6))
+    );
+    assert_eq!(d2["errors"], d["errors"]);
     // Vertices within the mold band (1 cm) are invisible to the pipeline; the rest is seen.
     assert!(d["cloud"]["coverage"].as_f64().unwrap() > 0.5, "{d}");
     // The observed shape reproduces every measured constraint of the prediction.
@@ -185,6 +203,13 @@ async fn recorded_observations_are_judged_and_stored() {
     )
     .await;
     assert_eq!((code, e["field"].as_str()), (422, Some("stage")), "{e}");
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1.5, "measured": [{"name": "droop", "value": 0.1}]}),
+    )
+    .await;
+    assert_eq!((code, e["field"].as_str()), (422, Some("stage")), "{e}");
     // A force no gripper can feel (a sensor fault, or kN read as N) and two readings for one
     // robot are refused, not judged.
     let (code, e) = post(
@@ -235,16 +260,16 @@ async fn recorded_observations_are_judged_and_stored() {
         .unwrap();
     assert_eq!(r.status().as_u16(), 422);
 
-    // Three decisions were made; all are stored with the job.
+    // Four decisions were made; all are stored with the job.
     let (code, list) = get_json(&s, &format!("/v1/jobs/{id}/decisions")).await;
     assert_eq!(code, 200);
     let ds = list["decisions"].as_array().unwrap();
-    assert_eq!(ds.len(), 3, "{list}");
+    assert_eq!(ds.len(), 4, "{list}");
     assert_eq!(
         ds.iter()
             .map(|d| d["decision"].as_str().unwrap())
             .collect::<Vec<_>>(),
-        ["continue", "continue", "halt"]
+        ["continue", "continue", "continue", "halt"]
     );
     assert!(ds.iter().all(|d| d["source"] == "rest"));
 }
