@@ -317,3 +317,31 @@ fn search_time_limit_is_checked() {
     j["search"]["time_limit"] = serde_json::json!(600);
     assert!(build(&j).is_ok());
 }
+
+/// An inline mold whose triangle indices a client wrote as floats (`0.0`, as JSON Schema's
+/// integers allow) is the same mold; a fractional index is refused naming the mold.
+#[test]
+fn inline_mold_indices_may_be_integral_floats() {
+    use layup::input::mold_inline;
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let ints = mold_inline(&JobDoc::from_json(&text).unwrap().mold, &Default::default())
+        .unwrap()
+        .unwrap();
+    v["mold"]["triangles"] = serde_json::json!([[0.0, 1.0, 2.0], [0.0, 2.0, 3.0]]);
+    let floats = mold_inline(
+        &JobDoc::from_json(&v.to_string()).unwrap().mold,
+        &Default::default(),
+    )
+    .unwrap()
+    .unwrap();
+    assert_eq!(floats.triangles(), ints.triangles());
+    v["mold"]["triangles"] = serde_json::json!([[0, 1.5, 2], [0, 2, 3]]);
+    let e = JobDoc::from_json(&v.to_string()).err().unwrap();
+    assert!(e.field.starts_with("mold"), "{e}");
+    assert!(e.to_string().contains("1.5"), "{e}");
+}

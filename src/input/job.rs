@@ -69,6 +69,7 @@ pub enum MoldDoc {
     /// Inline vertices (in `unit`, default m) and triangles (vertex indices).
     Inline {
         vertices: Vec<[f64; 3]>,
+        #[serde(deserialize_with = "super::integral::integral_triples")]
         triangles: Vec<[usize; 3]>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         unit: Option<String>,
@@ -95,6 +96,7 @@ struct MoldIdDoc {
 #[serde(deny_unknown_fields)]
 struct MoldInlineDoc {
     vertices: Vec<[f64; 3]>,
+    #[serde(deserialize_with = "super::integral::integral_triples")]
     triangles: Vec<[usize; 3]>,
     #[serde(default)]
     unit: Option<String>,

@@ -2,6 +2,7 @@
 //! error names the offending field with its JSON path.
 
 pub mod error;
+pub mod integral;
 pub mod job;
 pub mod scenario;
 

@@ -164,7 +164,8 @@ pub struct ClampDoc {
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SolverDoc {
-    pub max_iterations: Option<usize>,
+    /// Newton budget (any number without a fraction: `400` or `400.0`).
+    pub max_iterations: Option<super::integral::Integral<usize>>,
     pub tolerance_rel: Option<f64>,
     /// The bending discretisation: `hhj` (default) or `edge`.
     pub bending: Option<String>,
@@ -276,7 +277,7 @@ impl Scenario {
             ));
         }
         let mut solver = NewtonParams::default();
-        if let Some(n) = doc.solver.max_iterations {
+        if let Some(super::integral::Integral(n)) = doc.solver.max_iterations {
             if n == 0 || n > 100_000 {
                 return Err(InputError::new(
                     "solver.max_iterations",

@@ -32,7 +32,7 @@ pub struct BatchRequest {
     #[schema(value_type = Vec<Object>, min_items = 1, max_items = 1000)]
     pub jobs: Vec<serde_json::Value>,
     /// Priority of every job of the batch (−1000..=1000, default 0).
-    #[serde(default, deserialize_with = "super::integral::integral")]
+    #[serde(default, deserialize_with = "crate::input::integral::integral")]
     #[schema(minimum = -1000, maximum = 1000)]
     pub priority: i64,
     #[serde(default)]

@@ -2,7 +2,6 @@
 //! the vendored Swagger UI at `/docs` (both served by the Swagger router). Handlers are thin: auth, parse, call `service::jobs`.
 
 mod batches;
-mod integral;
 mod jobs;
 mod molds;
 mod observations;

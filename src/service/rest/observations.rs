@@ -50,7 +50,7 @@ pub struct CloudBody {
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct WrenchBody {
-    #[serde(deserialize_with = "super::integral::integral")]
+    #[serde(deserialize_with = "crate::input::integral::integral")]
     pub robot: u32,
     #[schema(min_items = 3, max_items = 3)]
     pub force_n: [f64; 3],
@@ -71,9 +71,9 @@ pub struct MeasuredBody {
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ObservationBody {
-    #[serde(deserialize_with = "super::integral::integral")]
+    #[serde(deserialize_with = "crate::input::integral::integral")]
     pub stage: u32,
-    #[serde(default, deserialize_with = "super::integral::integral")]
+    #[serde(default, deserialize_with = "crate::input::integral::integral")]
     pub sequence: u64,
     #[serde(default)]
     pub clouds: Vec<CloudBody>,

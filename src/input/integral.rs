@@ -3,8 +3,8 @@
 //! float (and a validator that follows the published schema) is not refused. A fraction, or a
 //! value outside the field's range, is still an error naming the field.
 
-use serde::Deserializer;
 use serde::de::{Error, Visitor};
+use serde::{Deserialize, Deserializer};
 
 /// An integer of type `T` from a JSON integer or an integral float.
 pub fn integral<'de, D, T>(d: D) -> Result<T, D::Error>
@@ -36,6 +36,22 @@ where
     d.deserialize_any(V(std::marker::PhantomData))
 }
 
+/// An integer read by [`integral`], for use inside containers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Integral<T>(pub T);
+
+impl<'de, T: TryFrom<i64> + TryFrom<u64>> Deserialize<'de> for Integral<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        integral(d).map(Integral)
+    }
+}
+
+/// Triangles as vertex-index triples, each index read by [`integral`].
+pub fn integral_triples<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[usize; 3]>, D::Error> {
+    let v: Vec<[Integral<usize>; 3]> = Deserialize::deserialize(d)?;
+    Ok(v.into_iter().map(|t| t.map(|i| i.0)).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,6 +66,23 @@ mod tests {
 
     fn parse(s: &str) -> Result<Body, String> {
         serde_json::from_str(s).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn triangle_indices_may_be_integral_floats() {
+        #[derive(serde::Deserialize)]
+        struct M {
+            #[serde(deserialize_with = "integral_triples")]
+            triangles: Vec<[usize; 3]>,
+        }
+        let m: M = serde_json::from_str(r#"{"triangles": [[0, 1.0, 2e0], [2, 3, 0]]}"#).unwrap();
+        assert_eq!(m.triangles, vec![[0, 1, 2], [2, 3, 0]]);
+        let e = serde_json::from_str::<M>(r#"{"triangles": [[0, 1.5, 2]]}"#)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("1.5 is not an integer"), "{e}");
+        assert!(serde_json::from_str::<M>(r#"{"triangles": [[0, 1]]}"#).is_err());
     }
 
     #[test]
