@@ -805,6 +805,22 @@ async fn health_reflection_openapi_and_metrics() {
     // token (a client generated from it sends none, a checker expects none).
     assert!(!doc["paths"].to_string().contains("security"), "{doc}");
     assert!(doc["components"]["securitySchemes"].is_null());
+    // This server has no mold directory: a JOB's mold is an uploaded id or inline, and the
+    // contract offers only those (it refuses `mold.file`, see above); the base64 clouds are
+    // declared as such.
+    let forms = doc["components"]["schemas"]["Job"]["properties"]["mold"]["oneOf"]
+        .as_array()
+        .unwrap();
+    let required: Vec<&Value> = forms.iter().map(|f| &f["required"]).collect();
+    assert_eq!(
+        required,
+        [&json!(["id"]), &json!(["vertices", "triangles"])],
+        "{forms:?}"
+    );
+    assert_eq!(
+        doc["components"]["schemas"]["CloudBody"]["properties"]["xyz_f32_base64"]["format"],
+        "byte"
+    );
     // The bounds the server enforces are in the contract (a schema-driven fuzzer's valid
     // requests are then accepted).
     let params = |path: &str, method: &str| -> Vec<serde_json::Value> {

@@ -72,6 +72,7 @@ async fn method_not_allowed(req: Request, next: Next) -> Response {
 pub fn router(app: Arc<App>) -> Router {
     let limit = app.config.body_limit_bytes;
     let auth = app.auth.enabled();
+    let app_mold_files = app.config.mold_dir.is_some();
     let api = Router::new()
         .route("/v1/jobs", post(jobs::submit).get(jobs::list))
         .route("/v1/jobs/{id}", get(jobs::get_job))
@@ -100,5 +101,5 @@ pub fn router(app: Arc<App>) -> Router {
         .layer(middleware::from_fn_with_state(app.clone(), record_metrics))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(app);
-    api.merge(openapi::swagger(auth))
+    api.merge(openapi::swagger(auth, app_mold_files))
 }

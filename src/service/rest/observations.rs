@@ -40,6 +40,8 @@ pub struct PoseBody {
 pub struct CloudBody {
     #[serde(default)]
     pub sensor_id: String,
+    /// Packed little-endian float32 x, y, z (m, sensor frame), standard base64.
+    #[schema(format = Byte)]
     pub xyz_f32_base64: String,
     /// Sensor frame → cell frame (default: identity, points already in the cell frame).
     #[serde(default)]

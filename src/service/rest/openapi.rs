@@ -43,7 +43,9 @@ const JOB_SCHEMA: &str = include_str!("../../../schemas/job.schema.json");
 /// The OpenAPI document as JSON, with the JOB schema spliced in. Without `auth` (no tokens
 /// configured: the server answers every request unauthenticated, on loopback) it declares no
 /// security, so that a client generated from it sends no token and a checker expects none.
-pub fn document(auth: bool) -> serde_json::Value {
+/// Without `mold_files` (no `mold_dir` configured) a JOB's mold is an uploaded id or inline
+/// only: the `file` form, which such a server refuses, is left out.
+pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
     let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("openapi serialises");
     if !auth {
         if let Some(paths) = doc["paths"].as_object_mut() {
@@ -64,6 +66,13 @@ pub fn document(auth: bool) -> serde_json::Value {
         o.remove("$schema");
         o.remove("$id");
     }
+    if !mold_files
+        && let Some(forms) = schema
+            .pointer_mut("/properties/mold/oneOf")
+            .and_then(|f| f.as_array_mut())
+    {
+        forms.retain(|f| f.pointer("/properties/file").is_none());
+    }
     doc["components"]["schemas"]["Job"] = schema;
     // The submit body is a JOB.
     if let Some(c) =
@@ -79,9 +88,29 @@ pub fn document(auth: bool) -> serde_json::Value {
 }
 
 /// `GET /openapi.json` and the Swagger UI at `/docs`, its assets compiled into the binary (no download at build time).
-pub fn swagger<S: Clone + Send + Sync + 'static>(auth: bool) -> axum::Router<S> {
+pub fn swagger<S: Clone + Send + Sync + 'static>(auth: bool, mold_files: bool) -> axum::Router<S> {
     let ui: axum::Router = utoipa_swagger_ui::SwaggerUi::new("/docs")
-        .external_url_unchecked("/openapi.json", document(auth))
+        .external_url_unchecked("/openapi.json", document(auth, mold_files))
         .into();
     ui.with_state(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The served JOB schema offers the `file` form of the mold only where the server reads
+    /// mold files (a `mold_dir`), and declares security only with tokens.
+    #[test]
+    fn the_document_follows_the_servers_configuration() {
+        let forms = |d: &serde_json::Value| {
+            d.pointer("/components/schemas/Job/properties/mold/oneOf")
+                .and_then(|f| f.as_array())
+                .map(|f| f.len())
+        };
+        assert_eq!(forms(&document(false, true)), Some(3));
+        assert_eq!(forms(&document(true, false)), Some(2));
+        assert!(document(true, false)["components"]["securitySchemes"].is_object());
+        assert!(document(false, true)["components"]["securitySchemes"].is_null());
+    }
 }
