@@ -98,6 +98,8 @@ def main(binary):
         assert [d.sequence for d in got] == [o.sequence for o in sent], report
         # The plan's own sheet and forces: every error within tolerance.
         assert [got[i].case for i in (0, 1, 7)] == [CONTINUE] * 3, report
+        # The cloud summary through reflection: the sheet's vertices kept, no robot in view.
+        assert got[0].cloud.points_kept > 0 and got[0].cloud.on_robots == 0, got[0].cloud
         # 1.5x the simulated forces: a material error beyond the halt limit.
         assert got[2].case == HALT and "material_error" in got[2].reason, report
         rejected = [(got[i].case, got[i].rejected_field) for i in (3, 4, 5, 6)]
