@@ -1,7 +1,8 @@
 //! The point-cloud pipeline (SPEC §6): decode each sensor's packed float32 xyz, transform it to
 //! the cell frame by the sensor's extrinsics, merge, drop non-finite points, crop to the
 //! workspace, voxel-downsample, remove the points on the mold surface and on the robots, and
-//! remove statistical outliers of what is left. What is left is the sheet off the mold. Limits are parameters; bad clouds are errors.
+//! remove statistical outliers of what is left. What is left is the sheet off the mold. Limits
+//! are parameters; bad clouds are errors.
 
 use std::collections::HashMap;
 
