@@ -375,7 +375,6 @@ fn sheet_points(vertices: &[[f64; 3]], triangles: &[[usize; 3]], k: usize) -> Ve
 #[test]
 fn the_robots_in_the_cloud_are_masked_out_and_the_stage_continues() {
     use layup::monitor::{Case, ObservationInput};
-    use layup::robot::joint_frames;
     let (mut s, plan) = table_session_and_plan();
     let stage = 1;
     let planned = &plan.stages[stage];
@@ -383,40 +382,10 @@ fn the_robots_in_the_cloud_are_masked_out_and_the_stage_continues() {
     let mut points = sheet_points(&planned.vertices, &triangles, 10);
     let sheet_count = points.len();
     let mut rng = Rng::new(7);
-    let mut tube = |a: Vector3<f64>, b: Vector3<f64>, radius: f64, out: &mut Vec<[f32; 3]>| {
-        let axis = b - a;
-        let len = axis.norm();
-        let e = axis / len;
-        let helper = if e.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let n1 = e.cross(&helper).normalize();
-        let n2 = e.cross(&n1);
-        for _ in 0..(len * 4000.0) as usize {
-            let t = rng.uniform();
-            let phi = std::f64::consts::TAU * rng.uniform();
-            let p = a + axis * t + (n1 * phi.cos() + n2 * phi.sin()) * radius;
-            out.push([p.x as f32, p.y as f32, p.z as f32]);
-        }
-    };
     for (r, setup) in s.job().robots.clone().iter().enumerate() {
         let q = &planned.grasps[r].joints;
         assert_eq!(q.len(), setup.arm.dof(), "the plan has joint angles");
-        let frames: Vec<Vector3<f64>> = joint_frames(&setup.arm, q)
-            .iter()
-            .map(|f| setup.base.transform_point(&f.translation))
-            .collect();
-        for w in frames.windows(2) {
-            if (w[1] - w[0]).norm() > 1e-6 {
-                tube(w[0], w[1], 0.05, &mut points);
-            }
-        }
-        let flange = *frames.last().unwrap();
-        let tcp = setup.tcp_pose(q).translation;
-        let short = tcp + (flange - tcp).normalize() * 0.06;
-        tube(flange, short, 0.03, &mut points);
+        points.extend(arm_points(setup, q, &mut rng));
     }
     let robot_count = points.len() - sheet_count;
     assert!(robot_count > sheet_count / 5, "{robot_count} robot points");
@@ -462,6 +431,103 @@ fn the_robots_in_the_cloud_are_masked_out_and_the_stage_continues() {
         "{}",
         masked.intervention.reason
     );
+}
+
+/// Points a depth sensor sees of an arm at joint angles `q` (rad): 5 cm tubes around the
+/// straight lines between its joint frames (`joint_frames`) and a 3 cm tube around its tool
+/// from the flange to 6 cm short of the TCP (cell frame, m).
+fn arm_points(setup: &layup::robot::RobotSetup, q: &[f64], rng: &mut Rng) -> Vec<[f32; 3]> {
+    let mut out = Vec::new();
+    let mut tube = |a: Vector3<f64>, b: Vector3<f64>, radius: f64| {
+        let axis = b - a;
+        let e = axis.normalize();
+        let helper = if e.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let n1 = e.cross(&helper).normalize();
+        let n2 = e.cross(&n1);
+        for _ in 0..(axis.norm() * 4000.0) as usize {
+            let t = rng.uniform();
+            let phi = std::f64::consts::TAU * rng.uniform();
+            let p = a + axis * t + (n1 * phi.cos() + n2 * phi.sin()) * radius;
+            out.push([p.x as f32, p.y as f32, p.z as f32]);
+        }
+    };
+    let frames: Vec<Vector3<f64>> = layup::robot::joint_frames(&setup.arm, q)
+        .iter()
+        .map(|f| setup.base.transform_point(&f.translation))
+        .collect();
+    for w in frames.windows(2) {
+        if (w[1] - w[0]).norm() > 1e-6 {
+            tube(w[0], w[1], 0.05);
+        }
+    }
+    let flange = *frames.last().unwrap();
+    let tcp = setup.tcp_pose(q).translation;
+    tube(flange, tcp + (flange - tcp).normalize() * 0.06, 0.03);
+    out
+}
+
+/// A cell that reports its joint angles gets its arms masked where they are: arms seen 0.4 rad
+/// about their base joint from where the plan's angles put them (a redundant arm's elbow, or a
+/// cell that went another way) are not masked at the plan's angles — their points read as
+/// deviation and halt — and are masked at the reported ones, which must fit the arms.
+#[test]
+fn reported_joint_angles_place_the_robot_mask() {
+    use layup::monitor::{Case, ObservationError, ObservationInput};
+    let (mut s, plan) = table_session_and_plan();
+    let stage = 1;
+    let planned = &plan.stages[stage];
+    let triangles = s.job().part.model.mesh().triangles.clone();
+    let mut points = sheet_points(&planned.vertices, &triangles, 10);
+    let mut rng = Rng::new(9);
+    let mut elsewhere = Vec::new();
+    for (r, setup) in s.job().robots.clone().iter().enumerate() {
+        let mut q = planned.grasps[r].joints.clone();
+        q[0] += 0.4;
+        points.extend(arm_points(setup, &q, &mut rng));
+        elsewhere.push(q);
+    }
+    let observe = |joints: Option<Vec<Vec<f64>>>| ObservationInput {
+        stage,
+        clouds: vec![SensorCloud {
+            sensor_id: "cell".into(),
+            points: points.clone(),
+            sensor_to_cell: Pose::identity(),
+        }],
+        joints,
+        ..ObservationInput::default()
+    };
+    let at_plan = s.observe(&observe(None)).unwrap();
+    assert_eq!(at_plan.intervention.case, Case::Halt);
+    assert!(at_plan.deviation_p95_m.unwrap() > s.params.deviation_halt_m);
+    let reported = s.observe(&observe(Some(elsewhere.clone()))).unwrap();
+    assert_eq!(
+        reported.intervention.case,
+        Case::Continue,
+        "{}",
+        reported.intervention.reason
+    );
+    assert!(reported.deviation_p95_m.unwrap() < 0.005);
+    assert!(reported.cloud.unwrap().on_robots > at_plan.cloud.unwrap().on_robots);
+    // Angles that do not fit the arms are refused naming the robot.
+    let mut short = elsewhere.clone();
+    short[1].pop();
+    assert_eq!(
+        s.observe(&observe(Some(short))).unwrap_err(),
+        ObservationError::JointsDof {
+            robot: 1,
+            got: 5,
+            dof: 6,
+            model: "ur10".into()
+        }
+    );
+    assert!(matches!(
+        s.observe(&observe(Some(elsewhere[..1].to_vec()))),
+        Err(ObservationError::JointsCount { got: 1, robots: 2 })
+    ));
 }
 
 #[test]

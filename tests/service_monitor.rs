@@ -210,6 +210,31 @@ async fn recorded_observations_are_judged_and_stored() {
     )
     .await;
     assert_eq!((code, e["field"].as_str()), (422, Some("stage")), "{e}");
+    // Joint angles for one robot of two, or too few for a UR10.
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "measured": [{"name": "droop", "value": 0.1}],
+               "joint_angles": [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]]}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("joint_angles")),
+        "{e}"
+    );
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "measured": [{"name": "droop", "value": 0.1}],
+               "joint_angles": [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0]]}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("joint_angles[1]")),
+        "{e}"
+    );
     // A force no gripper can feel (a sensor fault, or kN read as N) and two readings for one
     // robot are refused, not judged.
     let (code, e) = post(

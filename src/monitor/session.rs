@@ -49,6 +49,9 @@ pub struct ObservationInput {
     pub commanded: Option<Vec<Pose>>,
     /// Constraint values measured by the cell itself (a monitoring-error report).
     pub measured: Vec<(String, f64)>,
+    /// The robots' joint angles as the cell reports them (rad, per robot): the robot mask's
+    /// configuration (default: the inverse kinematics of the commanded poses).
+    pub joints: Option<Vec<Vec<f64>>>,
 }
 
 /// Why an observation could not be judged.
@@ -58,6 +61,15 @@ pub enum ObservationError {
     NoSuchStage { got: usize, stages: usize },
     #[error("commanded_poses: {got} poses for {robots} robots")]
     PoseCount { got: usize, robots: usize },
+    #[error("joint_angles: {got} robots' angles for {robots} robots")]
+    JointsCount { got: usize, robots: usize },
+    #[error("joint_angles[{robot}]: {got} angles for the {dof} joints of a {model}")]
+    JointsDof {
+        robot: usize,
+        got: usize,
+        dof: usize,
+        model: String,
+    },
     #[error("wrenches: robot {robot} does not exist ({robots} robots)")]
     NoSuchRobot { robot: usize, robots: usize },
     #[error("measured[{0}].name: unknown constraint `{1}`")]
@@ -187,16 +199,28 @@ impl MonitorSession {
         &self.grasps[stage]
     }
 
-    /// The robots' body capsules at a stage with the TCPs at `grasps` (the plan's joint angles
-    /// where the pose is the plan's, else the inverse kinematics nearest to them; a robot that
-    /// cannot reach its pose is left out).
-    fn robot_bodies(&mut self, stage: usize, grasps: &[Grasp]) -> Vec<crate::robot::Capsule> {
+    /// The robots' body capsules at a stage: at the joint angles the cell `reported`, else with
+    /// the TCPs at `grasps` (the plan's joint angles where the pose is the plan's, else the
+    /// inverse kinematics nearest to them; a robot that cannot reach its pose is left out).
+    fn robot_bodies(
+        &mut self,
+        stage: usize,
+        grasps: &[Grasp],
+        reported: Option<&[Vec<f64>]>,
+    ) -> Vec<crate::robot::Capsule> {
         let (link, tool) = (
             self.params.robot_mask_link_radius_m,
             self.params.robot_mask_tool_radius_m,
         );
         if link <= 0.0 && tool <= 0.0 {
             return Vec::new();
+        }
+        if let Some(q) = reported {
+            return q
+                .iter()
+                .zip(&self.job.robots)
+                .flat_map(|(q, setup)| crate::robot::body_capsules(setup, q, link, tool))
+                .collect();
         }
         let archive = &self.archive[stage];
         let cache = &mut self.mask_joints[stage];
@@ -374,6 +398,24 @@ impl MonitorSession {
                 g.pose = *p;
             }
         }
+        if let Some(q) = &input.joints {
+            if q.len() != robots {
+                return Err(ObservationError::JointsCount {
+                    got: q.len(),
+                    robots,
+                });
+            }
+            for (r, (q, setup)) in q.iter().zip(&self.job.robots).enumerate() {
+                if q.len() != setup.arm.dof() {
+                    return Err(ObservationError::JointsDof {
+                        robot: r,
+                        got: q.len(),
+                        dof: setup.arm.dof(),
+                        model: setup.arm.name.clone(),
+                    });
+                }
+            }
+        }
         if input.forces.len() > robots {
             return Err(ObservationError::NoSuchRobot {
                 robot: input.forces.len() - 1,
@@ -394,7 +436,7 @@ impl MonitorSession {
         let robots = if input.clouds.is_empty() {
             Vec::new()
         } else {
-            self.robot_bodies(stage, &grasps)
+            self.robot_bodies(stage, &grasps, input.joints.as_deref())
         };
         let part = &self.job.part;
         if !input.clouds.is_empty() {

@@ -164,11 +164,25 @@ pub fn observation(
                 .collect::<Result<Vec<_>, _>>()?,
         )
     };
+    let joints = if o.joint_angles.is_empty() {
+        None
+    } else {
+        for (r, q) in o.joint_angles.iter().enumerate() {
+            if let Some(k) = q.rad.iter().position(|a| !a.is_finite()) {
+                return Err(bad(
+                    format!("joint_angles[{r}].rad[{k}]"),
+                    "must be a finite angle in radians",
+                ));
+            }
+        }
+        Some(o.joint_angles.iter().map(|q| q.rad.clone()).collect())
+    };
     Ok(ObservationInput {
         stage: o.stage as usize,
         clouds,
         forces,
         commanded,
+        joints,
         measured: o
             .measured
             .iter()
@@ -240,6 +254,7 @@ pub fn observation_message(
             .collect(),
         commanded_poses: commanded.iter().map(pose_message).collect(),
         measured: Vec::new(),
+        joint_angles: Vec::new(),
     }
 }
 
@@ -401,15 +416,19 @@ pub async fn judge(
     let out = match result {
         Ok(o) => o,
         Err(e) => {
-            let field = match &e {
-                crate::monitor::ObservationError::NoSuchStage { .. } => "stage",
-                crate::monitor::ObservationError::PoseCount { .. } => "commanded_poses",
-                crate::monitor::ObservationError::NoSuchRobot { .. } => "wrenches",
+            let field: String = match &e {
+                crate::monitor::ObservationError::NoSuchStage { .. } => "stage".into(),
+                crate::monitor::ObservationError::PoseCount { .. } => "commanded_poses".into(),
+                crate::monitor::ObservationError::NoSuchRobot { .. } => "wrenches".into(),
+                crate::monitor::ObservationError::JointsCount { .. } => "joint_angles".into(),
+                crate::monitor::ObservationError::JointsDof { robot, .. } => {
+                    format!("joint_angles[{robot}]")
+                }
                 crate::monitor::ObservationError::UnknownConstraint(..)
-                | crate::monitor::ObservationError::NotFinite(_) => "measured",
-                _ => "clouds",
+                | crate::monitor::ObservationError::NotFinite(_) => "measured".into(),
+                _ => "clouds".into(),
             };
-            return (Some(session), Err(bad(field.into(), e.to_string())));
+            return (Some(session), Err(bad(field, e.to_string())));
         }
     };
     let d = decision(&obs, &out, started.elapsed().as_secs_f64());

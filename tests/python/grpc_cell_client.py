@@ -91,7 +91,11 @@ def main(binary):
         nan_force.wrenches[0].force_n.x = float("nan")
         other_job = observation(0, 7, cloud=False)
         other_job.job_id = "no-such-job"
-        sent = [observation(0, 1), observation(1, 2), observation(0, 3, force_scale=1.5),
+        # A cell that reports its joint angles (here the plan's own): the same decision.
+        with_joints = observation(1, 2)
+        for g in commands[1].stage.grasps:
+            with_joints.joint_angles.add(rad=list(g.joints_rad))
+        sent = [observation(0, 1), with_joints, observation(0, 3, force_scale=1.5),
                 observation(99, 4, cloud=False), ragged, nan_force, other_job, observation(2, 8)]
         got = list(monitor(iter(sent), timeout=120))
         report = [(d.sequence, d.case, d.rejected_field, d.reason[:120]) for d in got]

@@ -86,6 +86,11 @@ pub struct ObservationBody {
     pub commanded_poses: Vec<PoseBody>,
     #[serde(default)]
     pub measured: Vec<MeasuredBody>,
+    /// Per robot, in robot order: its joint angles (rad) as the cell reports them; the robots
+    /// are masked out of the clouds there (default: the inverse kinematics of the commanded
+    /// poses).
+    #[serde(default)]
+    pub joint_angles: Vec<Vec<f64>>,
 }
 
 fn v3(a: [f64; 3]) -> Option<proto::Vec3> {
@@ -181,6 +186,11 @@ pub async fn observe(
             })
             .collect(),
         commanded_poses: o.commanded_poses.iter().map(pose).collect(),
+        joint_angles: o
+            .joint_angles
+            .iter()
+            .map(|q| proto::JointAngles { rad: q.clone() })
+            .collect(),
         measured: o
             .measured
             .iter()
