@@ -349,6 +349,25 @@ fn table_session_and_plan() -> (layup::monitor::MonitorSession, layup::planner::
     )
 }
 
+/// An observation of `stage` made of one cell-frame cloud, with the joint angles the cell
+/// reports (if any).
+fn cloud_observation(
+    stage: usize,
+    points: &[[f32; 3]],
+    joints: Option<Vec<Vec<f64>>>,
+) -> layup::monitor::ObservationInput {
+    layup::monitor::ObservationInput {
+        stage,
+        clouds: vec![SensorCloud {
+            sensor_id: "cell".into(),
+            points: points.to_vec(),
+            sensor_to_cell: Pose::identity(),
+        }],
+        joints,
+        ..Default::default()
+    }
+}
+
 /// Points on the predicted sheet of a stage: its vertices and, per triangle, a barycentric
 /// grid of `k` steps per edge (m, cell frame).
 fn sheet_points(vertices: &[[f64; 3]], triangles: &[[usize; 3]], k: usize) -> Vec<[f32; 3]> {
@@ -374,12 +393,11 @@ fn sheet_points(vertices: &[[f64; 3]], triangles: &[[usize; 3]], k: usize) -> Ve
 /// its halt limit; with the default mask they are removed and the stage continues.
 #[test]
 fn the_robots_in_the_cloud_are_masked_out_and_the_stage_continues() {
-    use layup::monitor::{Case, ObservationInput};
+    use layup::monitor::Case;
     let (mut s, plan) = table_session_and_plan();
     let stage = 1;
     let planned = &plan.stages[stage];
-    let triangles = s.job().part.model.mesh().triangles.clone();
-    let mut points = sheet_points(&planned.vertices, &triangles, 10);
+    let mut points = sheet_points(&planned.vertices, &s.job().part.model.mesh().triangles, 10);
     let sheet_count = points.len();
     let mut rng = Rng::new(7);
     for (r, setup) in s.job().robots.clone().iter().enumerate() {
@@ -389,15 +407,7 @@ fn the_robots_in_the_cloud_are_masked_out_and_the_stage_continues() {
     }
     let robot_count = points.len() - sheet_count;
     assert!(robot_count > sheet_count / 5, "{robot_count} robot points");
-    let observe = |points: &[[f32; 3]]| ObservationInput {
-        stage,
-        clouds: vec![SensorCloud {
-            sensor_id: "cell".into(),
-            points: points.to_vec(),
-            sensor_to_cell: Pose::identity(),
-        }],
-        ..ObservationInput::default()
-    };
+    let observe = |points: &[[f32; 3]]| cloud_observation(stage, points, None);
     let observation = observe(&points);
     // The sheet alone: the mask takes (almost) none of it, the grasped edge included.
     let alone = s.observe(&observe(&points[..sheet_count])).unwrap();
@@ -440,14 +450,12 @@ fn arm_points(setup: &layup::robot::RobotSetup, q: &[f64], rng: &mut Rng) -> Vec
     let mut out = Vec::new();
     let mut tube = |a: Vector3<f64>, b: Vector3<f64>, radius: f64| {
         let axis = b - a;
-        let e = axis.normalize();
-        let helper = if e.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let n1 = e.cross(&helper).normalize();
-        let n2 = e.cross(&n1);
+        let (n1, n2) = layup::robot::Capsule {
+            a,
+            b,
+            radius_m: radius,
+        }
+        .axis_frame();
         for _ in 0..(axis.norm() * 4000.0) as usize {
             let t = rng.uniform();
             let phi = std::f64::consts::TAU * rng.uniform();
@@ -476,12 +484,11 @@ fn arm_points(setup: &layup::robot::RobotSetup, q: &[f64], rng: &mut Rng) -> Vec
 /// deviation and halt — and are masked at the reported ones, which must fit the arms.
 #[test]
 fn reported_joint_angles_place_the_robot_mask() {
-    use layup::monitor::{Case, ObservationError, ObservationInput};
+    use layup::monitor::{Case, ObservationError};
     let (mut s, plan) = table_session_and_plan();
     let stage = 1;
     let planned = &plan.stages[stage];
-    let triangles = s.job().part.model.mesh().triangles.clone();
-    let mut points = sheet_points(&planned.vertices, &triangles, 10);
+    let mut points = sheet_points(&planned.vertices, &s.job().part.model.mesh().triangles, 10);
     let mut rng = Rng::new(9);
     let mut elsewhere = Vec::new();
     for (r, setup) in s.job().robots.clone().iter().enumerate() {
@@ -490,16 +497,7 @@ fn reported_joint_angles_place_the_robot_mask() {
         points.extend(arm_points(setup, &q, &mut rng));
         elsewhere.push(q);
     }
-    let observe = |joints: Option<Vec<Vec<f64>>>| ObservationInput {
-        stage,
-        clouds: vec![SensorCloud {
-            sensor_id: "cell".into(),
-            points: points.clone(),
-            sensor_to_cell: Pose::identity(),
-        }],
-        joints,
-        ..ObservationInput::default()
-    };
+    let observe = |joints: Option<Vec<Vec<f64>>>| cloud_observation(stage, &points, joints);
     let at_plan = s.observe(&observe(None)).unwrap();
     assert_eq!(at_plan.intervention.case, Case::Halt);
     assert!(at_plan.deviation_p95_m.unwrap() > s.params.deviation_halt_m);

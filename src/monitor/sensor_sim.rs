@@ -101,15 +101,7 @@ pub fn trimesh(vertices: &[Point3], triangles: &[[usize; 3]]) -> Option<TriMesh>
 /// A capsule drawn as a closed tube (`sides` facets around, flat ends) of its radius, for the
 /// scene: a robot's link or tool. Every surface point is within the capsule.
 pub fn tube_mesh(c: &Capsule, sides: usize) -> (Vec<Point3>, Vec<[usize; 3]>) {
-    let axis = c.b - c.a;
-    let e = axis.normalize();
-    let helper = if e.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let n1 = e.cross(&helper).normalize();
-    let n2 = e.cross(&n1);
+    let (n1, n2) = c.axis_frame();
     let sides = sides.max(3);
     let mut v = vec![c.a, c.b];
     for k in 0..sides {

@@ -36,6 +36,19 @@ impl Capsule {
         self.axis_distance_m(p) <= self.radius_m
     }
 
+    /// Two unit vectors perpendicular to the axis and to each other (right-handed with the
+    /// axis direction a → b).
+    pub fn axis_frame(&self) -> (Point3, Point3) {
+        let e = (self.b - self.a).normalize();
+        let helper = if e.x.abs() < 0.9 {
+            Point3::x()
+        } else {
+            Point3::y()
+        };
+        let n1 = e.cross(&helper).normalize();
+        (n1, e.cross(&n1))
+    }
+
     /// The axis-aligned box around the capsule (lower, upper corner; m).
     pub fn bounds(&self) -> (Point3, Point3) {
         let r = Point3::repeat(self.radius_m);
