@@ -1075,3 +1075,38 @@ fn the_jobs_monitor_section_sets_tolerances_and_is_checked() {
     v["monitor"] = serde_json::json!({"tolerance_drop_m": 0.05});
     assert!(JobDoc::from_json(&v.to_string()).is_err());
 }
+
+/// The monitor judges the observed sheet with the supports the plan judged its prediction
+/// with, the tacked sheet included (tacked vertices lie on the mold or up to the ply thickness
+/// above it). Part B's plan tacks sheet 0.1–0.3 mm above the stringer's wall; counted free,
+/// the prediction itself read a mold clearance of 4.4 mm at stage 1 against its archived
+/// 12.0 mm, so the exact sheet, seen exactly, halted there. Seen exactly, every stage's
+/// measured constraints now read their archived values within 2 mm (the sheet within the
+/// 1 cm mold band is not seen and is interpolated: stage 4's draping distance reads +1.0 mm)
+/// and every stage continues.
+#[test]
+fn the_predicted_sheet_seen_exactly_reads_its_archived_constraints_on_part_b() {
+    use layup::input::{JobDoc, mold_from_bytes};
+    use layup::monitor::{Case, MonitorSession, StageArchive};
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let text = std::fs::read_to_string(format!("{dir}/part_b.json")).unwrap();
+    let stl = std::fs::read(format!("{dir}/part_b.stl")).unwrap();
+    let mold = mold_from_bytes(&stl, "part_b.stl", None, None, &MoldLimits::default()).unwrap();
+    let job = JobDoc::from_json(&text).unwrap().build(mold).unwrap();
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let plan = layup::planner::plan(&job, &|_| {}, &cancel).unwrap();
+    let archive = StageArchive::from_plan(&job.part, &plan);
+    let triangles = job.part.model.mesh().triangles.clone();
+    let mut s = MonitorSession::new(std::sync::Arc::new(job), archive);
+    for (stage, planned) in plan.stages.iter().enumerate() {
+        let points = sheet_points(&planned.vertices, &triangles, 6);
+        let out = s.observe(&cloud_observation(stage, &points, None)).unwrap();
+        let i = &out.intervention;
+        assert_eq!(i.case, Case::Continue, "stage {stage}: {}", i.reason);
+        for e in &i.errors {
+            if !e.name.starts_with("force") && e.name != "material_error" {
+                assert!(e.error.abs() < 2e-3, "stage {stage}: {e:?}");
+            }
+        }
+    }
+}

@@ -243,12 +243,17 @@ impl MonitorSession {
         out
     }
 
-    /// The supports of a stage, with the vertices the prediction has on the mold (tacked next
-    /// to the drape line) counted as draped.
+    /// The supports of a stage, with the sheet the prediction has tacked counted as draped: as
+    /// the tack loop tacks it (`with_tack_of`: within the ply thickness of the mold, connected
+    /// to the draped region), and any other vertex on the mold. The observed shape is judged
+    /// with the supports the prediction was judged with: part B's stage 1, its tacked vertices
+    /// 0.1–0.3 mm above the wall and counted free, read a mold clearance of 4.4 mm for the
+    /// prediction itself against its archived 12.0 mm, and every run halted there.
     fn supports(&self, stage: usize, grasps: &[Grasp]) -> Result<StageSupports, ObservationError> {
         let part = &self.job.part;
-        let mut s = stage_supports(part, stage, grasps, &jaws(&self.job))
+        let s = stage_supports(part, stage, grasps, &jaws(&self.job))
             .map_err(|e| ObservationError::Stage(e.to_string()))?;
+        let mut s = crate::part::with_tack_of(part, s, &self.positions[stage]);
         for (v, p) in self.positions[stage].iter().enumerate() {
             if !s.draped[v] && !s.held[v] && part.mold_query.distance(p) < 1e-5 {
                 s.draped[v] = true;
