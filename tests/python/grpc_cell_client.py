@@ -1,8 +1,10 @@
 """A Python robot-cell client that knows nothing of the .proto (reflection only): SubmitJob
 (idempotent; a bad job is INVALID_ARGUMENT), WatchJob, StreamStages with the predicted sheet, then
-one Monitor stream: the plan's own sheet (its vertices as the cloud) and forces must continue,
+one Monitor stream: the plan's own sheet (its vertices as the cloud) and forces must continue
+(also with the robots' joint angles reported),
 forces 1.5x the simulated ones must halt (beyond the material-error halt limit), and malformed
-observations are answered REJECTED naming the field while the stream goes on. A message that does
+observations (a NaN joint angle among them) are answered REJECTED naming the field while the
+stream goes on. A message that does
 not decode ends a Monitor stream with gRPC's status for it (INTERNAL), not with OK.
 
     python tests/python/grpc_cell_client.py PATH/TO/layup      (needs grpcio, grpcio-reflection)
@@ -91,12 +93,17 @@ def main(binary):
         nan_force.wrenches[0].force_n.x = float("nan")
         other_job = observation(0, 7, cloud=False)
         other_job.job_id = "no-such-job"
+        nan_joint = observation(0, 9, cloud=False)
+        for g in commands[0].stage.grasps:
+            nan_joint.joint_angles.add(rad=list(g.joints_rad))
+        nan_joint.joint_angles[0].rad[2] = float("nan")
         # A cell that reports its joint angles (here the plan's own): the same decision.
         with_joints = observation(1, 2)
         for g in commands[1].stage.grasps:
             with_joints.joint_angles.add(rad=list(g.joints_rad))
         sent = [observation(0, 1), with_joints, observation(0, 3, force_scale=1.5),
-                observation(99, 4, cloud=False), ragged, nan_force, other_job, observation(2, 8)]
+                observation(99, 4, cloud=False), ragged, nan_force, other_job, observation(2, 8),
+                nan_joint]
         got = list(monitor(iter(sent), timeout=120))
         report = [(d.sequence, d.case, d.rejected_field, d.reason[:120]) for d in got]
         assert [d.sequence for d in got] == [o.sequence for o in sent], report
@@ -106,9 +113,10 @@ def main(binary):
         assert got[0].cloud.points_kept > 0 and got[0].cloud.on_robots == 0, got[0].cloud
         # 1.5x the simulated forces: a material error beyond the halt limit.
         assert got[2].case == HALT and "material_error" in got[2].reason, report
-        rejected = [(got[i].case, got[i].rejected_field) for i in (3, 4, 5, 6)]
+        rejected = [(got[i].case, got[i].rejected_field) for i in (3, 4, 5, 6, 8)]
         assert rejected == [(REJECTED, "stage"), (REJECTED, "clouds[0].xyz_f32"),
-                            (REJECTED, "wrenches[0].force_n"), (REJECTED, "job_id")], report
+                            (REJECTED, "wrenches[0].force_n"), (REJECTED, "job_id"),
+                            (REJECTED, "joint_angles[0].rad[2]")], report
 
         raw = channel.stream_stream("/layup.v1.Planner/Monitor",
                                     request_serializer=lambda b: b,
