@@ -257,6 +257,18 @@ fn json_schema_describes_the_job_format() {
             assert!(job.get(r.as_str().unwrap()).is_some());
         }
     }
+    // Monitor: every setting the parser has is in the schema, with its default.
+    let defaults = serde_json::to_value(layup::monitor::MonitorParams::default()).unwrap();
+    for (k, v) in defaults.as_object().unwrap() {
+        let declared = &props["monitor"]["properties"][k];
+        assert!(declared.is_object(), "monitor.{k} missing from the schema");
+        assert_eq!(
+            declared["default"].as_f64().map(|d| (d - v.as_f64().unwrap()).abs() < 1e-12),
+            v.as_f64().map(|_| true),
+            "monitor.{k}: schema default {} against {v}",
+            declared["default"]
+        );
+    }
     // Limits and search: every schema field is accepted by the parser.
     for section in ["limits", "search", "monitor"] {
         for (k, _) in props[section]["properties"].as_object().unwrap() {
