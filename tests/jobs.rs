@@ -263,7 +263,9 @@ fn json_schema_describes_the_job_format() {
         let declared = &props["monitor"]["properties"][k];
         assert!(declared.is_object(), "monitor.{k} missing from the schema");
         assert_eq!(
-            declared["default"].as_f64().map(|d| (d - v.as_f64().unwrap()).abs() < 1e-12),
+            declared["default"]
+                .as_f64()
+                .map(|d| (d - v.as_f64().unwrap()).abs() < 1e-12),
             v.as_f64().map(|_| true),
             "monitor.{k}: schema default {} against {v}",
             declared["default"]
