@@ -309,6 +309,8 @@ async fn drive(
                 .map(|g| g.tcp.clone().unwrap_or_default())
                 .collect();
             let mut grasps = grasps_of(job, &s, &poses)?;
+            // The robots reach the executed grasps from the plan's joint angles.
+            let planned: Vec<Vec<f64>> = st.grasps.iter().map(|g| g.joints_rad.clone()).collect();
             let mut warm: Option<Vec<crate::geometry::Point3>> = predicted.get(stage).cloned();
             for round in 0..a.rounds.max(1) {
                 // From the expected shape, else from the flat sheet (a cold solve), else from
@@ -331,8 +333,6 @@ async fn drive(
                     break 'stages;
                 };
                 last_real = Some(sheet.clone());
-                let planned: Vec<Vec<f64>> =
-                    st.grasps.iter().map(|g| g.joints_rad.clone()).collect();
                 let robots = robot_bodies(job, &grasps, &planned);
                 let clouds = observe_clouds(job, &sheet, &robots, &sensors, &mut rng);
                 let forces = noisy_forces(&forces, a.force_noise, &mut rng);

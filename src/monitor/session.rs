@@ -438,7 +438,7 @@ impl MonitorSession {
             deviation_mean_m: None,
             deviation_p95_m: None,
         };
-        let robots = if input.clouds.is_empty() {
+        let bodies = if input.clouds.is_empty() {
             Vec::new()
         } else {
             self.robot_bodies(stage, &grasps, input.joints.as_deref())
@@ -449,7 +449,7 @@ impl MonitorSession {
             let sheet = process_with(
                 &input.clouds,
                 &part.mold_query,
-                &robots,
+                &bodies,
                 &self.cloud,
                 &mut self.mold_band,
             )?;

@@ -56,8 +56,8 @@ impl RobotSetup {
 
     /// The joint angles (rad) a cell running `planned` (a plan's angles for a nearby pose)
     /// takes to `tcp_in_cell`: `planned` itself where it puts the TCP there (within 1e-5 m and
-    /// rad: the plan's angles are solved to 1e-6), else the inverse kinematics nearest to it (best manipulability without it);
-    /// `None` when unreachable.
+    /// rad: the plan's angles are solved to 1e-6), else the inverse kinematics nearest to it
+    /// (best manipulability without it); `None` when unreachable.
     pub fn joints_near(&self, tcp_in_cell: &Pose, planned: Option<&[f64]>) -> Option<Vec<f64>> {
         let planned = planned.filter(|q| q.len() == self.arm.dof());
         if let Some(q) = planned {
