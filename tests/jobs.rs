@@ -132,6 +132,20 @@ fn bad_draping_robots_and_limits_are_rejected_naming_the_field() {
     assert_eq!(build(&j).unwrap_err().field, "limits.max_droop_m");
 
     let mut j = base_job();
+    j["limits"]["min_arm_clearance_m"] = serde_json::json!(-0.01);
+    assert_eq!(build(&j).unwrap_err().field, "limits.min_arm_clearance_m");
+
+    // The arms' bodies: radii in [0, 0.5] m; 0 is allowed (leaves the part out).
+    for (key, bad) in [("link_radius", -0.01), ("tool_radius", 0.6)] {
+        let mut j = base_job();
+        j["robots"][1][key] = serde_json::json!(bad);
+        let e = build(&j).unwrap_err();
+        assert_eq!(e.field, format!("robots[1].{key}"), "{e}");
+        j["robots"][1][key] = serde_json::json!(0.0);
+        assert!(build(&j).is_ok());
+    }
+
+    let mut j = base_job();
     j["limits"]["max_drop_m"] = serde_json::json!(1.0);
     let e = build(&j).unwrap_err();
     assert!(

@@ -3,6 +3,7 @@
 
 use layup::robot::{
     ArmModel, IkParams, Pose, forward, jacobian, manipulability, rotation_log, solve_ik,
+    solve_ik_all,
 };
 use nalgebra::Vector3;
 
@@ -148,4 +149,42 @@ fn ik_prefers_the_most_manipulable_iiwa_solution_and_rejects_unreachable_poses()
     );
     let far = Pose::from_vectors(Vector3::new(2.0, 0.0, 0.5), Vector3::zeros());
     assert!(solve_ik(&arm, &far, &IkParams::default()).is_none());
+}
+
+/// Every distinct solution reaches the pose within limits; solutions are distinct by more than
+/// the 1e-4 rad de-duplication; the best-manipulability one is what `solve_ik` returns; a UR10
+/// pose well inside the workspace has several branches (shoulder, elbow, wrist: up to 8).
+#[test]
+fn ik_lists_the_distinct_branches_of_a_pose() {
+    let arm = ArmModel::ur10();
+    let q0 = [0.4, -1.1, 1.3, -1.7, -1.4, 0.2];
+    let target = forward(&arm, &q0);
+    let params = IkParams {
+        seeds: 48,
+        ..IkParams::default()
+    };
+    let all = solve_ik_all(&arm, &target, &params);
+    assert!(all.len() >= 4, "only {} branches", all.len());
+    for (i, s) in all.iter().enumerate() {
+        assert!(arm.within_limits(&s.q));
+        let (dp, dr) = forward(&arm, &s.q).error_to(&target);
+        assert!(dp < 1e-6 && dr < 1e-6, "{dp} {dr}");
+        for t in &all[..i] {
+            let apart =
+                s.q.iter()
+                    .zip(&t.q)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+            assert!(apart > 1e-4);
+        }
+    }
+    assert!(all.iter().map(|s| s.converged_seeds).sum::<usize>() <= 48);
+    let best = solve_ik(&arm, &target, &params).unwrap();
+    let top = all
+        .iter()
+        .map(|s| s.manipulability)
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!((best.manipulability - top).abs() < 1e-9);
+    let far = Pose::from_vectors(Vector3::new(2.0, 0.0, 0.5), Vector3::zeros());
+    assert!(solve_ik_all(&arm, &far, &params).is_empty());
 }

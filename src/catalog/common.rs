@@ -75,6 +75,8 @@ pub fn robot(model: &str, x: f64, y: f64, yaw: f64) -> RobotDoc {
             rotation: [std::f64::consts::PI, 0.0, 0.0],
         }),
         jaw: None,
+        link_radius: None,
+        tool_radius: None,
     }
 }
 

@@ -34,6 +34,12 @@ pub struct Limits {
     pub max_alignment_m: f64,
     /// 8. Smallest Yoshikawa manipulability of every robot. Default 0.01.
     pub min_manipulability: f64,
+    /// 8. Smallest gap (m) between each robot's links (capsules of the robot's `link_radius`
+    ///    around its DH links) and the mold, the sheet (beyond its own jaw) and the other
+    ///    robots' bodies; the wrist (last link and tool), which the grasp pose alone places,
+    ///    must only not touch (`constraints::arm_clearance`). Default 0.01 m (on top of radii
+    ///    a little larger than the arms').
+    pub min_arm_clearance_m: f64,
 }
 
 impl Default for Limits {
@@ -50,6 +56,7 @@ impl Default for Limits {
             max_droop_m: 0.6,
             max_alignment_m: 0.05,
             min_manipulability: 0.01,
+            min_arm_clearance_m: 0.01,
         }
     }
 }
@@ -70,6 +77,7 @@ impl Limits {
             ("max_droop_m", self.max_droop_m),
             ("max_alignment_m", self.max_alignment_m),
             ("min_manipulability", self.min_manipulability),
+            ("min_arm_clearance_m", self.min_arm_clearance_m),
         ]
         .into_iter()
         .find(|(_, v)| !(v.is_finite() && *v >= 0.0))

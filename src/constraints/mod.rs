@@ -1,11 +1,16 @@
 //! The eight process constraints of SPEC §4 (paper §III): limits, the report, and their evaluation
 //! on a solved state; the cheap ones (reachability, manipulability) before any FEM solve.
 
+mod arm_clearance;
 mod evaluate;
 mod limits;
 mod reach;
 mod report;
 
+pub use arm_clearance::{
+    ArmBodyCapsules, ArmClearance, Gap, Obstacle, Surroundings, arm_capsules, arm_clearance,
+    jaw_exemption_m,
+};
 pub use evaluate::{SolvedState, evaluate};
 pub use limits::Limits;
 pub use reach::{Reachability, reachability};

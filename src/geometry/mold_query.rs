@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::math::{Pose as PPose, Vector as PVec};
 use parry3d_f64::query::{self, PointQuery};
-use parry3d_f64::shape::{CompositeShapeRef, TriMesh, Triangle, TrianglePointLocation};
+use parry3d_f64::shape::{CompositeShapeRef, Segment, TriMesh, Triangle, TrianglePointLocation};
 
 use super::{Mold, Point3};
 
@@ -172,6 +172,26 @@ impl MoldQuery {
             }
         }
         best
+    }
+
+    /// Smallest distance (m) from the segment `a`–`b` to the mold (0 where it passes through a
+    /// mold triangle), considering only mold triangles within `max_distance_m` of the segment's
+    /// bounding box; `None` when there is none that close.
+    pub fn segment_distance(&self, a: &Point3, b: &Point3, max_distance_m: f64) -> Option<f64> {
+        let seg = Segment::new(pv(a), pv(b));
+        let lo = a.inf(b) - Point3::repeat(max_distance_m);
+        let hi = a.sup(b) + Point3::repeat(max_distance_m);
+        self.mesh
+            .bvh()
+            .intersect_aabb(&Aabb::new(pv(&lo), pv(&hi)))
+            .filter_map(|m| {
+                let mt = self.mesh.triangle(m);
+                query::distance(&PPose::IDENTITY, &seg, &PPose::IDENTITY, &mt)
+                    .ok()
+                    .map(|r| r.distance)
+            })
+            .filter(|&d| d <= max_distance_m)
+            .min_by(f64::total_cmp)
     }
 
     /// The first mold triangle the triangle (a, b, c) intersects, if any.

@@ -16,7 +16,7 @@ use crate::geometry::{
 use crate::monitor::MonitorParams;
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
-use crate::robot::{ArmModel, Jaw, Pose, RobotSetup};
+use crate::robot::{ArmBody, ArmModel, Jaw, Pose, RobotSetup};
 use crate::shell::{BendingModel, ROUND_OFF_LOAD_SHARE, unresolvable_round_off};
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -209,6 +209,14 @@ pub struct RobotDoc {
     pub tcp: Option<PoseDoc>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub jaw: Option<JawDoc>,
+    /// Radius of the arm's links for the collision check of constraint 8, m in [0, 0.5]
+    /// (default 0.06; 0 leaves the links out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_radius: Option<f64>,
+    /// Radius of the tool (flange to TCP) for the same check, m in [0, 0.5] (default 0.04;
+    /// 0 leaves it out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool_radius: Option<f64>,
 }
 
 /// Planner settings (SPEC §5). Every field optional.
@@ -532,11 +540,27 @@ impl JobDoc {
                 }
                 None => Jaw::default(),
             };
+            let mut body = ArmBody::for_arm(&arm);
+            for (name, given, slot) in [
+                ("link_radius", r.link_radius, &mut body.link_radius_m),
+                ("tool_radius", r.tool_radius, &mut body.tool_radius_m),
+            ] {
+                if let Some(v) = given {
+                    if !(v.is_finite() && (0.0..=0.5).contains(&v)) {
+                        return Err(InputError::new(
+                            format!("robots[{i}].{name}"),
+                            format!("must be a length in metres in [0, 0.5], got {v}"),
+                        ));
+                    }
+                    *slot = v;
+                }
+            }
             robots.push(RobotSetup {
                 arm,
                 base,
                 tcp,
                 jaw,
+                body,
             });
         }
         if let Some((field, v)) = self.limits.invalid() {

@@ -3,9 +3,11 @@
 //! constraints 1–7. Each worker thread has its own solver workspace over the job's one symbolic
 //! factorisation.
 
+use super::arm_choice::{choose_arms, with_clearance};
 use super::{Candidate, SearchParams};
 use crate::constraints::{
-    ConstraintKind, ConstraintReport, Limits, SolvedState, evaluate, reachability,
+    ArmClearance, ConstraintKind, ConstraintReport, Limits, SolvedState, Surroundings, evaluate,
+    reachability,
 };
 use crate::geometry::Point3;
 use crate::part::{Part, SettleParams, settle, stage_supports};
@@ -34,6 +36,9 @@ pub struct EvaluatedState {
     pub report: ConstraintReport,
     /// Joint angles per robot (rad), where reachable.
     pub joints: Vec<Option<Vec<f64>>>,
+    /// How far each robot's body clears the mold, the sheet (once solved) and the other robots
+    /// at `joints`; `None` where unreachable or not checked yet.
+    pub clearances: Vec<Option<ArmClearance>>,
     /// Equilibrium positions (m), when solved.
     pub positions: Option<Vec<Point3>>,
     /// Reaction wrench of each gripper on the sheet.
@@ -72,6 +77,7 @@ pub(crate) fn cheap_check(
         outcome: StateOutcome::Pending,
         report: ConstraintReport::default(),
         joints: Vec::new(),
+        clearances: Vec::new(),
         positions: None,
         reactions: Vec::new(),
         energies: Energies::default(),
@@ -136,10 +142,42 @@ pub(crate) fn cheap_check(
             }
         }
     }
+    // The arms' bodies against the mold and each other (the sheet once it is solved). Only
+    // whether they clear matters here: the mold is searched just beyond the limit.
+    let around = Surroundings {
+        mold: &part.mold_query,
+        sheet: None,
+        horizon_m: limits.min_arm_clearance_m + 0.01,
+    };
+    let choice = choose_arms(
+        robots,
+        &state.candidate.grasps,
+        &state.joints,
+        &around,
+        limits,
+        &params.ik,
+    );
+    let reach = with_clearance(&reach.manipulability, robots, &choice, limits);
+    state.joints = choice.joints;
+    state.clearances = choice.clearances;
+    if !reach.satisfied {
+        state.outcome = StateOutcome::Pruned(
+            reach
+                .detail
+                .clone()
+                .unwrap_or_else(|| "arm clearance".into()),
+        );
+    }
+    state.report.set(ConstraintKind::Manipulability, reach);
     state
 }
 
-/// Solves a `Pending` state (warm-started from `initial` when given) and judges constraints 1–7.
+/// Gaps between an arm and the mold beyond this (m) are not looked for in a solved state (the
+/// plan reports them).
+const ARM_HORIZON_M: f64 = 0.5;
+
+/// Solves a `Pending` state (warm-started from `initial` when given), judges constraints 1–7
+/// and checks the arms' bodies against the solved sheet (constraint 8).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve_state(
     part: &Part,
@@ -149,7 +187,7 @@ pub(crate) fn solve_state(
     state: &mut EvaluatedState,
     ws: &mut Workspace,
     initial: Option<&[Point3]>,
-    newton_iterations: usize,
+    params: &SearchParams,
 ) {
     let jaws: Vec<Jaw> = robots.iter().map(|r| r.jaw).collect();
     let stage = state.stage;
@@ -165,7 +203,7 @@ pub(crate) fn solve_state(
         gravity: *gravity,
         ..SettleParams::default()
     };
-    settle_params.newton.max_iterations = newton_iterations;
+    settle_params.newton.max_iterations = params.max_newton_iterations;
     let settled = settle(part, ws, supports, initial, &settle_params);
     state.fem_solves = settled.solves;
     state.newton_iterations = settled.iterations;
@@ -188,6 +226,18 @@ pub(crate) fn solve_state(
         .get(ConstraintKind::Manipulability)
         .cloned()
         .expect("cheap checks ran first");
+    // The arms against the solved sheet too: other IK solutions where the first one's body
+    // comes too close to it.
+    let around = Surroundings {
+        mold: &part.mold_query,
+        sheet: Some(&settled.report.positions),
+        horizon_m: ARM_HORIZON_M,
+    };
+    let choice = choose_arms(robots, &grasps, &state.joints, &around, limits, &params.ik);
+    let manip = with_clearance(&manip, robots, &choice, limits);
+
+    state.joints = choice.joints;
+    state.clearances = choice.clearances;
     state.report = evaluate(&solved, limits, &manip);
     state.reactions = settled.report.reactions[sup.first_grasp_set..].to_vec();
     state.energies = settled.report.energies;

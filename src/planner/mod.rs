@@ -3,6 +3,7 @@
 //! impedance layer, and take the shortest path. Pure: progress and cancellation are callbacks.
 
 mod ahead;
+mod arm_choice;
 mod candidates;
 mod evaluate_stage;
 mod graph;
@@ -10,6 +11,7 @@ mod params;
 mod plan;
 mod search;
 
+pub use arm_choice::{ArmChoice, choose_arms, with_clearance};
 pub use candidates::ply_size_m;
 pub use candidates::{Candidate, StageFrame, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};

@@ -22,6 +22,23 @@ pub struct PlannedGrasp {
     pub rotation_vector: [f64; 3],
     /// Joint angles (rad).
     pub joints: Vec<f64>,
+    /// Smallest gap (m) between this robot's links (`robots[k].link_radius` capsules at
+    /// `joints`, all but the base column and the last link) and the mold, the predicted sheet
+    /// beyond its jaw or another robot (constraint 8 wants at least
+    /// `limits.min_arm_clearance_m`); absent without link capsules.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm_clearance_m: Option<f64>,
+    /// What that gap is to: `mold`, `sheet` or `robot k`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm_clearance_to: Option<String>,
+    /// The same for the wrist (the last link and the tool, `robots[k].tool_radius` from the
+    /// flange towards the TCP), which the grasp pose alone places (constraint 8 wants ≥ 0: no
+    /// contact); absent without wrist capsules.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wrist_clearance_m: Option<f64>,
+    /// What the wrist's gap is to.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wrist_clearance_to: Option<String>,
     /// Simulated force of the gripper on the sheet (N) — the reference for force monitoring.
     pub reaction_force_n: [f64; 3],
     /// Simulated moment of the gripper on the sheet about the TCP (N·m).

@@ -118,6 +118,17 @@ fn v3(p: &nalgebra::Vector3<f64>) -> [f64; 3] {
 }
 
 fn planned_grasps(s: &EvaluatedState) -> Vec<PlannedGrasp> {
+    let clearance = |r: usize| s.clearances.get(r).copied().flatten();
+    let links = |r: usize| {
+        clearance(r)
+            .map(|c| c.links)
+            .filter(|g| g.gap_m.is_finite())
+    };
+    let wrist = |r: usize| {
+        clearance(r)
+            .map(|c| c.wrist)
+            .filter(|g| g.gap_m.is_finite())
+    };
     s.candidate
         .grasps
         .iter()
@@ -132,6 +143,10 @@ fn planned_grasps(s: &EvaluatedState) -> Vec<PlannedGrasp> {
                 rotation: g.pose.rotation_rows(),
                 rotation_vector: v3(&g.pose.rotation_vector()),
                 joints: s.joints.get(r).cloned().flatten().unwrap_or_default(),
+                arm_clearance_m: links(r).map(|c| c.gap_m),
+                arm_clearance_to: links(r).map(|c| c.against.name()),
+                wrist_clearance_m: wrist(r).map(|c| c.gap_m),
+                wrist_clearance_to: wrist(r).map(|c| c.against.name()),
                 reaction_force_n: reaction.map(|x| v3(&x.force_n)).unwrap_or_default(),
                 reaction_moment_nm: reaction.map(|x| v3(&x.moment_nm)).unwrap_or_default(),
             }
@@ -280,7 +295,7 @@ pub fn plan(
                 &mut st,
                 ws,
                 task.warm.as_deref(),
-                params.max_newton_iterations,
+                params,
             );
             let cut = ahead.is_some_and(|f| f.load(Ordering::SeqCst));
             if cut || cancel.load(Ordering::Relaxed) || out_of_time() {

@@ -36,6 +36,12 @@ impl Capsule {
         self.axis_distance_m(p) <= self.radius_m
     }
 
+    /// Gap (m) between this capsule's surface and `other`'s: the distance between the two axes
+    /// less both radii (negative where they overlap).
+    pub fn gap_to(&self, other: &Capsule) -> f64 {
+        segment_distance_m(&self.a, &self.b, &other.a, &other.b) - self.radius_m - other.radius_m
+    }
+
     /// Two unit vectors perpendicular to the axis and to each other (right-handed with the
     /// axis direction a → b).
     pub fn axis_frame(&self) -> (Point3, Point3) {
@@ -56,6 +62,51 @@ impl Capsule {
     }
 }
 
+/// Smallest distance (m) between the segments p1–q1 and p2–q2 (Ericson, "Real-Time Collision
+/// Detection", 5.1.9), degenerate segments included.
+fn segment_distance_m(p1: &Point3, q1: &Point3, p2: &Point3, q2: &Point3) -> f64 {
+    let (d1, d2, r) = (q1 - p1, q2 - p2, p1 - p2);
+    let (a, e, f) = (d1.norm_squared(), d2.norm_squared(), d2.dot(&r));
+    const EPS: f64 = 1e-24;
+    let (s, t) = if a <= EPS && e <= EPS {
+        (0.0, 0.0)
+    } else if a <= EPS {
+        (0.0, (f / e).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(&r);
+        if e <= EPS {
+            ((-c / a).clamp(0.0, 1.0), 0.0)
+        } else {
+            let b = d1.dot(&d2);
+            let denom = a * e - b * b;
+            let mut s = if denom > EPS * a * e {
+                ((b * f - c * e) / denom).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let mut t = (b * s + f) / e;
+            if t < 0.0 {
+                t = 0.0;
+                s = (-c / a).clamp(0.0, 1.0);
+            } else if t > 1.0 {
+                t = 1.0;
+                s = ((b - c) / a).clamp(0.0, 1.0);
+            }
+            (s, t)
+        }
+    };
+    ((p1 + d1 * s) - (p2 + d2 * t)).norm()
+}
+
+/// Which part of the arm a capsule covers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BodyPart {
+    /// A piece of DH link `i` (0-based): its offset d along joint i's axis, or its length a.
+    Link(usize),
+    /// Flange to TCP.
+    Tool,
+}
+
 /// The capsules of `setup`'s arm at joint angles `q` (rad), links of `link_radius_m` and the
 /// tool of `tool_radius_m` (m; a radius of 0 leaves that part out).
 pub fn body_capsules(
@@ -64,6 +115,19 @@ pub fn body_capsules(
     link_radius_m: f64,
     tool_radius_m: f64,
 ) -> Vec<Capsule> {
+    body_parts(setup, q, link_radius_m, tool_radius_m)
+        .into_iter()
+        .map(|(_, c)| c)
+        .collect()
+}
+
+/// [`body_capsules`] with the part each capsule covers, from the base to the tool.
+pub fn body_parts(
+    setup: &RobotSetup,
+    q: &[f64],
+    link_radius_m: f64,
+    tool_radius_m: f64,
+) -> Vec<(BodyPart, Capsule)> {
     let frames = joint_frames(&setup.arm, q);
     let to_cell = |p: &Point3| setup.base.transform_point(p);
     let mut out = Vec::new();
@@ -74,11 +138,12 @@ pub fn body_capsules(
             let end = frames[i + 1].translation;
             for (a, b) in [(start, elbow), (elbow, end)] {
                 if (b - a).norm() > 1e-9 {
-                    out.push(Capsule {
+                    let capsule = Capsule {
                         a: to_cell(&a),
                         b: to_cell(&b),
                         radius_m: link_radius_m,
-                    });
+                    };
+                    out.push((BodyPart::Link(i), capsule));
                 }
             }
         }
@@ -89,11 +154,12 @@ pub fn body_capsules(
         let (a, tip) = (flange.translation, tcp.translation);
         let length = (tip - a).norm();
         if length > tool_radius_m {
-            out.push(Capsule {
+            let capsule = Capsule {
                 a,
                 b: a + (tip - a) * ((length - tool_radius_m) / length),
                 radius_m: tool_radius_m,
-            });
+            };
+            out.push((BodyPart::Tool, capsule));
         }
     }
     out
@@ -102,7 +168,7 @@ pub fn body_capsules(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::{ArmModel, Jaw, Pose, forward};
+    use crate::robot::{ArmBody, ArmModel, Jaw, Pose, forward};
     use nalgebra::Vector3;
 
     fn ur10_setup() -> RobotSetup {
@@ -111,6 +177,7 @@ mod tests {
             base: Pose::from_vectors(Vector3::new(1.1, -0.35, 0.0), Vector3::new(0.0, 0.0, 0.3)),
             tcp: Pose::from_vectors(Vector3::new(0.0, 0.0, 0.1), Vector3::new(3.0, 0.0, 0.0)),
             jaw: Jaw::default(),
+            body: ArmBody::for_arm(&ArmModel::ur10()),
         }
     }
 
@@ -131,6 +198,36 @@ mod tests {
             (lo, hi),
             (Point3::new(-0.1, -0.1, -0.1), Point3::new(1.1, 0.1, 0.1))
         );
+    }
+
+    /// Segment distances against hand-computed cases: crossing, parallel, end to end, a point.
+    #[test]
+    fn the_gap_between_capsules_is_the_axes_distance_less_both_radii() {
+        let cap = |a: [f64; 3], b: [f64; 3], r: f64| Capsule {
+            a: Point3::from(a),
+            b: Point3::from(b),
+            radius_m: r,
+        };
+        let x = cap([-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.1);
+        // Skew, crossing above the middle at height 0.5.
+        let g = x.gap_to(&cap([0.0, -1.0, 0.5], [0.0, 1.0, 0.5], 0.05));
+        assert!((g - 0.35).abs() < 1e-15, "{g}");
+        // Parallel, offset by (0, 0.3, 0.4): distance 0.5.
+        let g = x.gap_to(&cap([0.5, 0.3, 0.4], [3.0, 0.3, 0.4], 0.1));
+        assert!((g - 0.3).abs() < 1e-15, "{g}");
+        // Collinear beyond the end: 2 − 1 = 1 apart.
+        let g = x.gap_to(&cap([2.0, 0.0, 0.0], [4.0, 0.0, 0.0], 0.0));
+        assert!((g - 0.9).abs() < 1e-15, "{g}");
+        // Past the end of both: (1,0,0) to (2,1,0) is √2.
+        let g = x.gap_to(&cap([2.0, 1.0, 0.0], [2.0, 3.0, 0.0], 0.0));
+        assert!((g - (2f64.sqrt() - 0.1)).abs() < 1e-15, "{g}");
+        // A point (degenerate segment) over the middle, and overlapping capsules.
+        let g = x.gap_to(&cap([0.3, 0.0, 0.2], [0.3, 0.0, 0.2], 0.05));
+        assert!((g - 0.05).abs() < 1e-15, "{g}");
+        assert!(x.gap_to(&cap([0.0, -1.0, 0.1], [0.0, 1.0, 0.1], 0.05)) < 0.0);
+        // Symmetric.
+        let y = cap([0.2, -0.7, 0.3], [0.9, 0.4, -0.2], 0.02);
+        assert!((x.gap_to(&y) - y.gap_to(&x)).abs() < 1e-15);
     }
 
     /// The capsules run from the base through every joint to the flange (each DH piece its own

@@ -21,6 +21,34 @@ impl Default for Jaw {
     }
 }
 
+/// The arm's body for collision checks: capsules of these radii around its DH links and its
+/// tool (`robot::body_capsules`). A radius of 0 leaves that part out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmBody {
+    /// Radius (m) of the capsule around every DH link piece. Default
+    /// [`ArmBody::for_arm`]: 0.05 m for a UR10 (its wrist and forearm are ~0.09–0.1 m
+    /// across), 0.065 m for an iiwa 7 (~0.12–0.13 m).
+    pub link_radius_m: f64,
+    /// Radius (m) of the capsule from the flange towards the TCP, stopping this radius short of
+    /// it (the gripper's body). Default 0.04 m.
+    pub tool_radius_m: f64,
+}
+
+impl ArmBody {
+    /// The default body of an arm model (by [`ArmModel::name`]); 0.06 m links for other models.
+    pub fn for_arm(arm: &ArmModel) -> Self {
+        let link_radius_m = match arm.name.as_str() {
+            "ur10" => 0.05,
+            "kuka-iiwa7" => 0.065,
+            _ => 0.06,
+        };
+        Self {
+            link_radius_m,
+            tool_radius_m: 0.04,
+        }
+    }
+}
+
 /// One arm installed in the cell.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RobotSetup {
@@ -31,6 +59,7 @@ pub struct RobotSetup {
     /// y into the sheet and z along the sheet normal (up for a sheet held flat).
     pub tcp: Pose,
     pub jaw: Jaw,
+    pub body: ArmBody,
 }
 
 impl RobotSetup {

@@ -63,11 +63,49 @@ pub struct IkSolution {
 /// Solves FK(q) = `target` (flange pose in the base frame). `None` when no seed converges within
 /// the joint limits: the pose is unreachable (or very nearly singular).
 pub fn solve_ik(arm: &ArmModel, target: &Pose, params: &IkParams) -> Option<IkSolution> {
+    let all = converged(arm, target, params);
+    let count = all.len();
+    let mut best: Option<(f64, IkSolution)> = None;
+    for s in all {
+        let score = match &params.preference {
+            IkPreference::Manipulability => -s.manipulability,
+            IkPreference::Nearest(r) => s.q.iter().zip(r).map(|(a, b)| (a - b).powi(2)).sum(),
+        };
+        if best.as_ref().is_none_or(|(b, _)| score < *b - 1e-12) {
+            best = Some((score, s));
+        }
+    }
+    best.map(|(_, mut s)| {
+        s.converged_seeds = count;
+        s
+    })
+}
+
+/// Every distinct converged solution for `target` (flange pose in the base frame), in the order
+/// of the seeds that first found them: solutions within 1e-4 rad of each other in every joint
+/// count once (`converged_seeds` says how many seeds reached each). Empty when the pose is
+/// unreachable.
+pub fn solve_ik_all(arm: &ArmModel, target: &Pose, params: &IkParams) -> Vec<IkSolution> {
+    let mut out: Vec<IkSolution> = Vec::new();
+    for s in converged(arm, target, params) {
+        match out
+            .iter_mut()
+            .find(|o| o.q.iter().zip(&s.q).all(|(a, b)| (a - b).abs() <= 1e-4))
+        {
+            Some(same) => same.converged_seeds += 1,
+            None => out.push(s),
+        }
+    }
+    out
+}
+
+/// The solution of every seed that converges, in seed order (each with `converged_seeds` 1).
+fn converged(arm: &ArmModel, target: &Pose, params: &IkParams) -> Vec<IkSolution> {
     // A cheap reachability bound first: no seed can reach beyond the summed link lengths.
     if target.translation.norm() > arm.reach_m() * 1.0001
         || !target.translation.iter().all(|v| v.is_finite())
     {
-        return None;
+        return Vec::new();
     }
     let mut seeds: Vec<Vec<f64>> = Vec::with_capacity(params.seeds.max(1));
     if let Some(s) = &params.start {
@@ -88,35 +126,17 @@ pub fn solve_ik(arm: &ArmModel, target: &Pose, params: &IkParams) -> Option<IkSo
             .collect();
         seeds.push(q);
     }
-    let mut best: Option<(f64, IkSolution)> = None;
-    let mut converged = 0;
-    for seed in seeds {
-        let Some((q, ep, er)) = descend(arm, target, seed, params) else {
-            continue;
-        };
-        converged += 1;
-        let w = manipulability(arm, &q);
-        let score = match &params.preference {
-            IkPreference::Manipulability => -w,
-            IkPreference::Nearest(r) => q.iter().zip(r).map(|(a, b)| (a - b).powi(2)).sum(),
-        };
-        if best.as_ref().is_none_or(|(s, _)| score < *s - 1e-12) {
-            best = Some((
-                score,
-                IkSolution {
-                    q,
-                    manipulability: w,
-                    position_error_m: ep,
-                    orientation_error_rad: er,
-                    converged_seeds: 0,
-                },
-            ));
-        }
-    }
-    best.map(|(_, mut s)| {
-        s.converged_seeds = converged;
-        s
-    })
+    seeds
+        .into_iter()
+        .filter_map(|seed| descend(arm, target, seed, params))
+        .map(|(q, ep, er)| IkSolution {
+            manipulability: manipulability(arm, &q),
+            q,
+            position_error_m: ep,
+            orientation_error_rad: er,
+            converged_seeds: 1,
+        })
+        .collect()
 }
 
 fn clamp(arm: &ArmModel, q: &[f64]) -> Vec<f64> {

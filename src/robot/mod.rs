@@ -11,9 +11,9 @@ mod manipulability;
 mod pose;
 
 pub use arm::{ArmModel, DhJoint, UnknownModel};
-pub use body::{Capsule, body_capsules};
-pub use cell::{Jaw, RobotSetup};
-pub use ik::{IkParams, IkPreference, IkSolution, solve_ik};
+pub use body::{BodyPart, Capsule, body_capsules, body_parts};
+pub use cell::{ArmBody, Jaw, RobotSetup};
+pub use ik::{IkParams, IkPreference, IkSolution, solve_ik, solve_ik_all};
 pub use kinematics::{forward, jacobian, joint_frames};
 pub use manipulability::manipulability;
 pub use pose::{Pose, rotation_angle, rotation_log};

@@ -17,6 +17,15 @@ pub struct GraspDoc {
     pub joints: Vec<f64>,
     pub reaction_force_n: [f64; 3],
     pub reaction_moment_nm: [f64; 3],
+    /// Absent in plans stored before the arms' bodies were checked.
+    #[serde(default)]
+    pub arm_clearance_m: Option<f64>,
+    #[serde(default)]
+    pub arm_clearance_to: Option<String>,
+    #[serde(default)]
+    pub wrist_clearance_m: Option<f64>,
+    #[serde(default)]
+    pub wrist_clearance_to: Option<String>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -109,6 +118,10 @@ impl GraspDoc {
             joints_rad: self.joints.clone(),
             reaction_force_n: Some(v3(&self.reaction_force_n)),
             reaction_moment_nm: Some(v3(&self.reaction_moment_nm)),
+            arm_clearance_m: self.arm_clearance_m,
+            arm_clearance_to: self.arm_clearance_to.clone().unwrap_or_default(),
+            wrist_clearance_m: self.wrist_clearance_m,
+            wrist_clearance_to: self.wrist_clearance_to.clone().unwrap_or_default(),
         }
     }
 }

@@ -6,7 +6,7 @@ use layup::geometry::{
     DrapingSource, FishnetParams, MeshOptions, PlyMesh, Point2, Point3, Polygon, Zone, mesh_ply,
 };
 use layup::part::{Grasp, Part, PartOptions, grasp_frame_pose};
-use layup::robot::{ArmModel, Jaw, Pose, RobotSetup};
+use layup::robot::{ArmBody, ArmModel, Jaw, Pose, RobotSetup};
 use layup::shell::{Material, Membrane};
 use nalgebra::Vector3;
 
@@ -65,6 +65,7 @@ pub fn ur10_pair() -> Vec<RobotSetup> {
             base: Pose::from_vectors(Vector3::new(1.1, y, 0.0), Vector3::zeros()),
             tcp,
             jaw: Jaw::default(),
+            body: ArmBody::for_arm(&ArmModel::ur10()),
         })
         .collect()
 }
