@@ -194,6 +194,35 @@ fn an_infeasible_job_names_the_blocking_stage_and_constraints() {
     }
 }
 
+/// Arms too thick (0.3 m links) to reach their grasps without touching the table or each other:
+/// every state fails constraint 8 before any FEM solve, and the report says which robot hits what.
+#[test]
+fn arms_too_thick_to_clear_block_every_stage_with_the_reason() {
+    let mut job = small_job(false);
+    for r in &mut job.robots {
+        r.body.link_radius_m = 0.3;
+    }
+    match run(&job) {
+        Err(PlanError::NoPlan(np)) => {
+            assert_eq!(np.blocking.len(), 3);
+            for b in &np.blocking {
+                assert!(b.rejected_by.get("manipulability").copied().unwrap_or(0) > 0);
+                let why = &b.reasons["manipulability"];
+                assert!(
+                    why.starts_with("robot")
+                        && why.contains("reaches its grasp only with its links"),
+                    "{why}"
+                );
+            }
+            let c = &np.blocking[0];
+            assert_eq!(c.rejected_by.get("fem_not_converged"), None);
+        }
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    }
+    // The same job with the usual arms plans (the check is not what blocks a job by default).
+    assert!(run(&small_job(false)).is_ok());
+}
+
 #[test]
 fn progress_is_reported_and_cancellation_stops_the_search() {
     let job = small_job(false);

@@ -168,7 +168,7 @@ pub fn with_clearance(
             (
                 "links",
                 c.links,
-                format!("at least {limit} m (min_arm_clearance_m)"),
+                format!("at least {limit} m, min_arm_clearance_m"),
             )
         } else {
             ("wrist", c.wrist, "no contact".to_string())

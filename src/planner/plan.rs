@@ -154,6 +154,9 @@ pub struct Blocking {
     /// a `NoPlan`; in a time-limit report false for a stage the budget cut short).
     pub exhausted: bool,
     pub rejected_by: BTreeMap<String, usize>,
+    /// One reason per rejecting constraint (as in `rejected_by`), from the first of the stage's
+    /// states that gives one: e.g. which robot reaches its grasp only through what.
+    pub reasons: BTreeMap<String, String>,
     pub closest: Option<ClosestState>,
 }
 

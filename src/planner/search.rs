@@ -666,6 +666,7 @@ fn no_plan_report(
                 exhausted: frames[l].len() >= params.tier_count()
                     && states[l].iter().all(|s| s.outcome != StateOutcome::Pending),
                 rejected_by: counts.per_stage[l].rejected_by.clone(),
+                reasons: reasons(&states[l]),
                 closest,
             }
         })
@@ -680,6 +681,31 @@ fn no_plan_report(
 }
 
 /// Search counts per stage and in all, from the states as they ended.
+/// The first reason each constraint gives for rejecting one of `layer`'s states (its detail, or
+/// the pruning message of a jaw rejection).
+fn reasons(layer: &[EvaluatedState]) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    for s in layer {
+        match &s.outcome {
+            StateOutcome::Pruned(why) if s.report.violated().is_empty() => {
+                out.entry("jaw".to_string()).or_insert_with(|| why.clone());
+            }
+            StateOutcome::NotConverged(why) => {
+                out.entry("fem_not_converged".to_string())
+                    .or_insert_with(|| why.clone());
+            }
+            _ => {
+                for (k, v) in s.report.iter().filter(|(_, v)| !v.satisfied) {
+                    if let Some(d) = &v.detail {
+                        out.entry(k.name().to_string()).or_insert_with(|| d.clone());
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
 fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCounts {
     let mut counts = PlanCounts::default();
     let mut iterations = 0;
