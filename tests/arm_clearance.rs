@@ -9,11 +9,11 @@ use std::sync::atomic::AtomicBool;
 
 use common::ur10_pair;
 use layup::constraints::{
-    ArmBodyCapsules, Limits, Obstacle, Surroundings, arm_capsules, arm_clearance,
+    ArmBodyCapsules, Limits, Obstacle, Surroundings, arm_capsules, arm_clearance, with_clearance,
 };
 use layup::geometry::surface::height_field;
 use layup::geometry::{MoldQuery, Point3};
-use layup::planner::{choose_arms, plan, with_clearance};
+use layup::planner::{choose_arms, plan};
 use layup::robot::{
     BodyPart, IkParams, Pose, RobotSetup, body_parts, joint_frames, manipulability,
 };

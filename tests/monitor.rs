@@ -1110,3 +1110,38 @@ fn the_predicted_sheet_seen_exactly_reads_its_archived_constraints_on_part_b() {
         }
     }
 }
+
+/// A re-simulated state (what validates a correction) judges the arms' bodies at the angles the
+/// cell takes: the plan's grasps clear; robot 1's grasp moved towards robot 0's by 1 cm more
+/// than their wrists' gap in the plan puts the arms into each other, and constraint 8 fails
+/// naming both robots.
+#[test]
+fn a_resimulated_state_with_the_arms_in_each_other_fails_constraint_8() {
+    use layup::constraints::ConstraintKind;
+    let (session, plan) = table_session_and_plan();
+    let grasps = session.grasps(0).to_vec();
+    let wrist_gap = plan.stages[0].grasps[1].wrist_clearance_m.unwrap();
+    assert!(wrist_gap > 0.0 && wrist_gap < 0.06, "{wrist_gap}");
+    let ok = session
+        .resimulate(0, &grasps)
+        .expect("the plan's state re-simulates");
+    assert!(
+        ok.report
+            .get(ConstraintKind::Manipulability)
+            .unwrap()
+            .satisfied
+    );
+    let mut moved = grasps.clone();
+    let towards = (grasps[0].pose.translation - grasps[1].pose.translation).normalize();
+    moved[1].pose.translation += towards * (wrist_gap + 0.01);
+    let r = session
+        .resimulate(0, &moved)
+        .expect("the moved state re-simulates");
+    let m = r.report.get(ConstraintKind::Manipulability).unwrap();
+    assert!(!m.satisfied, "{m:?}");
+    let why = m.detail.as_deref().unwrap();
+    assert!(
+        why.starts_with("robot 1") && why.contains("from robot 0"),
+        "{why}"
+    );
+}

@@ -11,8 +11,10 @@
 //! The base column (the first link's offset d1, which stands where the base is whatever the
 //! angles) is the cell's layout, not the plan's choice, and is left out.
 
+use super::{ConstraintKind, ConstraintValue, Limits};
 use crate::geometry::{MoldQuery, Point3};
-use crate::robot::{BodyPart, Capsule, RobotSetup, body_parts};
+use crate::part::Grasp;
+use crate::robot::{BodyPart, Capsule, RobotSetup, body_parts, manipulability};
 
 /// What a robot's body comes closest to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -213,4 +215,105 @@ fn mold_gap_m(body: &[Capsule], mold: &MoldQuery, horizon_m: f64) -> f64 {
         }
         reach = (reach * 2.0).min(horizon_m);
     }
+}
+
+/// The robots' joint angles for one state and how far each body clears.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmChoice {
+    /// Joint angles (rad) per robot; `None` where unreachable.
+    pub joints: Vec<Option<Vec<f64>>>,
+    /// Each robot's clearance at those angles (against every other robot's chosen body);
+    /// `None` where unreachable.
+    pub clearances: Vec<Option<ArmClearance>>,
+}
+
+impl ArmChoice {
+    /// The robots at `joints` (robot k holding `grasps[k]`), each body's clearance taken
+    /// against the other robots' bodies at their angles.
+    pub fn at(
+        robots: &[RobotSetup],
+        grasps: &[Grasp],
+        joints: Vec<Option<Vec<f64>>>,
+        around: &Surroundings,
+    ) -> ArmChoice {
+        let n = robots.len().min(grasps.len()).min(joints.len());
+        let bodies: Vec<ArmBodyCapsules> = (0..n)
+            .map(|r| {
+                joints[r]
+                    .as_ref()
+                    .map(|q| arm_capsules(&robots[r], q))
+                    .unwrap_or_default()
+            })
+            .collect();
+        let clearances = (0..n)
+            .map(|r| {
+                joints[r].as_ref()?;
+                let others: Vec<(usize, &ArmBodyCapsules)> = bodies
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, b)| k != r && !b.is_empty())
+                    .collect();
+                Some(arm_clearance(
+                    &robots[r],
+                    &bodies[r],
+                    &grasps[r].pose.translation,
+                    around,
+                    &others,
+                ))
+            })
+            .collect();
+        ArmChoice { joints, clearances }
+    }
+}
+
+/// Constraint 8 with the choice folded in: the worst manipulability of the chosen angles, and
+/// failed — naming the robot, the part of its body and what it comes too close to — where a
+/// robot's links clear less than `limits.min_arm_clearance_m` or its wrist touches something. A
+/// `reach` that already fails (unreachable, singular) is kept.
+pub fn with_clearance(
+    reach: &ConstraintValue,
+    robots: &[RobotSetup],
+    choice: &ArmChoice,
+    limits: &Limits,
+) -> ConstraintValue {
+    if !reach.satisfied {
+        return reach.clone();
+    }
+    let worst = robots
+        .iter()
+        .zip(&choice.joints)
+        .filter_map(|(r, q)| q.as_ref().map(|q| manipulability(&r.arm, q)))
+        .fold(f64::INFINITY, f64::min);
+    let mut value = ConstraintValue::judge(
+        ConstraintKind::Manipulability,
+        worst,
+        limits.min_manipulability,
+    );
+    let limit = limits.min_arm_clearance_m;
+    let tightest = choice
+        .clearances
+        .iter()
+        .enumerate()
+        .filter_map(|(k, c)| c.map(|c| (k, c)))
+        .filter(|(_, c)| !c.holds(limit))
+        .max_by(|a, b| a.1.shortfall_m(limit).total_cmp(&b.1.shortfall_m(limit)));
+    if let Some((k, c)) = tightest {
+        value.satisfied = false;
+        let (part, gap, need) = if limit - c.links.gap_m >= -c.wrist.gap_m {
+            (
+                "links",
+                c.links,
+                format!("at least {limit} m, min_arm_clearance_m"),
+            )
+        } else {
+            ("wrist", c.wrist, "no contact".to_string())
+        };
+        value = value.with_detail(format!(
+            "robot {k} ({}) reaches its grasp only with its {part} {:.3} m from {} (needs {need})",
+            robots[k].arm.name,
+            gap.gap_m,
+            gap.against.describe(),
+        ));
+    }
+    value
 }

@@ -17,7 +17,9 @@ use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
 use super::restore::{RestoreEach, moved_each, pull_directions, restore_each};
 use super::shape::{ShapeParams, estimate};
-use crate::constraints::{ConstraintKind, ConstraintReport, reachability};
+use crate::constraints::{
+    ArmChoice, ConstraintKind, ConstraintReport, Surroundings, reachability, with_clearance,
+};
 use crate::geometry::Point3;
 use crate::input::Job;
 use crate::part::{Grasp, StageSupports, stage_supports};
@@ -296,6 +298,31 @@ impl MonitorSession {
         });
         if std::env::var_os("LAYUP_DEBUG_MONITOR").is_some() {
             eprintln!("monitor: re-simulation {:?}", t.elapsed());
+        }
+        r.map(|r| self.with_arms(job, stage, grasps, r))
+    }
+
+    /// Constraint 8's bodies in a re-simulated state: each robot at the joint angles the cell
+    /// takes to its grasp (the plan's, else the inverse kinematics nearest to them), against
+    /// the mold, the re-simulated sheet and the other robots — a correction that would bring an
+    /// arm into the sheet is not validated.
+    fn with_arms(&self, job: &Job, stage: usize, grasps: &[Grasp], mut r: Resim) -> Resim {
+        let planned = &self.archive[stage].joints;
+        let joints = grasps
+            .iter()
+            .zip(&job.robots)
+            .enumerate()
+            .map(|(k, (g, setup))| setup.joints_near(&g.pose, planned.get(k).map(Vec::as_slice)))
+            .collect();
+        let around = Surroundings {
+            mold: &job.part.mold_query,
+            sheet: Some(&r.positions),
+            horizon_m: 0.5,
+        };
+        let choice = ArmChoice::at(&job.robots, grasps, joints, &around);
+        if let Some(m) = r.report.get(ConstraintKind::Manipulability).cloned() {
+            let judged = with_clearance(&m, &job.robots, &choice, &job.limits);
+            r.report.set(ConstraintKind::Manipulability, judged);
         }
         r
     }

@@ -2,29 +2,19 @@
 //! best manipulability; where that body comes closer than `limits.min_arm_clearance_m` to the
 //! mold, the sheet or another robot (or its wrist touches one), the other solutions for the same
 //! TCP pose are looked at: the best-manipulability one among those that clear (and keep the
-//! manipulability limit), else the one that comes closest to clearing. Constraint 8 then fails,
-//! naming the robot and the obstacle, when some robot does not clear.
+//! manipulability limit), else the one that comes closest to clearing. Constraint 8 then fails
+//! (`constraints::with_clearance`), naming the robot and the obstacle, when some robot does not
+//! clear.
 
 use crate::constraints::{
-    ArmBodyCapsules, ArmClearance, ConstraintKind, ConstraintValue, Limits, Obstacle, Surroundings,
-    arm_capsules, arm_clearance,
+    ArmBodyCapsules, ArmChoice, Limits, Obstacle, Surroundings, arm_capsules, arm_clearance,
 };
 use crate::part::Grasp;
-use crate::robot::{ArmModel, IkParams, IkPreference, RobotSetup, manipulability, solve_ik_all};
+use crate::robot::{ArmModel, IkParams, IkPreference, RobotSetup, solve_ik_all};
 
 /// Seeds of the inverse kinematics when the first solution's body does not clear: enough to find
 /// every branch of a 6-DOF arm (up to 8) and several self-motions of a 7-DOF one.
 const ALTERNATIVE_SEEDS: usize = 48;
-
-/// The robots' joint angles for one state and how far each body clears.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ArmChoice {
-    /// Joint angles (rad) per robot; `None` where unreachable.
-    pub joints: Vec<Option<Vec<f64>>>,
-    /// Each robot's clearance at those angles (against every other robot's chosen body);
-    /// `None` where unreachable.
-    pub clearances: Vec<Option<ArmClearance>>,
-}
 
 /// Chooses the joint angles of every robot (robot k holds `grasps[k]`), starting from
 /// `joints` (the best-manipulability solutions of the reachability check). Robots are taken in
@@ -100,14 +90,7 @@ pub fn choose_arms(
             bodies[r] = body;
         }
     }
-    let clearances = (0..n)
-        .map(|r| {
-            joints[r]
-                .is_some()
-                .then(|| clearance_of(r, &bodies[r], &bodies))
-        })
-        .collect();
-    ArmChoice { joints, clearances }
+    ArmChoice::at(robots, grasps, joints, around)
 }
 
 /// `q` (rad) with every joint turned by whole turns as near to `reference` as its limits allow:
@@ -129,56 +112,4 @@ fn unwound(arm: &ArmModel, q: &[f64], reference: &[f64]) -> Vec<f64> {
                 .unwrap_or(v)
         })
         .collect()
-}
-
-/// Constraint 8 with the choice folded in: the worst manipulability of the chosen angles, and
-/// failed — naming the robot, the part of its body and what it comes too close to — where a
-/// robot's links clear less than `limits.min_arm_clearance_m` or its wrist touches something. A
-/// `reach` that already fails (unreachable, singular) is kept.
-pub fn with_clearance(
-    reach: &ConstraintValue,
-    robots: &[RobotSetup],
-    choice: &ArmChoice,
-    limits: &Limits,
-) -> ConstraintValue {
-    if !reach.satisfied {
-        return reach.clone();
-    }
-    let worst = robots
-        .iter()
-        .zip(&choice.joints)
-        .filter_map(|(r, q)| q.as_ref().map(|q| manipulability(&r.arm, q)))
-        .fold(f64::INFINITY, f64::min);
-    let mut value = ConstraintValue::judge(
-        ConstraintKind::Manipulability,
-        worst,
-        limits.min_manipulability,
-    );
-    let limit = limits.min_arm_clearance_m;
-    let tightest = choice
-        .clearances
-        .iter()
-        .enumerate()
-        .filter_map(|(k, c)| c.map(|c| (k, c)))
-        .filter(|(_, c)| !c.holds(limit))
-        .max_by(|a, b| a.1.shortfall_m(limit).total_cmp(&b.1.shortfall_m(limit)));
-    if let Some((k, c)) = tightest {
-        value.satisfied = false;
-        let (part, gap, need) = if limit - c.links.gap_m >= -c.wrist.gap_m {
-            (
-                "links",
-                c.links,
-                format!("at least {limit} m, min_arm_clearance_m"),
-            )
-        } else {
-            ("wrist", c.wrist, "no contact".to_string())
-        };
-        value = value.with_detail(format!(
-            "robot {k} ({}) reaches its grasp only with its {part} {:.3} m from {} (needs {need})",
-            robots[k].arm.name,
-            gap.gap_m,
-            gap.against.describe(),
-        ));
-    }
-    value
 }

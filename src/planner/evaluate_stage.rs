@@ -3,11 +3,11 @@
 //! constraints 1–7. Each worker thread has its own solver workspace over the job's one symbolic
 //! factorisation.
 
-use super::arm_choice::{choose_arms, with_clearance};
+use super::arm_choice::choose_arms;
 use super::{Candidate, SearchParams};
 use crate::constraints::{
     ArmClearance, ConstraintKind, ConstraintReport, Limits, SolvedState, Surroundings, evaluate,
-    reachability,
+    reachability, with_clearance,
 };
 use crate::geometry::Point3;
 use crate::part::{Part, SettleParams, settle, stage_supports};

@@ -11,7 +11,7 @@ mod params;
 mod plan;
 mod search;
 
-pub use arm_choice::{ArmChoice, choose_arms, with_clearance};
+pub use arm_choice::choose_arms;
 pub use candidates::ply_size_m;
 pub use candidates::{Candidate, StageFrame, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};
