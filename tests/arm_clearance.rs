@@ -247,7 +247,7 @@ fn tcp_of(g: &layup::planner::PlannedGrasp) -> Pose {
 
 /// The table job (two UR10s reaching towards each other): the best-manipulability solutions of
 /// its stage-0 grasps overlap (the check is not vacuous), the plan's joint angles clear by the
-/// limit, reach the planned TCPs, and the reported gaps are those of the plan's angles.
+/// limit, reach the planned TCPs, and the reported link gaps are those of the plan's angles.
 #[test]
 fn the_table_job_plans_arms_that_clear_each_other() {
     let text = std::fs::read_to_string(concat!(
@@ -295,6 +295,17 @@ fn the_table_job_plans_arms_that_clear_each_other() {
         };
         let between = pairs(&bodies[0], &bodies[1]);
         assert!(between >= limit, "stage {}: {between}", stage.stage);
+        // The reported link gaps are the smallest over every obstacle, the other robot included.
+        for g in &stage.grasps {
+            let reported = g.arm_clearance_m.unwrap();
+            assert!(reported <= between + 1e-9, "{reported} > {between}");
+            if g.arm_clearance_to
+                .as_deref()
+                .is_some_and(|t| t.starts_with("robot"))
+            {
+                assert!((reported - between).abs() < 1e-9, "{reported} vs {between}");
+            }
+        }
         // The first (best-manipulability) solutions of the same grasps.
         let firsts: Vec<ArmBodyCapsules> = stage
             .grasps
