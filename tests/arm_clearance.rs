@@ -262,6 +262,24 @@ fn the_table_job_plans_arms_that_clear_each_other() {
     let job = doc.build(mold).unwrap();
     let p = plan(&job, &|_| {}, &Arc::new(AtomicBool::new(false))).expect("a plan");
     let limit = job.limits.min_arm_clearance_m;
+    // From stage to stage no joint turns by more than half a turn where a whole turn less (the
+    // same arm pose) is within its limits.
+    for w in p.stages.windows(2) {
+        for (a, b) in w[0].grasps.iter().zip(&w[1].grasps) {
+            for ((x, y), j) in a
+                .joints
+                .iter()
+                .zip(&b.joints)
+                .zip(&job.robots[a.robot].arm.joints)
+            {
+                let turn = std::f64::consts::TAU;
+                let closer = y - (y - x).signum() * turn;
+                let avoidable = (y - x).abs() > std::f64::consts::PI
+                    && (j.min_rad..=j.max_rad).contains(&closer);
+                assert!(!avoidable, "stage {}: {x} → {y}", w[1].stage);
+            }
+        }
+    }
     let mut overlapping_first = 0;
     for stage in &p.stages {
         let mut bodies = Vec::new();

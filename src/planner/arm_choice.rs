@@ -95,7 +95,7 @@ pub fn choose_arms(
 
 /// `q` (rad) with every joint turned by whole turns as near to `reference` as its limits allow:
 /// the same pose of the arm, without gratuitous full turns of a joint against the first solution.
-fn unwound(arm: &ArmModel, q: &[f64], reference: &[f64]) -> Vec<f64> {
+pub(crate) fn unwound(arm: &ArmModel, q: &[f64], reference: &[f64]) -> Vec<f64> {
     let turn = std::f64::consts::TAU;
     q.iter()
         .zip(&arm.joints)

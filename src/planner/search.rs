@@ -25,6 +25,7 @@ use super::plan::{
     StageCounts,
 };
 use crate::input::Job;
+use crate::robot::RobotSetup;
 use crate::shell::Workspace;
 
 /// Progress of a running search.
@@ -171,6 +172,23 @@ fn node(s: &EvaluatedState) -> GraphNode {
             .map(|g| g.pose.rotation * nalgebra::Vector3::x())
             .collect(),
     }
+}
+
+/// The plan's joint angles turned by whole turns (the same arm poses) as near to the previous
+/// stage's as the joint limits allow, so that a cell moving joint by joint from stage to stage
+/// makes no full turn of a joint the poses do not need.
+fn continuous_joints(mut stages: Vec<PlanStage>, robots: &[RobotSetup]) -> Vec<PlanStage> {
+    for i in 1..stages.len() {
+        let (before, after) = stages.split_at_mut(i);
+        for (g, prev) in after[0].grasps.iter_mut().zip(&before[i - 1].grasps) {
+            if let Some(robot) = robots.get(g.robot) {
+                if g.joints.len() == prev.joints.len() {
+                    g.joints = super::arm_choice::unwound(&robot.arm, &g.joints, &prev.joints);
+                }
+            }
+        }
+    }
+    stages
 }
 
 /// The distance each robot's TCP moves between two states (m), in robot order.
@@ -581,7 +599,8 @@ pub fn plan(
                 tacked_vertices: s.tacked,
             }
         })
-        .collect();
+        .collect::<Vec<PlanStage>>();
+    let stages = continuous_joints(stages, &job.robots);
     Ok(Plan {
         name: job.name.clone(),
         stages,
