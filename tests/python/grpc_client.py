@@ -67,6 +67,11 @@ def main(binary):
             assert g.transition_time_s == r["transition_time_s"]
             for gg, rg in zip(g.grasps, r["grasps"]):
                 assert list(gg.joints_rad) == rg["joints"], "joints"
+                # The arms' clearances (proto3 optional doubles: present when the plan has them).
+                assert gg.HasField("arm_clearance_m"), "arm_clearance_m missing"
+                assert gg.arm_clearance_m == rg["arm_clearance_m"], "arm_clearance_m"
+                assert gg.arm_clearance_to == rg["arm_clearance_to"], "arm_clearance_to"
+                assert gg.wrist_clearance_m == rg["wrist_clearance_m"], "wrist_clearance_m"
                 assert [gg.tcp.position.x, gg.tcp.position.y, gg.tcp.position.z] == rg["position"]
 
         req, get_job = stub(planner, "GetJob")
