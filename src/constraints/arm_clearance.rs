@@ -217,6 +217,34 @@ fn mold_gap_m(body: &[Capsule], mold: &MoldQuery, horizon_m: f64) -> f64 {
     }
 }
 
+/// Gaps to the mold beyond this (m) are not looked for where the plan reports them (a solved
+/// state, a re-simulation).
+pub const ARM_HORIZON_M: f64 = 0.5;
+
+/// The clearance of robot `r` with `body` (holding `grasps[r]`) against the surroundings and
+/// the other robots' `bodies` (robot `r`'s own entry and empty ones left out).
+pub fn clearance_among(
+    robots: &[RobotSetup],
+    grasps: &[Grasp],
+    r: usize,
+    body: &ArmBodyCapsules,
+    bodies: &[ArmBodyCapsules],
+    around: &Surroundings,
+) -> ArmClearance {
+    let others: Vec<(usize, &ArmBodyCapsules)> = bodies
+        .iter()
+        .enumerate()
+        .filter(|&(k, b)| k != r && !b.is_empty())
+        .collect();
+    arm_clearance(
+        &robots[r],
+        body,
+        &grasps[r].pose.translation,
+        around,
+        &others,
+    )
+}
+
 /// The robots' joint angles for one state and how far each body clears.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ArmChoice {
@@ -248,17 +276,8 @@ impl ArmChoice {
         let clearances = (0..n)
             .map(|r| {
                 joints[r].as_ref()?;
-                let others: Vec<(usize, &ArmBodyCapsules)> = bodies
-                    .iter()
-                    .enumerate()
-                    .filter(|&(k, b)| k != r && !b.is_empty())
-                    .collect();
-                Some(arm_clearance(
-                    &robots[r],
-                    &bodies[r],
-                    &grasps[r].pose.translation,
-                    around,
-                    &others,
+                Some(clearance_among(
+                    robots, grasps, r, &bodies[r], &bodies, around,
                 ))
             })
             .collect();

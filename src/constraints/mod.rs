@@ -8,8 +8,8 @@ mod reach;
 mod report;
 
 pub use arm_clearance::{
-    ArmBodyCapsules, ArmChoice, ArmClearance, Gap, Obstacle, Surroundings, arm_capsules,
-    arm_clearance, jaw_exemption_m, with_clearance,
+    ARM_HORIZON_M, ArmBodyCapsules, ArmChoice, ArmClearance, Gap, Obstacle, Surroundings,
+    arm_capsules, arm_clearance, clearance_among, jaw_exemption_m, with_clearance,
 };
 pub use evaluate::{SolvedState, evaluate};
 pub use limits::Limits;

@@ -18,7 +18,8 @@ use super::mold_band::MoldBandCache;
 use super::restore::{RestoreEach, moved_each, pull_directions, restore_each};
 use super::shape::{ShapeParams, estimate};
 use crate::constraints::{
-    ArmChoice, ConstraintKind, ConstraintReport, Surroundings, reachability, with_clearance,
+    ARM_HORIZON_M, ArmChoice, ConstraintKind, ConstraintReport, Surroundings, reachability,
+    with_clearance,
 };
 use crate::geometry::Point3;
 use crate::input::Job;
@@ -317,7 +318,7 @@ impl MonitorSession {
         let around = Surroundings {
             mold: &job.part.mold_query,
             sheet: Some(&r.positions),
-            horizon_m: 0.5,
+            horizon_m: ARM_HORIZON_M,
         };
         let choice = ArmChoice::at(&job.robots, grasps, joints, &around);
         if let Some(m) = r.report.get(ConstraintKind::Manipulability).cloned() {

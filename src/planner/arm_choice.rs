@@ -7,7 +7,7 @@
 //! clear.
 
 use crate::constraints::{
-    ArmBodyCapsules, ArmChoice, Limits, Obstacle, Surroundings, arm_capsules, arm_clearance,
+    ArmBodyCapsules, ArmChoice, Limits, Obstacle, Surroundings, arm_capsules, clearance_among,
 };
 use crate::part::Grasp;
 use crate::robot::{ArmModel, IkParams, IkPreference, RobotSetup, solve_ik_all};
@@ -35,18 +35,7 @@ pub fn choose_arms(
         .map(|(r, q)| q.as_ref().map(|q| arm_capsules(r, q)).unwrap_or_default())
         .collect();
     let clearance_of = |r: usize, body: &ArmBodyCapsules, bodies: &[ArmBodyCapsules]| {
-        let others: Vec<(usize, &ArmBodyCapsules)> = bodies
-            .iter()
-            .enumerate()
-            .filter(|&(k, b)| k != r && !b.is_empty())
-            .collect();
-        arm_clearance(
-            &robots[r],
-            body,
-            &grasps[r].pose.translation,
-            around,
-            &others,
-        )
+        clearance_among(robots, grasps, r, body, bodies, around)
     };
     let limit = limits.min_arm_clearance_m;
     for r in 0..n {

@@ -6,8 +6,8 @@
 use super::arm_choice::choose_arms;
 use super::{Candidate, SearchParams};
 use crate::constraints::{
-    ArmClearance, ConstraintKind, ConstraintReport, Limits, SolvedState, Surroundings, evaluate,
-    reachability, with_clearance,
+    ARM_HORIZON_M, ArmClearance, ConstraintKind, ConstraintReport, Limits, SolvedState,
+    Surroundings, evaluate, reachability, with_clearance,
 };
 use crate::geometry::Point3;
 use crate::part::{Part, SettleParams, settle, stage_supports};
@@ -171,10 +171,6 @@ pub(crate) fn cheap_check(
     state.report.set(ConstraintKind::Manipulability, reach);
     state
 }
-
-/// Gaps between an arm and the mold beyond this (m) are not looked for in a solved state (the
-/// plan reports them).
-const ARM_HORIZON_M: f64 = 0.5;
 
 /// Solves a `Pending` state (warm-started from `initial` when given), judges constraints 1–7
 /// and checks the arms' bodies against the solved sheet (constraint 8).

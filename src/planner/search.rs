@@ -24,6 +24,7 @@ use super::plan::{
     Blocking, ClosestState, NoPlan, Plan, PlanCounts, PlanMesh, PlanStage, PlannedGrasp,
     StageCounts,
 };
+use crate::constraints::{ArmClearance, Gap};
 use crate::input::Job;
 use crate::robot::RobotSetup;
 use crate::shell::Workspace;
@@ -119,17 +120,16 @@ fn v3(p: &nalgebra::Vector3<f64>) -> [f64; 3] {
 }
 
 fn planned_grasps(s: &EvaluatedState) -> Vec<PlannedGrasp> {
-    let clearance = |r: usize| s.clearances.get(r).copied().flatten();
-    let links = |r: usize| {
-        clearance(r)
-            .map(|c| c.links)
+    // A part's gap where it has capsules (an empty part's is infinite and not reported).
+    let gap = |r: usize, part: fn(&ArmClearance) -> Gap| {
+        s.clearances
+            .get(r)
+            .copied()
+            .flatten()
+            .map(|c| part(&c))
             .filter(|g| g.gap_m.is_finite())
     };
-    let wrist = |r: usize| {
-        clearance(r)
-            .map(|c| c.wrist)
-            .filter(|g| g.gap_m.is_finite())
-    };
+    let (links, wrist) = (|c: &ArmClearance| c.links, |c: &ArmClearance| c.wrist);
     s.candidate
         .grasps
         .iter()
@@ -144,10 +144,10 @@ fn planned_grasps(s: &EvaluatedState) -> Vec<PlannedGrasp> {
                 rotation: g.pose.rotation_rows(),
                 rotation_vector: v3(&g.pose.rotation_vector()),
                 joints: s.joints.get(r).cloned().flatten().unwrap_or_default(),
-                arm_clearance_m: links(r).map(|c| c.gap_m),
-                arm_clearance_to: links(r).map(|c| c.against.name()),
-                wrist_clearance_m: wrist(r).map(|c| c.gap_m),
-                wrist_clearance_to: wrist(r).map(|c| c.against.name()),
+                arm_clearance_m: gap(r, links).map(|g| g.gap_m),
+                arm_clearance_to: gap(r, links).map(|g| g.against.name()),
+                wrist_clearance_m: gap(r, wrist).map(|g| g.gap_m),
+                wrist_clearance_to: gap(r, wrist).map(|g| g.against.name()),
                 reaction_force_n: reaction.map(|x| v3(&x.force_n)).unwrap_or_default(),
                 reaction_moment_nm: reaction.map(|x| v3(&x.moment_nm)).unwrap_or_default(),
             }
@@ -699,7 +699,6 @@ fn no_plan_report(
     }
 }
 
-/// Search counts per stage and in all, from the states as they ended.
 /// The first reason each constraint gives for rejecting one of `layer`'s states (its detail, or
 /// the pruning message of a jaw rejection).
 fn reasons(layer: &[EvaluatedState]) -> BTreeMap<String, String> {
@@ -725,6 +724,7 @@ fn reasons(layer: &[EvaluatedState]) -> BTreeMap<String, String> {
     out
 }
 
+/// Search counts per stage and in all, from the states as they ended.
 fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCounts {
     let mut counts = PlanCounts::default();
     let mut iterations = 0;
