@@ -51,6 +51,58 @@ fn layered_shortest_path_equals_brute_force_on_random_graphs() {
     assert!(layered_shortest_path(&[2, 0, 1], &|_, _, _| 1.0).is_none());
 }
 
+/// Edges that cannot be taken (a move between stages the robots cannot make) cost infinity: the
+/// shortest path avoids them, as enumeration does, and a graph where every path has one has no
+/// path (not one through an infinite edge).
+#[test]
+fn blocked_edges_are_never_taken_and_a_graph_blocked_everywhere_has_no_path() {
+    let mut seed = 7u64;
+    let mut some_blocked = 0;
+    for trial in 0..200 {
+        let layers = 2 + (lcg(&mut seed) * 4.0) as usize;
+        let sizes: Vec<usize> = (0..layers)
+            .map(|_| 1 + (lcg(&mut seed) * 3.0) as usize)
+            .collect();
+        let mut w = std::collections::HashMap::new();
+        for l in 0..layers - 1 {
+            for i in 0..sizes[l] {
+                for j in 0..sizes[l + 1] {
+                    let blocked = lcg(&mut seed) < 0.3;
+                    w.insert(
+                        (l, i, j),
+                        if blocked {
+                            f64::INFINITY
+                        } else {
+                            lcg(&mut seed)
+                        },
+                    );
+                }
+            }
+        }
+        let cost = |l: usize, i: usize, j: usize| w[&(l, i, j)];
+        let (a, b) = (
+            layered_shortest_path(&sizes, &cost),
+            brute_force_shortest(&sizes, &cost),
+        );
+        match (a, b) {
+            (Some((ca, pa)), Some((cb, pb))) => {
+                assert!(ca.is_finite() && (ca - cb).abs() < 1e-12, "trial {trial}");
+                assert_eq!(pa, pb, "trial {trial}");
+                assert!((1..layers).all(|l| cost(l - 1, pa[l - 1], pa[l]).is_finite()));
+            }
+            (None, None) => some_blocked += 1,
+            (a, b) => panic!("trial {trial}: {a:?} vs {b:?}"),
+        }
+    }
+    assert!(some_blocked > 5, "{some_blocked} graphs blocked everywhere");
+    let all = |_: usize, _: usize, _: usize| f64::INFINITY;
+    assert!(layered_shortest_path(&[2, 3, 1], &all).is_none());
+    assert!(
+        layered_shortest_path(&[2], &all).is_some(),
+        "one stage: no move at all"
+    );
+}
+
 #[test]
 fn transition_time_is_the_slowest_robot_edge_move_plus_regrasp_plus_straight_move() {
     let n = |s: [f64; 2], p: [[f64; 3]; 2], after: [[f64; 3]; 2]| GraphNode {
@@ -299,20 +351,26 @@ fn a_stage_is_widened_to_the_next_chord_ratio_only_when_the_ones_before_fail() {
     );
     let widened =
         with(vec![0.65, 0.995], None).unwrap_or_else(|e| panic!("widened to 0.995: {e:?}"));
-    for (s, c) in widened.stages.iter().zip(&widened.counts.per_stage) {
-        let expected = if blocked.contains(&s.stage) {
-            vec![0.65, 0.995]
-        } else {
-            vec![0.65]
-        };
-        assert_eq!(c.chord_ratios, expected, "stage {}", s.stage);
-        assert_eq!(
-            s.chord_ratio,
-            *expected.last().unwrap(),
-            "stage {}",
-            s.stage
-        );
+    // A stage is also widened when every pair of feasible states it has with a neighbour is
+    // joined by no move the robots can make (here the arm's links come within the clearance of
+    // the table on the way from stage 0 to stage 1): only stages next to a blocked move.
+    let per_stage = &widened.counts.per_stage;
+    let next_to_blocked_move =
+        |l: usize| per_stage[l].moves_blocked > 0 || (l > 0 && per_stage[l - 1].moves_blocked > 0);
+    for (s, c) in widened.stages.iter().zip(per_stage) {
+        if blocked.contains(&s.stage) {
+            assert_eq!(c.chord_ratios, vec![0.65, 0.995], "stage {}", s.stage);
+            assert_eq!(s.chord_ratio, 0.995, "stage {}", s.stage);
+        } else if !next_to_blocked_move(s.stage) {
+            assert_eq!(c.chord_ratios, vec![0.65], "stage {}", s.stage);
+            assert_eq!(s.chord_ratio, 0.65, "stage {}", s.stage);
+        }
     }
+    assert_eq!(
+        widened.counts.moves_blocked,
+        per_stage.iter().map(|c| c.moves_blocked).sum::<usize>()
+    );
+    assert!(widened.counts.moves_checked >= widened.stages.len() - 1);
     // Feasible at the first ratio everywhere: no widening, the single-ratio plan.
     let taut = with(vec![0.995], None).unwrap_or_else(|e| panic!("the near-taut job plans: {e:?}"));
     let first = with(vec![0.995, 0.65], None).unwrap_or_else(|e| panic!("plans at 0.995: {e:?}"));
@@ -532,6 +590,50 @@ fn the_hat_stringer_example_plans_with_the_grippers_on_its_far_long_edge() {
     assert_eq!(p.stages.len(), 6);
     let held = grasps_on_the_far_edge(&job, &p, 1, 0.36, |stage| 0.06 * stage as f64);
     each_gripper_closes_in_on_the_drape_line(&held);
+    carried_moves_keep_the_arm_configuration(&job, &p);
+}
+
+/// Every move of `p` carries the sheet (the grasp points stay: parts A, B and C hold one edge
+/// throughout) and arrives on the arm configuration it left with: of all the inverse-kinematics
+/// solutions of a stage's TCP pose, the plan's angles are the nearest (up to whole turns) to the
+/// previous stage's — the best-manipulability branch of a pose can be a wrist flip away (part
+/// B's last stage was, before the moves were checked) — and the moves clear the mold.
+fn carried_moves_keep_the_arm_configuration(job: &Job, p: &layup::planner::Plan) {
+    let params = layup::robot::IkParams {
+        seeds: 48,
+        ..Default::default()
+    };
+    for w in p.stages.windows(2) {
+        for (before, now) in w[0].grasps.iter().zip(&w[1].grasps) {
+            let robot = &job.robots[now.robot];
+            assert_eq!(
+                now.move_kind.as_deref(),
+                Some("carried"),
+                "stage {}",
+                w[1].stage
+            );
+            assert!(now.move_arm_clearance_m.unwrap() >= job.limits.min_arm_clearance_m);
+            assert!(now.move_wrist_clearance_m.unwrap() >= 0.0);
+            let tcp = layup::robot::Pose::from_matrix(
+                Vector3::from(now.position),
+                nalgebra::Matrix3::from_fn(|i, j| now.rotation[i][j]),
+            );
+            let mine = layup::planner::turn_distance(&now.joints, &before.joints);
+            let target = robot.flange_target(&tcp);
+            for s in layup::robot::solve_ik_all(&robot.arm, &target, &params) {
+                let other = layup::planner::turn_distance(&s.q, &before.joints);
+                assert!(
+                    other >= mine - 1e-4,
+                    "stage {}, robot {}: the plan's angles {:?} are {mine} rad from the previous \
+                     stage's, another solution {:?} {other} rad",
+                    w[1].stage,
+                    now.robot,
+                    now.joints,
+                    s.q
+                );
+            }
+        }
+    }
 }
 
 /// The shipped part C (a dome's flank, draped from the top downhill), on a coarser mesh to keep
@@ -555,6 +657,7 @@ fn the_dome_flank_example_plans_with_the_grippers_on_its_far_end_coming_down_wit
             assert!(z < z_before, "stage {k}: TCP at z = {z} m");
         }
     }
+    carried_moves_keep_the_arm_configuration(&job, &p);
 }
 
 /// The shipped part A (a ramp tool, 9 zones across a 1.2 m × 0.5 m ply draped along +u), on a
@@ -572,6 +675,7 @@ fn the_ramp_tool_example_plans_with_the_grippers_on_its_far_end_closing_in_on_th
     // The drape line of stage i: the upstream edge of zone i.
     let held = grasps_on_the_far_edge(&job, &p, 0, 1.2, |stage| 1.2 * stage as f64 / 9.0);
     each_gripper_closes_in_on_the_drape_line(&held);
+    carried_moves_keep_the_arm_configuration(&job, &p);
 }
 
 /// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
@@ -724,4 +828,39 @@ fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
         seen_optimum,
         "stopping after the last state the search needs loses nothing"
     );
+}
+
+/// The impedance layer 0.8 m towards the drape line (F_drape / K = 0.8 m) puts each robot's
+/// TCP under the table on its way to the next stage: every stage keeps feasible states (the
+/// states themselves are unchanged), but no move between them can be made, and the report says
+/// so per pair of stages, naming the robot and what it meets.
+#[test]
+fn moves_that_no_robot_can_make_leave_no_plan_and_are_named() {
+    let mut job = small_job(false);
+    job.search.chord_ratios = vec![0.995];
+    let plans = run(&job).expect("the job plans with the default impedance");
+    assert_eq!(plans.counts.moves_blocked, 0);
+    job.search.drape_force_n = 0.8 * job.search.impedance_n_m;
+    let np = match run(&job) {
+        Err(PlanError::NoPlan(np)) => np,
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    };
+    assert!(np.blocking.is_empty(), "{:?}", np.blocking);
+    assert!(!np.moves.is_empty());
+    for m in &np.moves {
+        assert_eq!(m.to_stage, m.from_stage + 1);
+        assert!(m.blocked >= 1);
+        assert!(
+            m.reason.contains("robot")
+                && m.reason.contains(&format!("from stage {}", m.from_stage)),
+            "{}",
+            m.reason
+        );
+    }
+    assert_eq!(
+        np.counts.moves_blocked,
+        np.moves.iter().map(|m| m.blocked).sum::<usize>()
+    );
+    let message = PlanError::NoPlan(np).message();
+    assert!(message.contains("move"), "{message}");
 }

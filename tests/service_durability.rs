@@ -44,10 +44,10 @@ async fn kill_9_during_a_running_job_then_restart_finishes_it() {
     s.restart();
 
     let after_run = wait_job(&s, &run_id, LONG, status_is("succeeded")).await;
-    assert_eq!(
-        after_run["attempts"], 2,
-        "the killed attempt counts: {after_run}"
-    );
+    // The killed attempt is not a failed one: the same attempt again, the worker's death
+    // counted apart.
+    assert_eq!(after_run["attempts"], 1, "{after_run}");
+    assert_eq!(after_run["lease_expiries"], 1, "{after_run}");
     let after_queued = wait_job(&s, &queued_id, LONG, status_is("succeeded")).await;
     assert_eq!(after_queued["attempts"], 1);
     let (_, after) = get_json(&s, "/v1/jobs").await;

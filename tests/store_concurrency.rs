@@ -26,7 +26,7 @@ async fn keyed_submits_and_batches_succeed_while_a_worker_writes_heartbeats() {
 
     // A running job whose worker renews its lease and writes progress as fast as it can.
     store.insert_job(&job("running", None), None).await.unwrap();
-    let claimed = store.claim("worker-1", 60.0).await.unwrap().unwrap();
+    let claimed = store.claim("worker-1", 60.0, 10).await.unwrap().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let beats = {
         let (store, stop, id) = (store.clone(), stop.clone(), claimed.id.clone());
@@ -97,4 +97,50 @@ async fn keyed_submits_and_batches_succeed_while_a_worker_writes_heartbeats() {
         .unwrap();
     assert_eq!(count as usize, 1 + CLIENTS * PER_CLIENT + CLIENTS * 4 * 2);
     store.close().await;
+}
+
+/// A worker that dies with the process (its lease expires) costs the job no attempt: the next
+/// claim runs the same attempt again and counts the death; the dead worker's writes are fenced
+/// off; and a job whose worker dies `max_lease_expiries` times fails with `lease_expired`
+/// instead of being claimed forever (it may be what kills the server).
+#[tokio::test(flavor = "multi_thread")]
+async fn a_dead_worker_costs_no_attempt_and_a_job_that_keeps_killing_its_worker_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let store = Store::open(&url).await.unwrap();
+    let (row, _) = store.insert_job(&job("poison", None), None).await.unwrap();
+    let expire = || tokio::time::sleep(std::time::Duration::from_millis(20));
+    // Leases of 1 ms: each expires before the next claim.
+    let first = store.claim("w0", 0.001, 3).await.unwrap().unwrap();
+    assert_eq!((first.id.as_str(), first.attempt), (row.id.as_str(), 1));
+    for k in 1..3 {
+        expire().await;
+        let again = store
+            .claim(&format!("w{k}"), 0.001, 3)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((again.id.as_str(), again.attempt), (row.id.as_str(), 1));
+        let r = store.get_job(&row.id).await.unwrap().unwrap();
+        assert_eq!(
+            (r.status.as_str(), r.attempts, r.lease_expiries),
+            ("running", 1, k)
+        );
+    }
+    // The first (dead) worker's heartbeat finds the job held by another.
+    assert_eq!(
+        store.heartbeat(&row.id, "w0", 60.0, None).await.unwrap(),
+        layup::service::queue::Heartbeat::Lost
+    );
+    // The third death: not claimed again, failed, the attempts untouched.
+    expire().await;
+    assert!(store.claim("w3", 0.001, 3).await.unwrap().is_none());
+    let r = store.get_job(&row.id).await.unwrap().unwrap();
+    assert_eq!((r.status.as_str(), r.attempts), ("failed", 1));
+    assert_eq!(r.error_kind.as_deref(), Some("lease_expired"));
+    let message = r.error.unwrap();
+    assert!(
+        message.contains("3 times") && message.contains("max_lease_expiries"),
+        "{message}"
+    );
 }

@@ -37,8 +37,9 @@ pub struct Limits {
     /// 8. Smallest gap (m) between each robot's links (capsules of the robot's `link_radius`
     ///    around its DH links) and the mold, the sheet (beyond its own jaw) and the other
     ///    robots' bodies; the wrist (last link and tool), which the grasp pose alone places,
-    ///    must only not touch (`constraints::arm_clearance`). Default 0.01 m (on top of radii
-    ///    a little larger than the arms').
+    ///    must only not touch (`constraints::arm_clearance`); the same along the moves between
+    ///    stages against the mold and the other robots (`planner::check_move`). Default 0.01 m
+    ///    (on top of radii a little larger than the arms').
     pub min_arm_clearance_m: f64,
 }
 

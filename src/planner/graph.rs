@@ -32,13 +32,7 @@ pub fn transition_time_s(
 ) -> f64 {
     let mut worst: f64 = 0.0;
     for r in 0..a.tcp.len() {
-        let mut ds = b.s_m[r] - a.s_m[r];
-        if perimeter > 0.0 {
-            ds = ds.rem_euclid(perimeter);
-            if ds > 0.5 * perimeter {
-                ds -= perimeter;
-            }
-        }
+        let ds = arc_step_m(a.s_m[r], b.s_m[r], perimeter);
         let (mut t, mut from) = (0.0, a.tcp_after[r]);
         if ds.abs() > 1e-9 {
             t += ds.abs() / speed + regrasp_s;
@@ -50,9 +44,23 @@ pub fn transition_time_s(
     worst
 }
 
+/// The arc length (m) a grasp point moves along the outline from `a_m` to `b_m`, the shorter
+/// way round a closed outline of `perimeter` m (0: an open one), signed counter-clockwise.
+pub fn arc_step_m(a_m: f64, b_m: f64, perimeter: f64) -> f64 {
+    let mut ds = b_m - a_m;
+    if perimeter > 0.0 {
+        ds = ds.rem_euclid(perimeter);
+        if ds > 0.5 * perimeter {
+            ds -= perimeter;
+        }
+    }
+    ds
+}
+
 /// Exact shortest source→sink path through `layers` (every layer non-empty) with edge costs
 /// `cost(layer, i, j)` from node i of `layer` to node j of `layer + 1`. Returns the total cost and
-/// the chosen node index per layer; `None` when a layer is empty.
+/// the chosen node index per layer; `None` when a layer is empty or every path has an infinite
+/// cost (an edge that cannot be taken costs `f64::INFINITY`).
 pub fn layered_shortest_path(
     sizes: &[usize],
     cost: &dyn Fn(usize, usize, usize) -> f64,
@@ -85,6 +93,9 @@ pub fn layered_shortest_path(
             end = j;
         }
     }
+    if !best.is_finite() {
+        return None;
+    }
     let mut path = vec![end; n];
     for l in (1..n).rev() {
         path[l - 1] = pred[l][path[l]];
@@ -93,7 +104,7 @@ pub fn layered_shortest_path(
 }
 
 /// Reference: enumerate every path (for tests on small graphs). Ties go to the lexicographically
-/// smallest index sequence, as in [`layered_shortest_path`].
+/// smallest index sequence, as in [`layered_shortest_path`]; `None` as there too.
 pub fn brute_force_shortest(
     sizes: &[usize],
     cost: &dyn Fn(usize, usize, usize) -> f64,
@@ -114,7 +125,7 @@ pub fn brute_force_shortest(
         let mut l = sizes.len();
         loop {
             if l == 0 {
-                return best;
+                return best.filter(|(c, _)| c.is_finite());
             }
             l -= 1;
             idx[l] += 1;

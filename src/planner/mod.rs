@@ -8,8 +8,10 @@ mod candidates;
 mod evaluate_stage;
 mod graph;
 mod params;
+mod path_moves;
 mod plan;
 mod search;
+mod transition;
 
 pub use arm_choice::choose_arms;
 pub use candidates::ply_size_m;
@@ -17,5 +19,8 @@ pub use candidates::{Candidate, StageFrame, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};
 pub use graph::{GraphNode, brute_force_shortest, layered_shortest_path, transition_time_s};
 pub use params::{SearchParams, Tier};
-pub use plan::{Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, StageCounts};
+pub use plan::{
+    BlockedMoves, Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, StageCounts,
+};
 pub use search::{PlanError, Progress, plan};
+pub use transition::{MoveCheck, MoveEnd, MoveKind, arrival, check_move, turn_distance};

@@ -39,6 +39,24 @@ pub struct PlannedGrasp {
     /// What the wrist's gap is to.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wrist_clearance_to: Option<String>,
+    /// How the robot got here from the previous stage (none at stage 0): `carried` (its grasp
+    /// point stayed: a straight TCP move holding the sheet) or `regrasp` (a joint-by-joint move
+    /// after letting go).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub move_kind: Option<String>,
+    /// Smallest gap (m) of its links along that move, to the mold or another robot (the sheet
+    /// is not checked along moves); constraint 8 wants at least `limits.min_arm_clearance_m`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub move_arm_clearance_m: Option<f64>,
+    /// What that gap is to: `mold` or `robot k`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub move_arm_clearance_to: Option<String>,
+    /// The same for the wrist (≥ 0: no contact).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub move_wrist_clearance_m: Option<f64>,
+    /// What the wrist's gap along the move is to.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub move_wrist_clearance_to: Option<String>,
     /// Simulated force of the gripper on the sheet (N) — the reference for force monitoring.
     pub reaction_force_n: [f64; 3],
     /// Simulated moment of the gripper on the sheet about the TCP (N·m).
@@ -86,8 +104,12 @@ pub struct StageCounts {
     pub rejected_by: BTreeMap<String, usize>,
     pub edges: Vec<usize>,
     pub symmetric: bool,
+    /// Moves from this stage's states to the next stage's found impossible (the robots' bodies
+    /// along them, `move_*` of the grasps): the search took other pairs of states.
+    pub moves_blocked: usize,
     /// The chord ratios whose candidates were generated, in order (the search widens a stage to
-    /// the next ratio only when every state at the ratios before is infeasible).
+    /// the next ratio only when every state at the ratios before is infeasible, or when every
+    /// pair of feasible states it and a neighbouring stage have is joined by no possible move).
     pub chord_ratios: Vec<f64>,
     /// The heights (fractions of the free length) of each rung tried, parallel to
     /// `chord_ratios`: a job with default heights ends its ladder with the first ratio at the
@@ -107,6 +129,10 @@ pub struct PlanCounts {
     pub states_feasible: usize,
     pub fem_solves: usize,
     pub mean_newton_iterations: f64,
+    /// Moves between stages checked along the paths the search tried, and how many of them the
+    /// robots could not make.
+    pub moves_checked: usize,
+    pub moves_blocked: usize,
     pub per_stage: Vec<StageCounts>,
 }
 
@@ -170,4 +196,19 @@ pub struct NoPlan {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub time_limit_s: Option<f64>,
     pub counts: PlanCounts,
+    /// Moves between stages that could not be made, per starting stage (empty when none was
+    /// blocked): the search then took other paths, and where none was left, no plan.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub moves: Vec<BlockedMoves>,
+}
+
+/// The moves from one stage to the next that could not be made.
+#[derive(Clone, Debug, Serialize)]
+pub struct BlockedMoves {
+    pub from_stage: usize,
+    pub to_stage: usize,
+    /// How many pairs of states were found joined by no move the robots can make.
+    pub blocked: usize,
+    /// The first one's reason (which robot, what it meets, where).
+    pub reason: String,
 }

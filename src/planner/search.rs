@@ -9,7 +9,7 @@
 //! fraction of the FEM solves. Threads a batch leaves idle solve states the search will likely
 //! ask for next into a cache (`ahead.rs`): that changes the wall time only.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -20,11 +20,13 @@ use super::ahead::{Pool, ShutdownOnDrop, Task};
 use super::candidates::{StageFrame, stage_candidates};
 use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
+use super::path_moves::{MoveCache, Walked, walk};
 use super::plan::{
-    Blocking, ClosestState, NoPlan, Plan, PlanCounts, PlanMesh, PlanStage, PlannedGrasp,
-    StageCounts,
+    BlockedMoves, Blocking, ClosestState, NoPlan, Plan, PlanCounts, PlanMesh, PlanStage,
+    PlannedGrasp, StageCounts,
 };
-use crate::constraints::{ArmClearance, Gap};
+use super::transition::MoveCheck;
+use crate::constraints::{ArmClearance, ConstraintKind, Gap};
 use crate::input::Job;
 use crate::robot::RobotSetup;
 use crate::shell::Workspace;
@@ -86,14 +88,33 @@ impl PlanError {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
+        let moves = |np: &NoPlan| {
+            np.moves
+                .iter()
+                .map(|m| format!("stage {} to {}: {}", m.from_stage, m.to_stage, m.reason))
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
         match self {
             PlanError::Cancelled => "planning cancelled".into(),
+            PlanError::NoPlan(np) if np.blocking.is_empty() => format!(
+                "no feasible plan: every stage has feasible states, but every sequence of them \
+                 needs a move between stages the robots cannot make ({})",
+                moves(np)
+            ),
             PlanError::NoPlan(np) => {
                 format!(
                     "no feasible plan: stage(s) {} have no feasible state",
                     stages(np)
                 )
             }
+            PlanError::TimeLimit(np) if np.blocking.is_empty() => format!(
+                "planning time limit of {} s reached after {:.1} s: the states found feasible \
+                 by then are joined by no moves the robots can make ({})",
+                np.time_limit_s.unwrap_or_default(),
+                np.planning_seconds,
+                moves(np)
+            ),
             PlanError::TimeLimit(np) => format!(
                 "planning time limit of {} s reached after {:.1} s: stage(s) {} have no \
                  feasible state yet",
@@ -107,8 +128,9 @@ impl PlanError {
 
 /// How the search loop ended.
 enum Ended {
-    /// Every state on this path (one index per stage) is feasible and no cheaper path is left.
-    Path(Vec<usize>),
+    /// Every state on this path (one index per stage) is feasible, so is every move along it,
+    /// and no cheaper path is left.
+    Path(Vec<usize>, Vec<Walked>),
     /// Some stage ran out of states at every rung.
     NoPath,
     /// The time budget ran out.
@@ -148,11 +170,33 @@ fn planned_grasps(s: &EvaluatedState) -> Vec<PlannedGrasp> {
                 arm_clearance_to: gap(r, links).map(|g| g.against.name()),
                 wrist_clearance_m: gap(r, wrist).map(|g| g.gap_m),
                 wrist_clearance_to: gap(r, wrist).map(|g| g.against.name()),
+                move_kind: None,
+                move_arm_clearance_m: None,
+                move_arm_clearance_to: None,
+                move_wrist_clearance_m: None,
+                move_wrist_clearance_to: None,
                 reaction_force_n: reaction.map(|x| v3(&x.force_n)).unwrap_or_default(),
                 reaction_moment_nm: reaction.map(|x| v3(&x.moment_nm)).unwrap_or_default(),
             }
         })
         .collect()
+}
+
+/// The grasps with how each robot got there from the previous stage.
+fn with_moves(mut grasps: Vec<PlannedGrasp>, check: Option<&MoveCheck>) -> Vec<PlannedGrasp> {
+    let Some(m) = check else {
+        return grasps;
+    };
+    let finite = |g: Option<&Gap>| g.copied().filter(|g| g.gap_m.is_finite());
+    for (r, g) in grasps.iter_mut().enumerate() {
+        g.move_kind = m.kinds.get(r).map(|k| k.name().to_string());
+        let (links, wrist) = (finite(m.links.get(r)), finite(m.wrist.get(r)));
+        g.move_arm_clearance_m = links.map(|x| x.gap_m);
+        g.move_arm_clearance_to = links.map(|x| x.against.name());
+        g.move_wrist_clearance_m = wrist.map(|x| x.gap_m);
+        g.move_wrist_clearance_to = wrist.map(|x| x.against.name());
+    }
+    grasps
 }
 
 fn node(s: &EvaluatedState) -> GraphNode {
@@ -398,7 +442,12 @@ pub fn plan(
         candidates: states.iter().map(Vec::len).collect(),
         last_solve_s: 0.0,
     });
-    let (path, optimal) = std::thread::scope(|scope| {
+    // Moves between stages that cannot be made (edge (stage, from, to)), and per starting stage
+    // how many and the first reason; the moves checked so far.
+    let mut blocked: HashSet<(usize, usize, usize)> = HashSet::new();
+    let mut blocked_moves: BTreeMap<usize, (usize, String)> = BTreeMap::new();
+    let mut move_cache = MoveCache::default();
+    let (path, walked, optimal) = std::thread::scope(|scope| {
         for _ in 0..threads {
             scope.spawn(|| pool.work(Workspace::new(&part.model), &solve_task));
         }
@@ -421,8 +470,27 @@ pub fn plan(
                 }
                 continue;
             }
-            let cost = |l: usize, i: usize, j: usize| cost_full(&nodes, l, i, j);
-            let path = shortest_through(&open, &cost).expect("non-empty layers");
+            let cost = |l: usize, i: usize, j: usize| {
+                if blocked.contains(&(l, i, j)) {
+                    f64::INFINITY
+                } else {
+                    cost_full(&nodes, l, i, j)
+                }
+            };
+            let Some(path) = shortest_through(&open, &cost) else {
+                // Every path through the open states has a move that cannot be made: more
+                // states at the stages those moves join, else no plan.
+                let mut widened = false;
+                let ends: std::collections::BTreeSet<usize> =
+                    blocked_moves.keys().flat_map(|&l| [l, l + 1]).collect();
+                for l in ends {
+                    widened |= widen(&mut states, &mut frames, &mut nodes, l);
+                }
+                if widened {
+                    continue;
+                }
+                break Ended::NoPath;
+            };
             let pending: Vec<(usize, usize)> = path
                 .iter()
                 .enumerate()
@@ -430,7 +498,15 @@ pub fn plan(
                 .map(|(l, &i)| (l, i))
                 .collect();
             if pending.is_empty() {
-                break Ended::Path(path);
+                // Every state feasible: the moves between them.
+                match walk(job, &states, &path, perimeter, &mut move_cache) {
+                    Ok(w) => break Ended::Path(path, w),
+                    Err((l, why)) => {
+                        blocked.insert((l, path[l], path[l + 1]));
+                        blocked_moves.entry(l).or_insert((0, why)).0 += 1;
+                        continue;
+                    }
+                }
             }
             // Feasibility first: while some stage has no feasible state, solve only the path's
             // states at such stages (states elsewhere wait: the path through them changes once
@@ -512,21 +588,43 @@ pub fn plan(
         };
 
         match ended {
-            Ended::Path(path) => Ok((path, true)),
-            Ended::OutOfTime => match cheapest_feasible_path(
-                &states
+            Ended::Path(path, w) => Ok((path, w, true)),
+            Ended::OutOfTime => {
+                let feasible: Vec<Vec<bool>> = states
                     .iter()
-                    .map(|l| l.iter().map(EvaluatedState::feasible).collect::<Vec<_>>())
-                    .collect::<Vec<_>>(),
-                &|l, i, j| cost_full(&nodes, l, i, j),
-            ) {
-                // Out of time with a feasible state at every stage: the cheapest path through the
-                // states shown feasible, a valid plan that is not proven optimal.
-                Some(path) => Ok((path, false)),
-                None => Err(PlanError::TimeLimit(Box::new(no_plan_report(
-                    job, &states, &frames, start, params,
-                )))),
-            },
+                    .map(|l| l.iter().map(EvaluatedState::feasible).collect())
+                    .collect();
+                loop {
+                    let cost = |l: usize, i: usize, j: usize| {
+                        if blocked.contains(&(l, i, j)) {
+                            f64::INFINITY
+                        } else {
+                            cost_full(&nodes, l, i, j)
+                        }
+                    };
+                    // Out of time with a feasible state at every stage: the cheapest path through
+                    // the states shown feasible whose moves can be made, a valid plan that is not
+                    // proven optimal.
+                    let Some(path) = cheapest_feasible_path(&feasible, &cost) else {
+                        break Err(PlanError::TimeLimit(Box::new(no_plan_report(
+                            job,
+                            &states,
+                            &frames,
+                            start,
+                            params,
+                            &move_cache,
+                            &blocked_moves,
+                        ))));
+                    };
+                    match walk(job, &states, &path, perimeter, &mut move_cache) {
+                        Ok(w) => break Ok((path, w, false)),
+                        Err((l, why)) => {
+                            blocked.insert((l, path[l], path[l + 1]));
+                            blocked_moves.entry(l).or_insert((0, why)).0 += 1;
+                        }
+                    }
+                }
+            }
             Ended::NoPath => {
                 // Some stage ran out of states at every rung. Find every stage that has no feasible
                 // state: solve the remaining states of the stages not yet shown feasible (widened as
@@ -559,7 +657,15 @@ pub fn plan(
                         break;
                     }
                 }
-                let report = Box::new(no_plan_report(job, &states, &frames, start, params));
+                let report = Box::new(no_plan_report(
+                    job,
+                    &states,
+                    &frames,
+                    start,
+                    params,
+                    &move_cache,
+                    &blocked_moves,
+                ));
                 Err(if timed_out {
                     PlanError::TimeLimit(report)
                 } else {
@@ -569,14 +675,28 @@ pub fn plan(
         }
     })?;
 
-    let counts = count(&states, &frames);
+    let counts = count(&states, &frames, &move_cache, &blocked_moves);
     let mesh = part.model.mesh();
     let mut total_time = 0.0;
     let stages = path
         .iter()
         .enumerate()
         .map(|(stage, &i)| {
-            let s = &states[stage][i];
+            // The state as the path reaches it: on the arrival configuration of a carried move
+            // where that is not the state's own.
+            let w = &walked[stage];
+            let arrived;
+            let s = match &w.arrival {
+                Some((value, choice)) => {
+                    let mut s = states[stage][i].clone();
+                    s.joints = choice.joints.clone();
+                    s.clearances = choice.clearances.clone();
+                    s.report.set(ConstraintKind::Manipulability, value.clone());
+                    arrived = s;
+                    &arrived
+                }
+                None => &states[stage][i],
+            };
             let t = if stage == 0 {
                 0.0
             } else {
@@ -585,7 +705,7 @@ pub fn plan(
             total_time += t;
             PlanStage {
                 stage,
-                grasps: planned_grasps(s),
+                grasps: with_moves(planned_grasps(s), w.check.as_ref()),
                 constraints: s.report.clone(),
                 transition_time_s: t,
                 chord_ratio: s.candidate.chord_ratio,
@@ -655,8 +775,19 @@ fn no_plan_report(
     frames: &[Vec<StageFrame>],
     start: Instant,
     params: &super::SearchParams,
+    moves_checked: &MoveCache,
+    blocked_moves: &BTreeMap<usize, (usize, String)>,
 ) -> NoPlan {
-    let counts = count(states, frames);
+    let counts = count(states, frames, moves_checked, blocked_moves);
+    let moves = blocked_moves
+        .iter()
+        .map(|(&l, (count, reason))| BlockedMoves {
+            from_stage: l,
+            to_stage: l + 1,
+            blocked: *count,
+            reason: reason.clone(),
+        })
+        .collect();
     let blocking = (0..states.len())
         .filter(|&l| !states[l].iter().any(|s| s.feasible()))
         .map(|l| {
@@ -696,6 +827,7 @@ fn no_plan_report(
         planning_seconds: start.elapsed().as_secs_f64(),
         time_limit_s: params.time_limit_s,
         counts,
+        moves,
     }
 }
 
@@ -725,8 +857,17 @@ fn reasons(layer: &[EvaluatedState]) -> BTreeMap<String, String> {
 }
 
 /// Search counts per stage and in all, from the states as they ended.
-fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCounts {
-    let mut counts = PlanCounts::default();
+fn count(
+    states: &[Vec<EvaluatedState>],
+    frames: &[Vec<StageFrame>],
+    moves: &MoveCache,
+    blocked_moves: &BTreeMap<usize, (usize, String)>,
+) -> PlanCounts {
+    let mut counts = PlanCounts {
+        moves_checked: moves.len(),
+        moves_blocked: blocked_moves.values().map(|(n, _)| n).sum(),
+        ..PlanCounts::default()
+    };
     let mut iterations = 0;
     for (l, layer) in states.iter().enumerate() {
         let mut sc = StageCounts {
@@ -736,6 +877,7 @@ fn count(states: &[Vec<EvaluatedState>], frames: &[Vec<StageFrame>]) -> PlanCoun
             symmetric: frames[l][0].symmetric,
             chord_ratios: frames[l].iter().map(|f| f.chord_ratio).collect(),
             lift_fractions: frames[l].iter().map(|f| f.lift_fractions.clone()).collect(),
+            moves_blocked: blocked_moves.get(&l).map_or(0, |(n, _)| *n),
             ..Default::default()
         };
         let mut rejected: BTreeMap<String, usize> = BTreeMap::new();

@@ -39,8 +39,14 @@ pub struct Config {
     pub heartbeat_s: f64,
     /// How often an idle worker looks for work, s (default 0.5; a submit wakes it at once).
     pub poll_s: f64,
-    /// Attempts per job before it fails (default 3).
+    /// Attempts per job before it fails (default 3): a planning attempt that failed with an
+    /// error that may pass (not a killed server: see `max_lease_expiries`).
     pub max_attempts: u32,
+    /// How often a job's worker may die with the process (`kill -9`, power loss: its lease
+    /// expires) before the job fails instead of being claimed again (default 10): a killed
+    /// server costs the job no attempt, but a job that brings the server down itself (e.g. out
+    /// of memory) must not do so forever.
+    pub max_lease_expiries: u32,
     /// Retry backoff: base · 2^(attempt−1), capped, s (defaults 2 and 300).
     pub backoff_base_s: f64,
     pub backoff_max_s: f64,
@@ -79,6 +85,7 @@ impl Default for Config {
             heartbeat_s: 1.0,
             poll_s: 0.5,
             max_attempts: 3,
+            max_lease_expiries: 10,
             backoff_base_s: 2.0,
             backoff_max_s: 300.0,
             tokens: Vec::new(),
@@ -193,6 +200,7 @@ impl Config {
         take!("LAYUP_HEARTBEAT_S", self.heartbeat_s);
         take!("LAYUP_POLL_S", self.poll_s);
         take!("LAYUP_MAX_ATTEMPTS", self.max_attempts);
+        take!("LAYUP_MAX_LEASE_EXPIRIES", self.max_lease_expiries);
         take!("LAYUP_BACKOFF_BASE_S", self.backoff_base_s);
         take!("LAYUP_BACKOFF_MAX_S", self.backoff_max_s);
         take!("LAYUP_MONITOR_MAX_POINTS", self.monitor_max_points);
@@ -273,6 +281,9 @@ impl Config {
         }
         if self.max_attempts == 0 {
             return Err(("max_attempts".into(), "must be at least 1".into()));
+        }
+        if self.max_lease_expiries == 0 {
+            return Err(("max_lease_expiries".into(), "must be at least 1".into()));
         }
         if self.body_limit_bytes < 1024 {
             return Err(("body_limit_bytes".into(), "must be at least 1024".into()));
@@ -398,6 +409,7 @@ key = "/etc/layup/key.pem"
         );
         // Defaults stay where nothing was said.
         assert_eq!(c.max_attempts, 3);
+        assert_eq!(c.max_lease_expiries, 10);
     }
 
     #[test]

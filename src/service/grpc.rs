@@ -79,6 +79,7 @@ pub fn job_message(v: &JobView) -> proto::Job {
         }),
         attempts: v.attempts as u32,
         max_attempts: v.max_attempts as u32,
+        lease_expiries: v.lease_expiries as u32,
         priority: v.priority as i32,
         error: v
             .error

@@ -26,6 +26,17 @@ pub struct GraspDoc {
     pub wrist_clearance_m: Option<f64>,
     #[serde(default)]
     pub wrist_clearance_to: Option<String>,
+    /// Absent at stage 0 and in plans stored before the moves between stages were checked.
+    #[serde(default)]
+    pub move_kind: Option<String>,
+    #[serde(default)]
+    pub move_arm_clearance_m: Option<f64>,
+    #[serde(default)]
+    pub move_arm_clearance_to: Option<String>,
+    #[serde(default)]
+    pub move_wrist_clearance_m: Option<f64>,
+    #[serde(default)]
+    pub move_wrist_clearance_to: Option<String>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -57,6 +68,11 @@ pub struct CountsDoc {
     pub states_feasible: u64,
     pub fem_solves: u64,
     pub mean_newton_iterations: f64,
+    /// Absent in plans stored before the moves between stages were checked.
+    #[serde(default)]
+    pub moves_checked: u64,
+    #[serde(default)]
+    pub moves_blocked: u64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -122,6 +138,11 @@ impl GraspDoc {
             arm_clearance_to: self.arm_clearance_to.clone().unwrap_or_default(),
             wrist_clearance_m: self.wrist_clearance_m,
             wrist_clearance_to: self.wrist_clearance_to.clone().unwrap_or_default(),
+            move_kind: self.move_kind.clone().unwrap_or_default(),
+            move_arm_clearance_m: self.move_arm_clearance_m,
+            move_arm_clearance_to: self.move_arm_clearance_to.clone().unwrap_or_default(),
+            move_wrist_clearance_m: self.move_wrist_clearance_m,
+            move_wrist_clearance_to: self.move_wrist_clearance_to.clone().unwrap_or_default(),
         }
     }
 }
@@ -201,6 +222,8 @@ impl PlanDoc {
                 states_feasible: self.counts.states_feasible,
                 fem_solves: self.counts.fem_solves,
                 mean_newton_iterations: self.counts.mean_newton_iterations,
+                moves_checked: self.counts.moves_checked,
+                moves_blocked: self.counts.moves_blocked,
             }),
             exhaustive: self.exhaustive,
             fraction: self.fraction,

@@ -1,7 +1,8 @@
 //! The durable job queue on the `jobs` table: claim by one atomic `UPDATE … RETURNING` with a
 //! lease, heartbeats that renew it, completion and failure fenced on the lease owner, retries
 //! with capped exponential backoff, cooperative cancellation. A job whose worker died (the
-//! process was killed) is claimed again once its lease has expired.
+//! process was killed) is claimed again once its lease has expired, without spending an attempt
+//! (up to `max_lease_expiries` deaths).
 
 use super::store::{JOB_COLUMNS, JobRow, Store, StoreError, now_ms};
 
@@ -43,9 +44,10 @@ pub fn backoff_s(attempt: i64, base_s: f64, max_s: f64) -> f64 {
 }
 
 impl Store {
-    /// Ends running jobs whose lease expired with no attempts left (failed) or with a
-    /// cancellation pending (cancelled). Returns how many.
-    pub async fn sweep_expired(&self) -> Result<u64, StoreError> {
+    /// Ends running jobs whose lease expired with a cancellation pending (cancelled) or whose
+    /// worker has now died `max_lease_expiries` times (failed: the job itself may be what kills
+    /// the server). Returns how many.
+    pub async fn sweep_expired(&self, max_lease_expiries: i64) -> Result<u64, StoreError> {
         let now = now_ms();
         let a = sqlx::query(
             "UPDATE jobs SET status = 'cancelled', finished_at = ?1, updated_at = ?1, \
@@ -59,35 +61,50 @@ impl Store {
         let b = sqlx::query(
             "UPDATE jobs SET status = 'failed', finished_at = ?1, updated_at = ?1, \
              lease_owner = NULL, lease_expires_at = NULL, error_kind = 'lease_expired', \
-             error = 'the worker stopped answering (process killed?) on the last allowed attempt' \
-             WHERE status = 'running' AND lease_expires_at < ?1 AND attempts >= max_attempts",
+             error = ?2 \
+             WHERE status = 'running' AND lease_expires_at < ?1 AND lease_expiries + 1 >= ?3",
         )
         .bind(now)
+        .bind(format!(
+            "the worker running this job stopped answering (process killed?) {max_lease_expiries} \
+             times: not claimed again (max_lease_expiries)"
+        ))
+        .bind(max_lease_expiries)
         .execute(&self.pool)
         .await?
         .rows_affected();
         Ok(a + b)
     }
 
-    /// Claims the next job: highest priority, then oldest; queued and due, or running with an
-    /// expired lease (its worker died). Atomic: two workers never claim the same job.
-    pub async fn claim(&self, owner: &str, lease_s: f64) -> Result<Option<Claimed>, StoreError> {
-        self.sweep_expired().await?;
+    /// Claims the next job: highest priority, then oldest; queued and due (a new attempt), or
+    /// running with an expired lease (its worker died with the process: the same attempt again,
+    /// counted in `lease_expiries`, at most `max_lease_expiries` − 1 times). Atomic: two workers
+    /// never claim the same job.
+    pub async fn claim(
+        &self,
+        owner: &str,
+        lease_s: f64,
+        max_lease_expiries: i64,
+    ) -> Result<Option<Claimed>, StoreError> {
+        self.sweep_expired(max_lease_expiries).await?;
         let now = now_ms();
         let expires = now + (lease_s * 1000.0) as i64;
+        // SET expressions read the row as it was: `status` is the old one.
         let row: Option<(String, String, bool, i64, i64)> = sqlx::query_as(
-            "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_owner = ?1, \
+            "UPDATE jobs SET status = 'running', attempts = attempts + (status = 'queued'), \
+             lease_expiries = lease_expiries + (status = 'running'), lease_owner = ?1, \
              lease_expires_at = ?2, started_at = COALESCE(started_at, ?3), updated_at = ?3, \
              error_kind = NULL, error = NULL, error_detail = NULL \
              WHERE id = (SELECT id FROM jobs WHERE cancel_requested = 0 AND \
                 ((status = 'queued' AND run_after <= ?3) OR \
-                 (status = 'running' AND lease_expires_at < ?3 AND attempts < max_attempts)) \
+                 (status = 'running' AND lease_expires_at < ?3 AND lease_expiries + 1 < ?4)) \
                 ORDER BY priority DESC, created_at, id LIMIT 1) \
              RETURNING id, spec, exhaustive, attempts, max_attempts",
         )
         .bind(owner)
         .bind(expires)
         .bind(now)
+        .bind(max_lease_expiries)
         .fetch_optional(&self.pool)
         .await?;
         Ok(

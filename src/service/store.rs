@@ -47,6 +47,8 @@ pub struct JobRow {
     pub idempotency_key: Option<String>,
     pub attempts: i64,
     pub max_attempts: i64,
+    /// How often the job's worker died with the process (its lease expired).
+    pub lease_expiries: i64,
     pub run_after: i64,
     pub lease_owner: Option<String>,
     pub lease_expires_at: Option<i64>,
@@ -68,8 +70,8 @@ impl JobRow {
 }
 
 pub(crate) const JOB_COLUMNS: &str = "id, name, batch_id, status, priority, exhaustive, \
-    idempotency_key, attempts, max_attempts, run_after, lease_owner, lease_expires_at, \
-    cancel_requested, progress, error_kind, error, error_detail, created_at, started_at, \
+    idempotency_key, attempts, max_attempts, lease_expiries, run_after, lease_owner, \
+    lease_expires_at, cancel_requested, progress, error_kind, error, error_detail, created_at, started_at, \
     finished_at, updated_at";
 
 /// A job to insert.

@@ -44,6 +44,9 @@ pub struct JobView {
     /// Attempts started so far, and allowed.
     pub attempts: i64,
     pub max_attempts: i64,
+    /// How often the job's worker died with the server process (`kill -9`, power loss) and the
+    /// job was run again; these cost no attempt.
+    pub lease_expiries: i64,
     pub cancel_requested: bool,
     pub progress: Option<ProgressView>,
     pub error: Option<JobErrorView>,
@@ -88,6 +91,7 @@ impl JobView {
             batch_id: row.batch_id.clone(),
             attempts: row.attempts,
             max_attempts: row.max_attempts,
+            lease_expiries: row.lease_expiries,
             cancel_requested: row.cancel_requested,
             progress,
             error,

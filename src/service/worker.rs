@@ -21,7 +21,15 @@ pub async fn run(app: Arc<App>, index: usize) {
     let owner = format!("{}/{}", app.instance, index);
     let poll = Duration::from_secs_f64(app.config.poll_s);
     while !app.shutting_down.load(Ordering::Relaxed) {
-        match app.store.claim(&owner, app.config.lease_s).await {
+        match app
+            .store
+            .claim(
+                &owner,
+                app.config.lease_s,
+                i64::from(app.config.max_lease_expiries),
+            )
+            .await
+        {
             Ok(Some(job)) => {
                 app.busy_workers.fetch_add(1, Ordering::Relaxed);
                 run_job(&app, &owner, job).await;

@@ -63,6 +63,8 @@ def main(binary):
         rest = json.load(urllib.request.urlopen(f"{http}/v1/jobs/{job_id}/plan", timeout=30))
         assert len(plan.stages) == len(rest["stages"]) == 3, "stage count"
         assert plan.total_time_s == rest["total_time_s"], "total_time_s"
+        assert plan.counts.moves_checked == rest["counts"]["moves_checked"] >= 2, "moves_checked"
+        assert not plan.stages[0].grasps[0].move_kind and plan.stages[1].grasps[0].move_kind
         for g, r in zip(plan.stages, rest["stages"]):
             assert g.transition_time_s == r["transition_time_s"]
             for gg, rg in zip(g.grasps, r["grasps"]):
@@ -72,6 +74,14 @@ def main(binary):
                 assert gg.arm_clearance_m == rg["arm_clearance_m"], "arm_clearance_m"
                 assert gg.arm_clearance_to == rg["arm_clearance_to"], "arm_clearance_to"
                 assert gg.wrist_clearance_m == rg["wrist_clearance_m"], "wrist_clearance_m"
+                # How the robot got here (none at stage 0): the move and its clearances.
+                assert gg.move_kind == rg.get("move_kind", ""), "move_kind"
+                assert gg.HasField("move_arm_clearance_m") == ("move_arm_clearance_m" in rg)
+                if "move_arm_clearance_m" in rg:
+                    assert gg.move_kind in ("carried", "regrasp"), gg.move_kind
+                    assert gg.move_arm_clearance_m == rg["move_arm_clearance_m"]
+                    assert gg.move_arm_clearance_to == rg["move_arm_clearance_to"]
+                    assert gg.move_wrist_clearance_m == rg["move_wrist_clearance_m"]
                 assert [gg.tcp.position.x, gg.tcp.position.y, gg.tcp.position.z] == rg["position"]
 
         req, get_job = stub(planner, "GetJob")

@@ -1,0 +1,171 @@
+//! The moves along a path of the search, walked in stage order (`transition.rs` checks one):
+//! each robot leaves a stage on the joint angles it arrived with, so a carried move's arrival
+//! configuration is the next move's start. A move that cannot be made blocks its edge of the
+//! layered graph and the search takes the next cheapest path.
+
+use std::collections::HashMap;
+
+use super::evaluate_stage::EvaluatedState;
+use super::graph::arc_step_m;
+use super::transition::{MoveCheck, MoveEnd, arrival, check_move, turn_distance};
+use crate::constraints::{ArmChoice, ConstraintKind, ConstraintValue};
+use crate::input::Job;
+
+/// A stage of a walked path.
+#[derive(Clone, Debug)]
+pub(crate) struct Walked {
+    /// Joint angles per robot there (rad): the state's own, or where a carried move arrives on
+    /// another configuration, the arrival's.
+    pub joints: Vec<Option<Vec<f64>>>,
+    /// The move into the stage (none at stage 0).
+    pub check: Option<MoveCheck>,
+    /// Constraint 8 and the bodies' clearances at `joints` where they are not the state's own.
+    pub arrival: Option<(ConstraintValue, ArmChoice)>,
+}
+
+/// A move's outcome from given start angles.
+type Outcome = Result<Walked, String>;
+
+/// Joint angles per robot (rad).
+type Joints = Vec<Option<Vec<f64>>>;
+
+/// Moves already checked: edge (stage, from, to) → the start angles and the outcome.
+#[derive(Default)]
+pub(crate) struct MoveCache {
+    map: HashMap<(usize, usize, usize), Vec<(Joints, Outcome)>>,
+}
+
+impl MoveCache {
+    /// How many moves were checked (an edge from different start angles counts each time).
+    pub fn len(&self) -> usize {
+        self.map.values().map(Vec::len).sum()
+    }
+}
+
+/// How far two joint sets are apart up to whole turns (rad), the largest joint.
+fn apart(a: &[Option<Vec<f64>>], b: &[Option<Vec<f64>>]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| match (x, y) {
+            (Some(x), Some(y)) => turn_distance(x, y),
+            _ => f64::INFINITY,
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The move from `a` (stage `l`) to `b` starting at `start`.
+fn one_move(
+    job: &Job,
+    perimeter: f64,
+    l: usize,
+    a: &EvaluatedState,
+    b: &EvaluatedState,
+    start: &[Option<Vec<f64>>],
+) -> Outcome {
+    let part = &job.part;
+    let regrasp: Vec<bool> = a
+        .candidate
+        .grasps
+        .iter()
+        .zip(&b.candidate.grasps)
+        .map(|(x, y)| arc_step_m(x.at.s_m, y.at.s_m, perimeter).abs() > 1e-9)
+        .collect();
+    let check = check_move(
+        &job.robots,
+        &part.mold_query,
+        &job.limits,
+        l,
+        &MoveEnd {
+            grasps: &a.candidate.grasps,
+            joints: start,
+            impedance: &a.candidate.after_impedance,
+        },
+        &MoveEnd {
+            grasps: &b.candidate.grasps,
+            joints: &b.joints,
+            impedance: &b.candidate.after_impedance,
+        },
+        &regrasp,
+    );
+    if let Some(why) = &check.blocked {
+        return Err(why.clone());
+    }
+    let arrived: Vec<Option<Vec<f64>>> = check.arrival.iter().cloned().map(Some).collect();
+    // The same configuration as the state's (within the inverse kinematics' tolerance): the
+    // state's own angles and constraint values stand.
+    if apart(&arrived, &b.joints) <= 1e-3 {
+        return Ok(Walked {
+            joints: b.joints.clone(),
+            check: Some(check),
+            arrival: None,
+        });
+    }
+    let reach = b
+        .report
+        .get(ConstraintKind::Manipulability)
+        .cloned()
+        .unwrap_or_else(|| ConstraintValue::judge(ConstraintKind::Manipulability, 0.0, 0.0));
+    let (value, choice) = arrival(
+        &job.robots,
+        &part.mold_query,
+        &job.limits,
+        &b.candidate.grasps,
+        b.positions.as_deref(),
+        &reach,
+        &check.arrival,
+    );
+    if !value.satisfied {
+        return Err(format!(
+            "the arms arrive at stage {}'s grasps on the configuration their straight moves from stage {l} keep, and there {}",
+            l + 1,
+            value.detail.as_deref().unwrap_or("constraint 8 fails")
+        ));
+    }
+    Ok(Walked {
+        joints: arrived,
+        check: Some(check),
+        arrival: Some((value, choice)),
+    })
+}
+
+/// Walks the moves of `path` (one state index per stage of `states`, every state feasible):
+/// per stage the angles and the move into it, or the first move that cannot be made (its
+/// starting stage and why).
+pub(crate) fn walk(
+    job: &Job,
+    states: &[Vec<EvaluatedState>],
+    path: &[usize],
+    perimeter: f64,
+    cache: &mut MoveCache,
+) -> Result<Vec<Walked>, (usize, String)> {
+    let Some(&first) = path.first() else {
+        return Ok(Vec::new());
+    };
+    let mut out = vec![Walked {
+        joints: states[0][first].joints.clone(),
+        check: None,
+        arrival: None,
+    }];
+    for l in 1..path.len() {
+        let (i, j) = (path[l - 1], path[l]);
+        let start = out[l - 1].joints.clone();
+        let known = cache.map.entry((l - 1, i, j)).or_default();
+        let outcome = match known.iter().find(|(s, _)| *s == start) {
+            Some((_, o)) => o.clone(),
+            None => {
+                let o = one_move(
+                    job,
+                    perimeter,
+                    l - 1,
+                    &states[l - 1][i],
+                    &states[l][j],
+                    &start,
+                );
+                known.push((start, o.clone()));
+                o
+            }
+        };
+        out.push(outcome.map_err(|why| (l - 1, why))?);
+    }
+    Ok(out)
+}
