@@ -864,3 +864,41 @@ fn moves_that_no_robot_can_make_leave_no_plan_and_are_named() {
     let message = PlanError::NoPlan(np).message();
     assert!(message.contains("move"), "{message}");
 }
+
+/// A dome 9.4 cm high (radius 0.36 m) under a 0.90 m × 0.27 m ply draped in 5 strips by the
+/// ramp example's cell: the cheapest path's first state is judged on robot 0's elbow-flipped
+/// branch, from which the straight move to stage 1 cannot reach stage 1's configuration (an
+/// elbow flip while holding the sheet). The walk of the moves starts robot 0 on the other branch
+/// of its first pose instead, so the plan keeps its grasp points (no regrasp, every move
+/// carried) and its joints continuous.
+#[test]
+fn a_plan_starts_on_the_branch_its_carried_moves_keep() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/part_a.json")).unwrap())
+            .unwrap();
+    let (w, h, zones) = (0.8984642164754257, 0.2679219815116302, 5);
+    let dome = |x: f64, y: f64| {
+        0.09423539692972016 * (-(x * x + y * y) / 0.3636966547308733f64.powi(2)).exp()
+    };
+    doc["ply"]["outline"] = serde_json::json!([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]]);
+    doc["ply"]["edge_length"] = serde_json::json!(0.03);
+    doc["draping"]["seed_ply"] = serde_json::json!([0.0, h / 2.0]);
+    doc["draping"]["seed_mold"] = serde_json::json!([-w / 2.0, 0.0, dome(-w / 2.0, 0.0)]);
+    doc["zones"] = (0..zones)
+        .map(|k| {
+            let (a, b) = (w * k as f64 / zones as f64, w * (k + 1) as f64 / zones as f64);
+            serde_json::json!({"region": [[a, 0.0], [b, 0.0], [b, h], [a, h]], "direction": [1.0, 0.0]})
+        })
+        .collect();
+    let mold =
+        layup::geometry::surface::height_field(dome, (-0.9, 0.9), (-0.6, 0.6), 60, 40).unwrap();
+    let job = layup::input::JobDoc::from_json(&doc.to_string())
+        .unwrap()
+        .build(mold)
+        .unwrap();
+    let p = planned(&job);
+    assert_eq!(p.stages.len(), zones);
+    assert_eq!(p.counts.moves_blocked, 0);
+    carried_moves_keep_the_arm_configuration(&job, &p);
+}

@@ -1,15 +1,19 @@
 //! The moves along a path of the search, walked in stage order (`transition.rs` checks one):
 //! each robot leaves a stage on the joint angles it arrived with, so a carried move's arrival
-//! configuration is the next move's start. A move that cannot be made blocks its edge of the
-//! layered graph and the search takes the next cheapest path.
+//! configuration is the next move's start, and the first stage's branch decides the branch of
+//! every carried move after it (the other branches of the first pose are tried when the walk
+//! fails). A move that cannot be made blocks its edge of the layered graph and the search takes
+//! the next cheapest path.
 
 use std::collections::HashMap;
 
+use super::arm_choice::unwound;
 use super::evaluate_stage::EvaluatedState;
 use super::graph::arc_step_m;
 use super::transition::{MoveCheck, MoveEnd, arrival, check_move, turn_distance};
 use crate::constraints::{ArmChoice, ConstraintKind, ConstraintValue};
 use crate::input::Job;
+use crate::robot::{IkParams, solve_ik_all};
 
 /// A stage of a walked path.
 #[derive(Clone, Debug)]
@@ -130,7 +134,10 @@ fn one_move(
 
 /// Walks the moves of `path` (one state index per stage of `states`, every state feasible):
 /// per stage the angles and the move into it, or the first move that cannot be made (its
-/// starting stage and why).
+/// starting stage and why). The robots start on the first state's angles; where a move fails,
+/// each robot's other inverse-kinematics branches of its first pose that keep constraint 8
+/// there are tried in turn (most manipulable first): a carried move keeps the branch it starts
+/// on, so the branch the first state was judged on may not be the one later stages need.
 pub(crate) fn walk(
     job: &Job,
     states: &[Vec<EvaluatedState>],
@@ -141,11 +148,82 @@ pub(crate) fn walk(
     let Some(&first) = path.first() else {
         return Ok(Vec::new());
     };
-    let mut out = vec![Walked {
-        joints: states[0][first].joints.clone(),
+    let s0 = &states[0][first];
+    let own = Walked {
+        joints: s0.joints.clone(),
         check: None,
         arrival: None,
-    }];
+    };
+    let failed = match walk_from(job, states, path, perimeter, cache, own) {
+        Ok(w) => return Ok(w),
+        Err(e) => e,
+    };
+    let reach = s0
+        .report
+        .get(ConstraintKind::Manipulability)
+        .cloned()
+        .unwrap_or_else(|| ConstraintValue::judge(ConstraintKind::Manipulability, 0.0, 0.0));
+    let params = IkParams {
+        seeds: OTHER_BRANCH_SEEDS,
+        ..IkParams::default()
+    };
+    for (r, robot) in job.robots.iter().enumerate() {
+        let (Some(grasp), Some(Some(mine))) = (s0.candidate.grasps.get(r), s0.joints.get(r)) else {
+            continue;
+        };
+        let target = robot.flange_target(&grasp.pose);
+        let mut others: Vec<(f64, Vec<f64>)> = solve_ik_all(&robot.arm, &target, &params)
+            .into_iter()
+            .filter(|b| b.manipulability >= job.limits.min_manipulability)
+            .map(|b| (b.manipulability, unwound(&robot.arm, &b.q, mine)))
+            .filter(|(_, q)| turn_distance(q, mine) > 1e-3)
+            .collect();
+        others.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (_, q) in others {
+            let mut joints: Vec<Vec<f64>> = s0.joints.iter().flatten().cloned().collect();
+            if joints.len() != job.robots.len() {
+                break;
+            }
+            joints[r] = q;
+            let (value, choice) = arrival(
+                &job.robots,
+                &job.part.mold_query,
+                &job.limits,
+                &s0.candidate.grasps,
+                s0.positions.as_deref(),
+                &reach,
+                &joints,
+            );
+            if !value.satisfied {
+                continue;
+            }
+            let start = Walked {
+                joints: choice.joints.clone(),
+                check: None,
+                arrival: Some((value, choice)),
+            };
+            if let Ok(w) = walk_from(job, states, path, perimeter, cache, start) {
+                return Ok(w);
+            }
+        }
+    }
+    Err(failed)
+}
+
+/// Seeds of the inverse kinematics for the other branches of the first pose (as the arm choice
+/// at a state uses).
+const OTHER_BRANCH_SEEDS: usize = 48;
+
+/// [`walk`] from the first stage's angles `start`.
+fn walk_from(
+    job: &Job,
+    states: &[Vec<EvaluatedState>],
+    path: &[usize],
+    perimeter: f64,
+    cache: &mut MoveCache,
+    start: Walked,
+) -> Result<Vec<Walked>, (usize, String)> {
+    let mut out = vec![start];
     for l in 1..path.len() {
         let (i, j) = (path[l - 1], path[l]);
         let start = out[l - 1].joints.clone();
