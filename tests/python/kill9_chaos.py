@@ -1,0 +1,112 @@
+"""kill -9 at random moments (a manual check, not run by CI: minutes of machine time).
+
+    python3 tests/python/kill9_chaos.py target/release/layup [SEED] [SECONDS]
+
+Starts `layup serve` (2 workers) on a fresh SQLite file, then for SECONDS (default 240)
+submits table-job and part-A jobs (idempotency keys, some re-submitted, some cancelled) and
+kills the server with SIGKILL every 0.2-3 s, restarting it each time; then lets the queue
+drain and prints one JSON report: jobs by status, how many distinct plans each kind ended with
+(1: every re-run gave the same plan), the jobs that did not succeed and were not cancelled
+(`bad`, expected empty), acknowledged cancels that did not end cancelled, and SQLite's
+integrity check. Exit code 1 when `bad` is not empty or the integrity check fails.
+"""
+import json, os, random, signal, sqlite3, subprocess, sys, tempfile, time, urllib.request, urllib.error
+BIN = sys.argv[1]; SEED = int(sys.argv[2]) if len(sys.argv) > 2 else 1
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+random.seed(SEED)
+work = tempfile.mkdtemp(prefix=f"layup-chaos{SEED}-")
+db = f"sqlite://{work}/layup.db"
+PORT = 18080 + SEED
+def start():
+    log = open(f"{work}/server.log", "a")
+    return subprocess.Popen([BIN, "serve", "--http", f"127.0.0.1:{PORT}", "--grpc", f"127.0.0.1:{PORT+1000}",
+                             "--db", db, "--workers", "2", "--mold-dir", os.path.join(REPO, "examples/parts")],
+                            stdout=log, stderr=log)
+def req(method, path, body=None, headers={}):
+    data = json.dumps(body).encode() if body is not None else None
+    r = urllib.request.Request(f"http://127.0.0.1:{PORT}{path}", data=data, method=method,
+                               headers={"content-type": "application/json", **headers})
+    try:
+        with urllib.request.urlopen(r, timeout=10) as resp:
+            return resp.status, json.loads(resp.read() or b"null")
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read() or b"null")
+def wait_up(p):
+    for _ in range(300):
+        if p.poll() is not None: raise SystemExit(f"server exited {p.returncode}")
+        try:
+            if req("GET", "/readyz")[0] == 200: return
+        except Exception: pass
+        time.sleep(0.1)
+    raise SystemExit("server not ready")
+table = json.load(open(os.path.join(REPO, "examples/table_job.json")))
+parta = json.load(open(os.path.join(REPO, "examples/parts/part_a.json")))
+parts = {"table": table, "part_a": parta}
+submitted = {}   # key -> (id, kind)
+p = start(); wait_up(p)
+kills = 0; n = 0; acked_cancel = set()
+deadline = time.time() + (float(sys.argv[3]) if len(sys.argv) > 3 else 240.0)
+while time.time() < deadline:
+    # submit a few jobs, some re-submitted with the same key
+    for _ in range(random.randint(0, 3)):
+        kind = random.choice(["table", "table", "table", "part_a"])
+        key = f"k{n}"; n += 1
+        body = json.loads(json.dumps(parts[kind])); body["name"] = key
+        try:
+            st, js = req("POST", "/v1/jobs", body, {"Idempotency-Key": key})
+        except Exception as e:
+            continue
+        if st in (200, 202):
+            submitted[key] = (js["id"], kind)
+        else:
+            raise SystemExit(f"submit {st} {js}")
+    if submitted and random.random() < 0.3:
+        key = random.choice(list(submitted)); body = json.loads(json.dumps(parts[submitted[key][1]])); body["name"] = key
+        try:
+            st, js = req("POST", "/v1/jobs", body, {"Idempotency-Key": key})
+            assert st in (200, 202) and js["id"] == submitted[key][0], (st, js, submitted[key])
+        except (urllib.error.URLError, ConnectionError, TimeoutError): pass
+    if submitted and random.random() < 0.1:
+        key = random.choice(list(submitted))
+        try:
+            st, js = req("POST", f"/v1/jobs/{submitted[key][0]}/cancel")
+            if st == 200: acked_cancel.add(key)
+        except Exception: pass
+    time.sleep(random.uniform(0.2, 3.0))
+    p.send_signal(signal.SIGKILL); p.wait(); kills += 1
+    p = start(); wait_up(p)
+# drain
+t0 = time.time()
+while True:
+    st, js = req("GET", "/v1/jobs?limit=200")
+    statuses = {}
+    for key, (jid, kind) in submitted.items():
+        s, j = req("GET", f"/v1/jobs/{jid}")
+        assert s == 200, (s, j, key)
+        statuses[key] = j
+    pending = [k for k, j in statuses.items() if j["status"] in ("queued", "running")]
+    if not pending: break
+    if time.time() - t0 > 900: raise SystemExit(f"not drained: {pending}")
+    time.sleep(2)
+plans = {}
+bad = []
+for key, j in statuses.items():
+    kind = submitted[key][1]
+    if j["status"] == "succeeded":
+        s, plan = req("GET", f"/v1/jobs/{j['id']}/plan")
+        assert s == 200, (s, plan)
+        sig = json.dumps([[(g["position"], g["rotation_vector"]) for g in st_["grasps"]] for st_ in plan["stages"]], sort_keys=True)
+        plans.setdefault(kind, set()).add((sig, plan["total_time_s"]))
+    elif j["status"] == "cancelled":
+        pass
+    else:
+        bad.append((key, j["status"], j.get("error"), j.get("attempts")))
+p.send_signal(signal.SIGKILL); p.wait()
+con = sqlite3.connect(f"{work}/layup.db"); ic = con.execute("pragma integrity_check").fetchone()[0]
+print(json.dumps({"seed": SEED, "kills": kills, "jobs": len(submitted),
+                  "by_status": {s: sum(1 for j in statuses.values() if j["status"] == s) for s in ("succeeded","failed","cancelled")},
+                  "distinct_plans": {k: len(v) for k, v in plans.items()},
+                  "T": {k: sorted(t for _, t in v) for k, v in plans.items()},
+                  "bad": bad, "cancel_acked_not_cancelled": [k for k in acked_cancel if statuses[k]["status"] not in ("cancelled",)],
+                  "integrity": ic, "work": work}, indent=1))
+sys.exit(1 if bad or ic != "ok" else 0)
