@@ -185,6 +185,8 @@ pub fn check_move(
         .len()
         .min(from.grasps.len())
         .min(to.grasps.len())
+        .min(from.joints.len())
+        .min(to.joints.len())
         .min(after.len())
         .min(regrasp.len());
     let kinds: Vec<MoveKind> = (0..n)
