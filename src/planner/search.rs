@@ -322,6 +322,18 @@ pub fn plan(
         )
     };
 
+    // An edge whose move cannot be made costs infinity.
+    let cost_open = |nodes: &[Vec<GraphNode>],
+                     blocked: &HashSet<(usize, usize, usize)>,
+                     l: usize,
+                     i: usize,
+                     j: usize| {
+        if blocked.contains(&(l, i, j)) {
+            f64::INFINITY
+        } else {
+            cost_full(nodes, l, i, j)
+        }
+    };
     // Candidate counts for progress reports (they grow when a stage is widened).
     let sizes: Mutex<Vec<usize>> = Mutex::new(Vec::new());
     let report = |l: usize, seconds: f64| {
@@ -470,13 +482,7 @@ pub fn plan(
                 }
                 continue;
             }
-            let cost = |l: usize, i: usize, j: usize| {
-                if blocked.contains(&(l, i, j)) {
-                    f64::INFINITY
-                } else {
-                    cost_full(&nodes, l, i, j)
-                }
-            };
+            let cost = |l: usize, i: usize, j: usize| cost_open(&nodes, &blocked, l, i, j);
             let Some(path) = shortest_through(&open, &cost) else {
                 // Every path through the open states has a move that cannot be made: more
                 // states at the stages those moves join, else no plan.
@@ -502,8 +508,7 @@ pub fn plan(
                 match walk(job, &states, &path, perimeter, &mut move_cache) {
                     Ok(w) => break Ended::Path(path, w),
                     Err((l, why)) => {
-                        blocked.insert((l, path[l], path[l + 1]));
-                        blocked_moves.entry(l).or_insert((0, why)).0 += 1;
+                        block(&mut blocked, &mut blocked_moves, &path, l, why);
                         continue;
                     }
                 }
@@ -595,13 +600,7 @@ pub fn plan(
                     .map(|l| l.iter().map(EvaluatedState::feasible).collect())
                     .collect();
                 loop {
-                    let cost = |l: usize, i: usize, j: usize| {
-                        if blocked.contains(&(l, i, j)) {
-                            f64::INFINITY
-                        } else {
-                            cost_full(&nodes, l, i, j)
-                        }
-                    };
+                    let cost = |l: usize, i: usize, j: usize| cost_open(&nodes, &blocked, l, i, j);
                     // Out of time with a feasible state at every stage: the cheapest path through
                     // the states shown feasible whose moves can be made, a valid plan that is not
                     // proven optimal.
@@ -618,10 +617,7 @@ pub fn plan(
                     };
                     match walk(job, &states, &path, perimeter, &mut move_cache) {
                         Ok(w) => break Ok((path, w, false)),
-                        Err((l, why)) => {
-                            blocked.insert((l, path[l], path[l + 1]));
-                            blocked_moves.entry(l).or_insert((0, why)).0 += 1;
-                        }
+                        Err((l, why)) => block(&mut blocked, &mut blocked_moves, &path, l, why),
                     }
                 }
             }
@@ -735,6 +731,19 @@ pub fn plan(
         fraction: params.fraction,
         optimal,
     })
+}
+
+/// Records that the move from stage `l` to `l + 1` along `path` cannot be made (`why`): its
+/// edge is blocked, and counted with the first reason per starting stage.
+fn block(
+    blocked: &mut HashSet<(usize, usize, usize)>,
+    blocked_moves: &mut BTreeMap<usize, (usize, String)>,
+    path: &[usize],
+    l: usize,
+    why: String,
+) {
+    blocked.insert((l, path[l], path[l + 1]));
+    blocked_moves.entry(l).or_insert((0, why)).0 += 1;
 }
 
 /// The cheapest path through feasible nodes only (`feasible[l][i]`: node i of stage l; `cost(l,
