@@ -3,11 +3,14 @@
 //! alone (they need no FEM); only the states on it that are not solved yet are solved (in
 //! parallel; while some stage has no feasible state, only that stage's — its state on the path
 //! and the one the next cheapest path would take); infeasible ones are dropped and the path
-//! recomputed, until every state on the path is feasible. Every node of the final path is
-//! verified and every cheaper path ran through a state shown infeasible, so the result is the
-//! optimum over all feasible states — what evaluating every state first would give — at a
-//! fraction of the FEM solves. Threads a batch leaves idle solve states the search will likely
-//! ask for next into a cache (`ahead.rs`): that changes the wall time only.
+//! recomputed, until every state on the path is feasible; then its moves between stages are
+//! walked (`path_moves.rs`) and an edge whose move cannot be made is dropped the same way. Every
+//! node and edge of the final path is verified and every cheaper path ran through a state shown
+//! infeasible or a move shown impossible, so the result is the optimum over all feasible states
+//! and makeable moves — what evaluating everything first would give (a move is judged from the
+//! arm configuration the path brings to it) — at a fraction of the FEM solves. Threads a batch
+//! leaves idle solve states the search will likely ask for next into a cache (`ahead.rs`): that
+//! changes the wall time only.
 
 use std::collections::{BTreeMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
