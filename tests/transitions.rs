@@ -10,7 +10,7 @@ use layup::constraints::{ConstraintKind, ConstraintValue, Limits, Obstacle};
 use layup::geometry::MoldQuery;
 use layup::geometry::surface::height_field;
 use layup::part::Grasp;
-use layup::planner::{MoveEnd, MoveKind, arrival, check_move, turn_distance};
+use layup::planner::{MoveCheck, MoveEnd, MoveKind, arrival, check_move, turn_distance};
 use layup::robot::{
     BodyPart, IkParams, Pose, RobotSetup, body_parts, manipulability, solve_ik_all,
 };
@@ -58,6 +58,35 @@ fn limits() -> Limits {
     Limits::default()
 }
 
+/// One robot's move from grasp `a` at angles `qa` (leaving from the impedance position
+/// `via`) to grasp `b` at angles `qb`, from stage `stage` to the next.
+fn single_move(
+    robots: &[RobotSetup],
+    mold: &MoldQuery,
+    stage: usize,
+    (a, qa, via): (&Grasp, &[f64], Vector3<f64>),
+    (b, qb): (&Grasp, &[f64]),
+    regrasp: bool,
+) -> MoveCheck {
+    check_move(
+        robots,
+        mold,
+        &limits(),
+        stage,
+        &MoveEnd {
+            grasps: std::slice::from_ref(a),
+            joints: &[Some(qa.to_vec())],
+            impedance: &[via],
+        },
+        &MoveEnd {
+            grasps: std::slice::from_ref(b),
+            joints: &[Some(qb.to_vec())],
+            impedance: &[b.pose.translation],
+        },
+        &[regrasp],
+    )
+}
+
 /// A regrasp swings the shoulder lift from the horizontal by 3 rad (less than half a turn, so
 /// the joint goes the direct way): on the way the arm points straight down. Against a plane 1.5 m under the base the move's
 /// smallest link and wrist gaps are those of the joint-interpolated arm sampled finely here; a
@@ -68,27 +97,17 @@ fn a_regrasp_moves_joint_by_joint_and_is_blocked_where_the_swing_meets_the_mold(
     let qa = vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     let qb = vec![0.0, 3.0, 0.0, 0.0, 0.0, 0.0];
     let (ga, gb) = (
-        [grasp(robots[0].tcp_pose(&qa))],
-        [grasp(robots[0].tcp_pose(&qb))],
+        grasp(robots[0].tcp_pose(&qa)),
+        grasp(robots[0].tcp_pose(&qb)),
     );
-    let (ja, jb) = ([Some(qa.clone())], [Some(qb.clone())]);
     let run = |mold: &MoldQuery| {
-        check_move(
+        single_move(
             &robots,
             mold,
-            &limits(),
             0,
-            &MoveEnd {
-                grasps: &ga,
-                joints: &ja,
-                impedance: &[ga[0].pose.translation],
-            },
-            &MoveEnd {
-                grasps: &gb,
-                joints: &jb,
-                impedance: &[gb[0].pose.translation],
-            },
-            &[true],
+            (&ga, &qa, ga.pose.translation),
+            (&gb, &qb),
+            true,
         )
     };
     // Independently: the lowest link and wrist surface along the interpolation, 4,000 samples.
@@ -150,27 +169,11 @@ fn a_carried_move_goes_straight_through_the_impedance_pose() {
     let (a, b) = (tcp_at(0.55, -0.2, 0.35), tcp_at(0.65, -0.2, 0.35));
     let qa = solution(&robots[0], &a);
     let qb = solution(&robots[0], &b);
-    let (ga, gb) = ([grasp(a)], [grasp(b)]);
-    let (ja, jb) = ([Some(qa.clone())], [Some(qb.clone())]);
+    let (ga, gb) = (grasp(a), grasp(b));
     assert!((lowest(&robots[0], &qa).1 - a.translation.z).abs() < 1e-9);
     let run = |mold: &MoldQuery, dip: f64| {
-        check_move(
-            &robots,
-            mold,
-            &limits(),
-            2,
-            &MoveEnd {
-                grasps: &ga,
-                joints: &ja,
-                impedance: &[a.translation - Vector3::z() * dip],
-            },
-            &MoveEnd {
-                grasps: &gb,
-                joints: &jb,
-                impedance: &[b.translation],
-            },
-            &[false],
-        )
+        let via = a.translation - Vector3::z() * dip;
+        single_move(&robots, mold, 2, (&ga, &qa, via), (&gb, &qb), false)
     };
     let mold = plane_at(0.0);
     let m = run(&mold, 0.1);
@@ -245,25 +248,15 @@ fn a_carried_move_keeps_the_arm_configuration_it_left_with() {
         .max_by(|x, y| by_distance(x).total_cmp(&by_distance(y)))
         .unwrap();
     assert!(turn_distance(other, nearest) > 0.5);
-    let (ga, gb) = ([grasp(a)], [grasp(b)]);
-    let (ja, jb) = ([Some(qa.clone())], [Some(other.clone())]);
+    let (ga, gb) = (grasp(a), grasp(b));
     let mold = plane_at(-1.0);
-    let m = check_move(
+    let m = single_move(
         &robots,
         &mold,
-        &limits(),
         0,
-        &MoveEnd {
-            grasps: &ga,
-            joints: &ja,
-            impedance: &[a.translation],
-        },
-        &MoveEnd {
-            grasps: &gb,
-            joints: &jb,
-            impedance: &[b.translation],
-        },
-        &[false],
+        (&ga, &qa, a.translation),
+        (&gb, other),
+        false,
     );
     assert_eq!(m.blocked, None);
     let q = &m.arrival[0];
@@ -273,7 +266,15 @@ fn a_carried_move_keeps_the_arm_configuration_it_left_with() {
     assert!(turn_distance(q, other) > 0.5);
     // Constraint 8 at the arrival: its manipulability, satisfied (the plane is 1 m down).
     let reach = ConstraintValue::judge(ConstraintKind::Manipulability, 1.0, 0.0);
-    let (value, choice) = arrival(&robots, &mold, &limits(), &gb, None, &reach, &m.arrival);
+    let (value, choice) = arrival(
+        &robots,
+        &mold,
+        &limits(),
+        std::slice::from_ref(&gb),
+        None,
+        &reach,
+        &m.arrival,
+    );
     assert!(value.satisfied, "{value:?}");
     assert!((value.value.unwrap() - manipulability(&robots[0].arm, q)).abs() < 1e-12);
     assert_eq!(choice.joints[0].as_ref(), Some(q));
@@ -283,7 +284,7 @@ fn a_carried_move_keeps_the_arm_configuration_it_left_with() {
         &robots,
         &plane_at(low - 0.005),
         &limits(),
-        &gb,
+        std::slice::from_ref(&gb),
         None,
         &reach,
         &m.arrival,

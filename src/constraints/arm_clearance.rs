@@ -55,14 +55,16 @@ pub struct Gap {
 }
 
 impl Gap {
-    fn none() -> Self {
+    /// Nothing found yet: an infinite gap.
+    pub fn none() -> Self {
         Self {
             gap_m: f64::INFINITY,
             against: Obstacle::Mold,
         }
     }
 
-    fn consider(&mut self, gap_m: f64, against: Obstacle) {
+    /// Keeps the smaller of this gap and `gap_m` to `against`.
+    pub fn consider(&mut self, gap_m: f64, against: Obstacle) {
         if gap_m < self.gap_m {
             *self = Self { gap_m, against };
         }

@@ -57,6 +57,14 @@ fn apart(a: &[Option<Vec<f64>>], b: &[Option<Vec<f64>>]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// A state's constraint-8 value, which [`arrival`] judges again at other angles.
+fn reach_of(s: &EvaluatedState) -> ConstraintValue {
+    s.report
+        .get(ConstraintKind::Manipulability)
+        .cloned()
+        .unwrap_or_else(|| ConstraintValue::judge(ConstraintKind::Manipulability, 0.0, 0.0))
+}
+
 /// The move from `a` (stage `l`) to `b` starting at `start`.
 fn one_move(
     job: &Job,
@@ -104,11 +112,7 @@ fn one_move(
             arrival: None,
         });
     }
-    let reach = b
-        .report
-        .get(ConstraintKind::Manipulability)
-        .cloned()
-        .unwrap_or_else(|| ConstraintValue::judge(ConstraintKind::Manipulability, 0.0, 0.0));
+    let reach = reach_of(b);
     let (value, choice) = arrival(
         &job.robots,
         &part.mold_query,
@@ -158,11 +162,7 @@ pub(crate) fn walk(
         Ok(w) => return Ok(w),
         Err(e) => e,
     };
-    let reach = s0
-        .report
-        .get(ConstraintKind::Manipulability)
-        .cloned()
-        .unwrap_or_else(|| ConstraintValue::judge(ConstraintKind::Manipulability, 0.0, 0.0));
+    let reach = reach_of(s0);
     let params = IkParams {
         seeds: OTHER_BRANCH_SEEDS,
         ..IkParams::default()

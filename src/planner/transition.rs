@@ -21,8 +21,8 @@
 //! meanwhile, is not checked against (its shape between two equilibria is not simulated).
 
 use crate::constraints::{
-    ARM_HORIZON_M, ArmBodyCapsules, ArmChoice, ConstraintValue, Gap, Limits, Obstacle,
-    Surroundings, arm_capsules, clearance_among, with_clearance,
+    ARM_HORIZON_M, ArmBodyCapsules, ArmChoice, ConstraintValue, Gap, Limits, Surroundings,
+    arm_capsules, clearance_among, with_clearance,
 };
 use crate::geometry::MoldQuery;
 use crate::part::Grasp;
@@ -198,14 +198,10 @@ pub fn check_move(
             }
         })
         .collect();
-    let far = Gap {
-        gap_m: f64::INFINITY,
-        against: Obstacle::Mold,
-    };
     let mut out = MoveCheck {
         kinds: kinds.clone(),
-        links: vec![far; n],
-        wrist: vec![far; n],
+        links: vec![Gap::none(); n],
+        wrist: vec![Gap::none(); n],
         blocked: None,
         arrival: Vec::new(),
     };
@@ -308,12 +304,8 @@ pub fn check_move(
             (0..n).map(|r| arm_capsules(&robots[r], &q[r])).collect();
         for r in 0..n {
             let c = clearance_among(robots, &grasps, r, &bodies[r], &bodies, &around);
-            if c.links.gap_m < out.links[r].gap_m {
-                out.links[r] = c.links;
-            }
-            if c.wrist.gap_m < out.wrist[r].gap_m {
-                out.wrist[r] = c.wrist;
-            }
+            out.links[r].consider(c.links.gap_m, c.links.against);
+            out.wrist[r].consider(c.wrist.gap_m, c.wrist.against);
             let (part, gap, need) = if c.links.gap_m < limit {
                 (
                     "links",
