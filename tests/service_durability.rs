@@ -1,6 +1,7 @@
 //! The queue under stress, black-box: `kill -9` of the server during a running job (restart
-//! finishes it; nothing lost or duplicated), cancellation of a running job within a second,
-//! reads answering while every worker plans, and SIGTERM giving the running job back.
+//! finishes it; nothing lost or duplicated; at once, whatever the lease, on the same host),
+//! cancellation of a running job within a second, reads answering while every worker plans, and
+//! SIGTERM giving the running job back.
 
 mod support;
 
@@ -60,6 +61,21 @@ async fn kill_9_during_a_running_job_then_restart_finishes_it() {
     // The re-submit key still answers with the same job after the restart.
     let (code, again) = submit(&s, &table_job(), Some("queued-behind")).await;
     assert_eq!((code, &again["id"]), (200, &queued["id"]));
+}
+
+/// A restarted server on the same host sees that the killed worker's process is gone and
+/// takes its job at once: with an hour-long lease the job could not finish otherwise.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_restart_takes_a_killed_workers_job_without_waiting_for_its_lease() {
+    let mut s = Server::start(1, &[("LAYUP_LEASE_S", "3600"), ("LAYUP_HEARTBEAT_S", "1")]);
+    let (_, running) = submit(&s, &slow_job("killed under a long lease"), None).await;
+    let id = running["id"].as_str().unwrap().to_string();
+    wait_job(&s, &id, LONG, planning).await;
+    s.kill9();
+    s.restart();
+    let after = wait_job(&s, &id, LONG, status_is("succeeded")).await;
+    assert_eq!(after["attempts"], 1, "{after}");
+    assert_eq!(after["lease_expiries"], 1, "{after}");
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -37,13 +37,18 @@ pub struct App {
     pub shutting_down: AtomicBool,
     /// Workers currently planning.
     pub busy_workers: AtomicUsize,
-    /// This process's lease-owner prefix (unique per start).
+    /// This process's lease-owner prefix (unique per start; with the process identity that
+    /// lets a later server on this host see it died, `lease_owner.rs`).
     pub instance: String,
+    /// This process's identity (None where `/proc` does not tell).
+    pub process: Option<super::lease_owner::ProcessId>,
 }
 
 impl App {
     pub fn new(config: Config, store: Store) -> Arc<App> {
         let (changes, _) = broadcast::channel(4096);
+        let nonce = super::store::new_id();
+        let process = super::lease_owner::ProcessId::current();
         Arc::new(App {
             auth: Auth::new(config.tokens.clone()),
             config,
@@ -54,7 +59,8 @@ impl App {
             live: Mutex::new(HashMap::new()),
             shutting_down: AtomicBool::new(false),
             busy_workers: AtomicUsize::new(0),
-            instance: super::store::new_id(),
+            instance: super::lease_owner::instance(&nonce, process.as_ref()),
+            process,
         })
     }
 

@@ -9,6 +9,7 @@ pub mod config;
 pub mod grpc;
 pub mod job_input;
 pub mod jobs;
+pub mod lease_owner;
 pub mod memory;
 pub mod metrics;
 pub mod monitor;

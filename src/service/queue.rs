@@ -2,7 +2,8 @@
 //! lease, heartbeats that renew it, completion and failure fenced on the lease owner, retries
 //! with capped exponential backoff, cooperative cancellation. A job whose worker died (the
 //! process was killed) is claimed again once its lease has expired, without spending an attempt
-//! (up to `max_lease_expiries` deaths).
+//! (up to `max_lease_expiries` deaths) — at once when the dead worker ran on this host
+//! ([`Store::expire_dead_leases`], `lease_owner.rs`).
 
 use super::store::{JOB_COLUMNS, JobRow, Store, StoreError, now_ms};
 
@@ -74,6 +75,41 @@ impl Store {
         .await?
         .rows_affected();
         Ok(a + b)
+    }
+
+    /// Expires at once the leases of running jobs whose holder `dead(owner)` says is gone (a
+    /// server on this host killed with its jobs), so that [`Store::claim`] takes them now rather
+    /// than after `lease_s`. Fenced on the owner read: a lease renewed or taken meanwhile is
+    /// left alone. Returns the ids expired.
+    pub async fn expire_dead_leases(
+        &self,
+        dead: impl Fn(&str) -> bool,
+    ) -> Result<Vec<String>, StoreError> {
+        let now = now_ms();
+        let held: Vec<(String, String)> = sqlx::query_as(
+            "SELECT id, lease_owner FROM jobs WHERE status = 'running' \
+             AND lease_owner IS NOT NULL AND lease_expires_at >= ?1",
+        )
+        .bind(now)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut expired = Vec::new();
+        for (id, owner) in held.into_iter().filter(|(_, o)| dead(o)) {
+            let done = sqlx::query(
+                "UPDATE jobs SET lease_expires_at = ?1 \
+                 WHERE id = ?2 AND lease_owner = ?3 AND status = 'running'",
+            )
+            .bind(now - 1)
+            .bind(&id)
+            .bind(&owner)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+            if done > 0 {
+                expired.push(id);
+            }
+        }
+        Ok(expired)
     }
 
     /// Claims the next job: highest priority, then oldest; queued and due (a new attempt), or

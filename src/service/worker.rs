@@ -13,6 +13,7 @@ use crate::planner::{PlanError, plan};
 
 use super::app::{App, LiveJob};
 use super::job_input::{JobInputError, prepare};
+use super::lease_owner;
 use super::progress::ProgressView;
 use super::queue::{Claimed, Failure, Heartbeat};
 
@@ -21,6 +22,7 @@ pub async fn run(app: Arc<App>, index: usize) {
     let owner = format!("{}/{}", app.instance, index);
     let poll = Duration::from_secs_f64(app.config.poll_s);
     while !app.shutting_down.load(Ordering::Relaxed) {
+        expire_dead_leases(&app).await;
         match app
             .store
             .claim(
@@ -43,6 +45,22 @@ pub async fn run(app: Arc<App>, index: usize) {
                 tokio::time::sleep(poll).await;
             }
         }
+    }
+}
+
+/// Expires the leases of jobs whose worker died on this host (`lease_owner.rs`).
+async fn expire_dead_leases(app: &App) {
+    let Some(me) = &app.process else {
+        return;
+    };
+    let dead = |owner: &str| lease_owner::holder(owner, me) == lease_owner::Holder::Dead;
+    match app.store.expire_dead_leases(dead).await {
+        Ok(ids) => {
+            for id in ids {
+                info!(job = %id, "its worker's process is gone: claimed again without waiting for the lease");
+            }
+        }
+        Err(e) => warn!("checking the leases of dead workers failed: {e}"),
     }
 }
 
