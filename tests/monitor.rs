@@ -1145,3 +1145,95 @@ fn a_resimulated_state_with_the_arms_in_each_other_fails_constraint_8() {
         "{why}"
     );
 }
+
+/// Constraint 8 along the move a correction commands: with the arms where the plan has them,
+/// 3 cm more droop than predicted is corrected (the grippers shifted along the edge); with the
+/// cell reporting robot 0 on another inverse-kinematics branch of the same TCP pose (a
+/// configuration from which its joint-by-joint move to the corrected grasp swings the arm into
+/// the table or the other robot), the same correction is not validated and the halt names that
+/// move. Both ends of the move are clear of the mold: only the way between them fails.
+#[test]
+fn a_correction_whose_move_drives_an_arm_into_the_cell_is_not_sent() {
+    use layup::constraints::{ArmChoice, ConstraintKind, Surroundings};
+    use layup::monitor::{Case, ObservationInput, StageArchive};
+    use layup::robot::{IkParams, solve_ik_all};
+    let (session, plan) = table_session_and_plan();
+    let job = std::sync::Arc::clone(session.job());
+    let archive = StageArchive::from_plan(&job.part, &plan);
+    let stage = 1;
+    let grasps = session.grasps(stage).to_vec();
+    let d0 = session
+        .resimulate(stage, &grasps)
+        .unwrap()
+        .report
+        .get(ConstraintKind::Droop)
+        .unwrap()
+        .value
+        .unwrap();
+    let observe = |joints: Option<Vec<Vec<f64>>>| {
+        let mut s =
+            layup::monitor::MonitorSession::new(std::sync::Arc::clone(&job), archive.clone());
+        s.observe(&ObservationInput {
+            stage,
+            measured: vec![("droop".into(), d0 + 0.03)],
+            joints,
+            ..ObservationInput::default()
+        })
+        .unwrap()
+        .intervention
+    };
+    let planned: Vec<Vec<f64>> = archive[stage].joints.clone();
+    let ok = observe(Some(planned.clone()));
+    assert_eq!(ok.case, Case::Correct, "{}", ok.reason);
+    // The angles sent with the correction put each TCP on its corrected pose.
+    let joints = &ok.resim.as_ref().unwrap().joints;
+    for ((setup, q), g) in job
+        .robots
+        .iter()
+        .zip(joints)
+        .zip(ok.corrected.as_ref().unwrap())
+    {
+        let (dp, dr) = setup.tcp_pose(q.as_ref().unwrap()).error_to(&g.pose);
+        assert!(dp < 1e-6 && dr < 1e-6, "{dp} m, {dr} rad");
+    }
+    // Robot 0's other branches at its executed pose whose body is clear there.
+    let setup = &job.robots[0];
+    let target = setup.flange_target(&grasps[0].pose);
+    let params = IkParams {
+        seeds: 48,
+        ..IkParams::default()
+    };
+    let around = Surroundings {
+        mold: &job.part.mold_query,
+        sheet: None,
+        horizon_m: layup::constraints::ARM_HORIZON_M,
+    };
+    let mut blocked = 0;
+    for b in solve_ik_all(&setup.arm, &target, &params) {
+        let far =
+            b.q.iter()
+                .zip(&planned[0])
+                .any(|(x, y)| (x - y).abs() > 0.5);
+        let start = vec![Some(b.q.clone()), Some(planned[1].clone())];
+        let clear = ArmChoice::at(&job.robots, &grasps, start, &around).clearances[0]
+            .is_some_and(|c| c.holds(job.limits.min_arm_clearance_m));
+        if !far || !clear {
+            continue;
+        }
+        let i = observe(Some(vec![b.q.clone(), planned[1].clone()]));
+        if i.case == Case::Halt {
+            assert!(i.uncorrectable, "{}", i.reason);
+            assert!(
+                i.reason.contains("move to the corrected grasps at stage 1")
+                    && i.reason.contains("robot 0"),
+                "{}",
+                i.reason
+            );
+            blocked += 1;
+        }
+    }
+    assert!(
+        blocked > 0,
+        "no branch of robot 0 blocks its move to the correction"
+    );
+}

@@ -692,6 +692,26 @@ async fn batches_molds_and_monitoring() {
         out.message().await.unwrap().is_none(),
         "the stream ends with its input"
     );
+    // 3 cm more droop than predicted (beyond the 2 cm tolerance, within the 6 cm halt limit):
+    // corrected, with the joint angles per robot the move to the correction was checked with.
+    let mut corrected = g
+        .monitor(tokio_stream::iter(vec![obs(8, 1, droop + 0.03)]))
+        .await
+        .unwrap()
+        .into_inner();
+    let d8 = corrected.message().await.unwrap().unwrap();
+    assert_eq!(
+        d8.case,
+        proto::DecisionCase::Correct as i32,
+        "{}",
+        d8.reason
+    );
+    assert_eq!(d8.corrected_poses.len(), 2);
+    assert_eq!(d8.corrected_joints.len(), 2);
+    for q in &d8.corrected_joints {
+        assert_eq!(q.rad.len(), 6, "a UR10 has six joints");
+        assert!(q.rad.iter().all(|a| a.is_finite()));
+    }
     // A stream that opens on a job that does not exist ends with NOT_FOUND.
     let mut missing = g
         .monitor(tokio_stream::iter(vec![proto::Observation {
@@ -724,9 +744,18 @@ async fn batches_molds_and_monitoring() {
             ("rejected", 3),
             ("continue", 4),
             ("rejected", 5),
-            ("continue", 6)
+            ("continue", 6),
+            ("correct", 8)
         ],
         "{hist}"
+    );
+    let stored: Value = serde_json::from_str(rows[6]["detail"].as_str().unwrap()).unwrap();
+    assert_eq!(
+        stored["corrected"][1]["joints_rad"]
+            .as_array()
+            .map(Vec::len),
+        Some(6),
+        "{stored}"
     );
     let refused = &rows[2];
     assert_eq!(refused["stage"], 7);

@@ -10,7 +10,9 @@ use layup::constraints::{ConstraintKind, ConstraintValue, Limits, Obstacle};
 use layup::geometry::MoldQuery;
 use layup::geometry::surface::height_field;
 use layup::part::Grasp;
-use layup::planner::{MoveCheck, MoveEnd, MoveKind, arrival, check_move, turn_distance};
+use layup::planner::{
+    MoveCheck, MoveEnd, MoveKind, arrival, between_stages, check_move, turn_distance,
+};
 use layup::robot::{
     BodyPart, IkParams, Pose, RobotSetup, body_parts, manipulability, solve_ik_all,
 };
@@ -72,7 +74,7 @@ fn single_move(
         robots,
         mold,
         &limits(),
-        stage,
+        &between_stages(stage),
         &MoveEnd {
             grasps: std::slice::from_ref(a),
             joints: &[Some(qa.to_vec())],

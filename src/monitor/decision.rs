@@ -291,12 +291,15 @@ impl Default for Intervention {
 }
 
 /// A re-simulated state: its constraint report (from the model, all eight constraints), the
-/// simulated force of each gripper on the sheet (N) and the shape (m).
+/// simulated force of each gripper on the sheet (N), the shape (m) and the joint angles the
+/// robots take to its grasps (rad per robot; `None` where unreachable, empty where not looked
+/// at).
 #[derive(Clone, Debug)]
 pub struct Resim {
     pub report: ConstraintReport,
     pub forces: Vec<Vector3<f64>>,
     pub positions: Vec<crate::geometry::Point3>,
+    pub joints: Vec<Option<Vec<f64>>>,
 }
 
 /// Re-simulates candidate grasps; `None` when the state does not solve.
@@ -558,6 +561,8 @@ pub fn decide(
             .find(|e| e.name == k.name())
             .map_or(0.0, |e| e.error)
     };
+    // Why the last candidate re-simulated was not validated (its failing constraints).
+    let mut last_failed: Option<String> = None;
     for &scale in &p.gain_scales {
         let Some(candidate) = corrections(grasps, material_fix, boundary, &errs, p, scale) else {
             break;
@@ -565,16 +570,29 @@ pub fn decide(
         let Some(resim) = validate(&candidate) else {
             continue;
         };
-        let ok = ConstraintKind::ALL.iter().all(|&k| {
-            let Some(v) = resim.report.get(k) else {
-                return false;
-            };
-            match (v.value, p.tolerance(k).is_some()) {
-                // A measured constraint: the corrected prediction plus the observed bias.
-                (Some(x), true) => satisfies(k, x + bias(k), v.limit),
-                _ => v.satisfied,
-            }
-        });
+        let failed: Vec<String> = ConstraintKind::ALL
+            .iter()
+            .filter(|&&k| {
+                let Some(v) = resim.report.get(k) else {
+                    return true;
+                };
+                !match (v.value, p.tolerance(k).is_some()) {
+                    // A measured constraint: the corrected prediction plus the observed bias.
+                    (Some(x), true) => satisfies(k, x + bias(k), v.limit),
+                    _ => v.satisfied,
+                }
+            })
+            .map(
+                |&k| match resim.report.get(k).and_then(|v| v.detail.as_deref()) {
+                    Some(d) => format!("{} ({d})", k.name()),
+                    None => k.name().to_string(),
+                },
+            )
+            .collect();
+        let ok = failed.is_empty();
+        if !ok {
+            last_failed = Some(format!("gain scale {scale}: {}", failed.join(", ")));
+        }
         if ok {
             return Intervention {
                 case: Case::Correct,
@@ -595,9 +613,12 @@ pub fn decide(
     } else {
         "no correction validated by re-simulation"
     };
+    let last = last_failed.map_or(String::new(), |f| {
+        format!(" (the last candidate re-simulated, {f}, fails there)")
+    });
     Intervention {
         uncorrectable: true,
-        ..halt(format!("{why} for: {}", what.join("; ")), errs)
+        ..halt(format!("{why} for: {}{last}", what.join("; ")), errs)
     }
 }
 

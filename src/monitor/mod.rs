@@ -4,6 +4,7 @@
 
 pub mod cloud;
 pub mod cloud_file;
+pub mod correction_move;
 pub mod decision;
 pub mod experiment;
 pub mod held;

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
+use super::correction_move::check_correction_move;
 use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
@@ -325,6 +326,69 @@ impl MonitorSession {
             let judged = with_clearance(&m, &job.robots, &choice, &job.limits);
             r.report.set(ConstraintKind::Manipulability, judged);
         }
+        r.joints = choice.joints;
+        r
+    }
+
+    /// A candidate correction's re-simulation `r` with constraint 8 judged along the move to
+    /// it as well: from the executed grasps `from` (the robots at the joint angles the cell
+    /// `reported`, else the inverse kinematics nearest to the plan's) to `to`
+    /// (`correction_move.rs`).
+    fn with_move(
+        &self,
+        job: &Job,
+        stage: usize,
+        (from, reported): (&[Grasp], Option<&[Vec<f64>]>),
+        to: &[Grasp],
+        mut r: Resim,
+    ) -> Resim {
+        let Some(m) = r.report.get(ConstraintKind::Manipulability).cloned() else {
+            return r;
+        };
+        if !m.satisfied {
+            return r;
+        }
+        let from_joints: Vec<Option<Vec<f64>>> = match reported {
+            Some(q) => q.iter().cloned().map(Some).collect(),
+            None => {
+                let planned = &self.archive[stage].joints;
+                from.iter()
+                    .zip(&job.robots)
+                    .enumerate()
+                    .map(|(k, (g, setup))| {
+                        setup.joints_near(&g.pose, planned.get(k).map(Vec::as_slice))
+                    })
+                    .collect()
+            }
+        };
+        let check = check_correction_move(job, stage, from, &from_joints, to, &r.joints);
+        if let Some(why) = check.blocked {
+            let mut blocked = m;
+            blocked.satisfied = false;
+            r.report
+                .set(ConstraintKind::Manipulability, blocked.with_detail(why));
+            return r;
+        }
+        // A carried move arrives on the configuration it left with: where that is another
+        // branch than the one judged, constraint 8 is judged again there, and those angles are
+        // the correction's.
+        let moved = check.arrival.iter().zip(&r.joints).any(|(a, b)| {
+            b.as_ref()
+                .is_none_or(|b| crate::planner::turn_distance(a, b) > 1e-3)
+        });
+        if moved {
+            let (judged, choice) = crate::planner::arrival(
+                &job.robots,
+                &job.part.mold_query,
+                &job.limits,
+                to,
+                Some(&r.positions),
+                &m,
+                &check.arrival,
+            );
+            r.report.set(ConstraintKind::Manipulability, judged);
+            r.joints = choice.joints;
+        }
         r
     }
 }
@@ -401,6 +465,7 @@ fn resimulate_job(
         report,
         forces,
         positions: settled.report.positions,
+        joints: Vec::new(),
     })
 }
 
@@ -555,9 +620,11 @@ impl MonitorSession {
             }
             None => self.unexplained_force_fix(stage, &grasps, &reference, &observed, &believed),
         };
-        let validate = |g: &[Grasp]| match &estimated {
-            Some(est) => self.resimulate_with(est, stage, g),
-            None => self.resimulate_with(&believed, stage, g),
+        let executed = (grasps.as_slice(), input.joints.as_deref());
+        let validate = |g: &[Grasp]| {
+            let job: &Job = estimated.as_ref().unwrap_or(&believed);
+            self.resimulate_with(job, stage, g)
+                .map(|r| self.with_move(job, stage, executed, g, r))
         };
         let intervention = decide(
             &reference,

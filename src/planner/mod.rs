@@ -17,10 +17,14 @@ pub use arm_choice::choose_arms;
 pub use candidates::ply_size_m;
 pub use candidates::{Candidate, StageFrame, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};
-pub use graph::{GraphNode, brute_force_shortest, layered_shortest_path, transition_time_s};
+pub use graph::{
+    GraphNode, arc_step_m, brute_force_shortest, layered_shortest_path, transition_time_s,
+};
 pub use params::{SearchParams, Tier};
 pub use plan::{
     BlockedMoves, Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, StageCounts,
 };
 pub use search::{PlanError, Progress, plan};
-pub use transition::{MoveCheck, MoveEnd, MoveKind, arrival, check_move, turn_distance};
+pub use transition::{
+    MoveCheck, MoveEnd, MoveKind, arrival, between_stages, check_move, turn_distance,
+};

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use super::arm_choice::unwound;
 use super::evaluate_stage::EvaluatedState;
 use super::graph::arc_step_m;
-use super::transition::{MoveCheck, MoveEnd, arrival, check_move, turn_distance};
+use super::transition::{MoveCheck, MoveEnd, arrival, between_stages, check_move, turn_distance};
 use crate::constraints::{ArmChoice, ConstraintKind, ConstraintValue};
 use crate::input::Job;
 use crate::robot::{IkParams, solve_ik_all};
@@ -86,7 +86,7 @@ fn one_move(
         &job.robots,
         &part.mold_query,
         &job.limits,
-        l,
+        &between_stages(l),
         &MoveEnd {
             grasps: &a.candidate.grasps,
             joints: start,

@@ -169,13 +169,18 @@ pub fn turn_distance(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Checks the move from `from` (stage `stage`) to `to` (stage `stage + 1`); `regrasp[r]`:
-/// whether robot r's grasp point changes.
+/// How the messages name the move from stage `stage` to the next.
+pub fn between_stages(stage: usize) -> String {
+    format!("from stage {stage} to stage {}", stage + 1)
+}
+
+/// Checks the move from `from` to `to` (named `moves` in the messages, e.g.
+/// [`between_stages`]); `regrasp[r]`: whether robot r's grasp point changes.
 pub fn check_move(
     robots: &[RobotSetup],
     mold: &MoldQuery,
     limits: &Limits,
-    stage: usize,
+    moves: &str,
     from: &MoveEnd,
     to: &MoveEnd,
     regrasp: &[bool],
@@ -205,7 +210,6 @@ pub fn check_move(
         blocked: None,
         arrival: Vec::new(),
     };
-    let moves = format!("from stage {stage} to stage {}", stage + 1);
     let mut paths = Vec::with_capacity(n);
     let mut q: Vec<Vec<f64>> = Vec::with_capacity(n);
     for r in 0..n {

@@ -278,6 +278,16 @@ pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto:
             .map(|g| pose_msg(&g.pose))
             .collect(),
         corrected_boundary_s_m: i.corrected.iter().flatten().map(|g| g.at.s_m).collect(),
+        corrected_joints: match (&i.corrected, &i.resim) {
+            (Some(_), Some(r)) => r
+                .joints
+                .iter()
+                .map(|q| proto::JointAngles {
+                    rad: q.clone().unwrap_or_default(),
+                })
+                .collect(),
+            _ => Vec::new(),
+        },
         rejected_field: String::new(),
         errors: i
             .errors
@@ -326,11 +336,13 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
             "tolerance": e.tolerance, "halt": e.halt, "within_tolerance": e.within_tolerance,
             "within_limit": e.within_limit,
         })).collect::<Vec<_>>(),
-        "corrected": d.corrected_poses.iter().zip(&d.corrected_boundary_s_m).map(|(p, s)| json!({
-            "boundary_s_m": s,
-            "position": p.position.map(|v| [v.x, v.y, v.z]),
-            "rotation_vector": p.rotation_vector.map(|v| [v.x, v.y, v.z]),
-        })).collect::<Vec<_>>(),
+        "corrected": d.corrected_poses.iter().zip(&d.corrected_boundary_s_m).enumerate()
+            .map(|(k, (p, s))| json!({
+                "boundary_s_m": s,
+                "position": p.position.map(|v| [v.x, v.y, v.z]),
+                "rotation_vector": p.rotation_vector.map(|v| [v.x, v.y, v.z]),
+                "joints_rad": d.corrected_joints.get(k).map(|q| q.rad.clone()),
+            })).collect::<Vec<_>>(),
         "cloud": d.cloud.map(|c| json!({
             "points_in": c.points_in, "points_kept": c.points_kept, "on_mold": c.on_mold,
             "outliers": c.outliers, "coverage": c.coverage,

@@ -1,0 +1,55 @@
+//! Constraint 8 along the move a correction commands: before corrected grasps are sent, each
+//! robot's way from the grasp it executes to the corrected one is checked as the planner checks
+//! the moves between stages (`planner::check_move`) — carried (a straight TCP move holding the
+//! sheet) where its grasp point stays, joint by joint where the correction shifts it along the
+//! edge (a regrasp) — its links keeping `limits.min_arm_clearance_m` from the mold and the other
+//! robots, its wrist not touching them. A correction whose move is blocked is not validated.
+
+use nalgebra::Vector3;
+
+use crate::input::Job;
+use crate::part::Grasp;
+use crate::planner::{MoveCheck, MoveEnd, check_move};
+
+/// How the messages name the move to the corrected grasps of stage `stage`.
+pub fn to_corrected(stage: usize) -> String {
+    format!("to the corrected grasps at stage {stage}")
+}
+
+/// Checks the move from `from` (at joint angles `from_joints`, rad per robot: the cell's
+/// reported ones, else the inverse kinematics nearest to the plan's) to `to` (at `to_joints`)
+/// at stage `stage`.
+pub fn check_correction_move(
+    job: &Job,
+    stage: usize,
+    from: &[Grasp],
+    from_joints: &[Option<Vec<f64>>],
+    to: &[Grasp],
+    to_joints: &[Option<Vec<f64>>],
+) -> MoveCheck {
+    let perimeter = job.part.boundary.perimeter_m();
+    let regrasp: Vec<bool> = from
+        .iter()
+        .zip(to)
+        .map(|(a, b)| crate::planner::arc_step_m(a.at.s_m, b.at.s_m, perimeter).abs() > 1e-9)
+        .collect();
+    // Straight from pose to pose: no impedance layer within a stage.
+    let via = |g: &[Grasp]| -> Vec<Vector3<f64>> { g.iter().map(|g| g.pose.translation).collect() };
+    check_move(
+        &job.robots,
+        &job.part.mold_query,
+        &job.limits,
+        &to_corrected(stage),
+        &MoveEnd {
+            grasps: from,
+            joints: from_joints,
+            impedance: &via(from),
+        },
+        &MoveEnd {
+            grasps: to,
+            joints: to_joints,
+            impedance: &via(to),
+        },
+        &regrasp,
+    )
+}
