@@ -144,3 +144,62 @@ async fn a_dead_worker_costs_no_attempt_and_a_job_that_keeps_killing_its_worker_
         "{message}"
     );
 }
+
+/// A lease whose holder is known dead (a server on this host killed) is brought forward: the
+/// job's first death at once, its second after the wait the caller gives for a second death
+/// (the lease itself an hour long: without this the job could not be claimed for an hour); a
+/// lease whose holder runs, or one renewed meanwhile, is left alone.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_lease_of_a_dead_holder_is_brought_forward_by_the_wait_for_its_death() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let store = Store::open(&url).await.unwrap();
+    let hour = 3600.0;
+    let (row, _) = store.insert_job(&job("killed", None), None).await.unwrap();
+    assert_eq!(
+        store.claim("dead-0", hour, 20).await.unwrap().unwrap().id,
+        row.id
+    );
+    let (alive, _) = store.insert_job(&job("alive", None), None).await.unwrap();
+    assert_eq!(
+        store.claim("alive", hour, 20).await.unwrap().unwrap().id,
+        alive.id
+    );
+    let dead = |o: &str| o.starts_with("dead");
+    // Waits in seconds by death: none for the first, 0.3 s for the second.
+    let wait = |death: i64| if death <= 1 { 0.0 } else { 0.3 };
+    let ids = store.expire_dead_leases(dead, wait).await.unwrap();
+    assert_eq!(ids, vec![row.id.clone()]);
+    let again = store.claim("dead-1", hour, 20).await.unwrap().unwrap();
+    assert_eq!((again.id.as_str(), again.attempt), (row.id.as_str(), 1));
+    let r = store.get_job(&row.id).await.unwrap().unwrap();
+    assert_eq!(r.lease_expiries, 1);
+    // Its second death: not before 0.3 s.
+    let t = std::time::Instant::now();
+    let ids = store.expire_dead_leases(dead, wait).await.unwrap();
+    assert_eq!(ids, vec![row.id.clone()]);
+    let early = store.claim("dead-2", hour, 20).await.unwrap();
+    if t.elapsed().as_secs_f64() < 0.3 {
+        assert!(
+            early.is_none(),
+            "claimed before the wait for a second death"
+        );
+    }
+    tokio::time::sleep(std::time::Duration::from_millis(350)).await;
+    // Already brought forward: a second look changes nothing.
+    assert!(
+        store
+            .expire_dead_leases(dead, wait)
+            .await
+            .unwrap()
+            .is_empty()
+    );
+    let third = store.claim("w", hour, 20).await.unwrap().unwrap();
+    assert_eq!(third.id, row.id);
+    let r = store.get_job(&row.id).await.unwrap().unwrap();
+    assert_eq!((r.attempts, r.lease_expiries), (1, 2));
+    // The live holder's job is untouched.
+    let a = store.get_job(&alive.id).await.unwrap().unwrap();
+    assert_eq!((a.status.as_str(), a.lease_expiries), ("running", 0));
+    assert!(store.claim("x", hour, 20).await.unwrap().is_none());
+}

@@ -43,11 +43,13 @@ pub struct Config {
     /// error that may pass (not a killed server: see `max_lease_expiries`).
     pub max_attempts: u32,
     /// How often a job's worker may die with the process (`kill -9`, power loss: its lease
-    /// expires) before the job fails instead of being claimed again (default 10): a killed
+    /// expires) before the job fails instead of being claimed again (default 20): a killed
     /// server costs the job no attempt, but a job that brings the server down itself (e.g. out
     /// of memory) must not do so forever.
     pub max_lease_expiries: u32,
-    /// Retry backoff: base · 2^(attempt−1), capped, s (defaults 2 and 300).
+    /// Retry backoff: base · 2^(attempt−1), capped, s (defaults 2 and 300); also the wait
+    /// before a job whose worker died on this host is claimed again after its second and later
+    /// deaths (none after the first; never longer than the lease).
     pub backoff_base_s: f64,
     pub backoff_max_s: f64,
     /// Bearer tokens and their roles. With none, both listeners bind loopback only.
@@ -85,7 +87,7 @@ impl Default for Config {
             heartbeat_s: 1.0,
             poll_s: 0.5,
             max_attempts: 3,
-            max_lease_expiries: 10,
+            max_lease_expiries: 20,
             backoff_base_s: 2.0,
             backoff_max_s: 300.0,
             tokens: Vec::new(),
@@ -409,7 +411,7 @@ key = "/etc/layup/key.pem"
         );
         // Defaults stay where nothing was said.
         assert_eq!(c.max_attempts, 3);
-        assert_eq!(c.max_lease_expiries, 10);
+        assert_eq!(c.max_lease_expiries, 20);
     }
 
     #[test]

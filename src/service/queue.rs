@@ -2,8 +2,9 @@
 //! lease, heartbeats that renew it, completion and failure fenced on the lease owner, retries
 //! with capped exponential backoff, cooperative cancellation. A job whose worker died (the
 //! process was killed) is claimed again once its lease has expired, without spending an attempt
-//! (up to `max_lease_expiries` deaths) — at once when the dead worker ran on this host
-//! ([`Store::expire_dead_leases`], `lease_owner.rs`).
+//! (up to `max_lease_expiries` deaths) — sooner when the dead worker ran on this host: at once
+//! after a job's first death, then after a doubling wait ([`Store::expire_dead_leases`],
+//! `lease_owner.rs`).
 
 use super::store::{JOB_COLUMNS, JobRow, Store, StoreError, now_ms};
 
@@ -36,6 +37,18 @@ pub struct Failure {
     pub detail: Option<String>,
     /// Try again later (when attempts remain) rather than fail for good.
     pub retryable: bool,
+}
+
+/// Wait before a job whose worker died on this host for the `death`-th time is claimed again
+/// (s): none after the first death (a killed server comes back to its work at once), then
+/// [`backoff_s`]`(death − 1)`: a server killed again and again (or by the job itself) does not
+/// spend the job's `max_lease_expiries` within seconds.
+pub fn dead_holder_wait_s(death: i64, base_s: f64, max_s: f64) -> f64 {
+    if death <= 1 {
+        0.0
+    } else {
+        backoff_s(death - 1, base_s, max_s)
+    }
 }
 
 /// Backoff before attempt `attempt + 1`: base · 2^(attempt−1), at most `max_s` (s).
@@ -77,29 +90,36 @@ impl Store {
         Ok(a + b)
     }
 
-    /// Expires at once the leases of running jobs whose holder `dead(owner)` says is gone (a
-    /// server on this host killed with its jobs), so that [`Store::claim`] takes them now rather
-    /// than after `lease_s`. Fenced on the owner read: a lease renewed or taken meanwhile is
-    /// left alone. Returns the ids expired.
+    /// Brings forward the leases of running jobs whose holder `dead(owner)` says is gone (a
+    /// server on this host killed with its jobs), so that [`Store::claim`] takes them before
+    /// `lease_s` has passed: a job's first death at once, its k-th after `wait_s(k)` seconds
+    /// (never later than its lease would have expired). Fenced on the owner read: a lease
+    /// renewed or taken meanwhile is left alone. Returns the ids brought forward.
     pub async fn expire_dead_leases(
         &self,
         dead: impl Fn(&str) -> bool,
+        wait_s: impl Fn(i64) -> f64,
     ) -> Result<Vec<String>, StoreError> {
         let now = now_ms();
-        let held: Vec<(String, String)> = sqlx::query_as(
-            "SELECT id, lease_owner FROM jobs WHERE status = 'running' \
-             AND lease_owner IS NOT NULL AND lease_expires_at >= ?1",
+        let held: Vec<(String, String, i64, i64)> = sqlx::query_as(
+            "SELECT id, lease_owner, lease_expiries, lease_expires_at FROM jobs \
+             WHERE status = 'running' AND lease_owner IS NOT NULL AND lease_expires_at >= ?1",
         )
         .bind(now)
         .fetch_all(&self.pool)
         .await?;
         let mut expired = Vec::new();
-        for (id, owner) in held.into_iter().filter(|(_, o)| dead(o)) {
+        for (id, owner, deaths, expires) in held.into_iter().filter(|r| dead(&r.1)) {
+            let at = now - 1 + (wait_s(deaths + 1).max(0.0) * 1000.0) as i64;
+            if at >= expires {
+                continue;
+            }
             let done = sqlx::query(
                 "UPDATE jobs SET lease_expires_at = ?1 \
-                 WHERE id = ?2 AND lease_owner = ?3 AND status = 'running'",
+                 WHERE id = ?2 AND lease_owner = ?3 AND status = 'running' \
+                 AND lease_expires_at > ?1",
             )
-            .bind(now - 1)
+            .bind(at)
             .bind(&id)
             .bind(&owner)
             .execute(&self.pool)
@@ -362,5 +382,11 @@ mod tests {
         assert_eq!(backoff_s(2, 2.0, 300.0), 4.0);
         assert_eq!(backoff_s(4, 2.0, 300.0), 16.0);
         assert_eq!(backoff_s(20, 2.0, 300.0), 300.0);
+    }
+
+    #[test]
+    fn a_killed_workers_job_waits_nothing_after_its_first_death_then_doubles() {
+        let waits: Vec<f64> = (1..=6).map(|k| dead_holder_wait_s(k, 2.0, 20.0)).collect();
+        assert_eq!(waits, [0.0, 2.0, 4.0, 8.0, 16.0, 20.0]);
     }
 }

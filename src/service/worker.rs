@@ -15,7 +15,7 @@ use super::app::{App, LiveJob};
 use super::job_input::{JobInputError, prepare};
 use super::lease_owner;
 use super::progress::ProgressView;
-use super::queue::{Claimed, Failure, Heartbeat};
+use super::queue::{Claimed, Failure, Heartbeat, dead_holder_wait_s};
 
 /// Runs worker `index` until shutdown.
 pub async fn run(app: Arc<App>, index: usize) {
@@ -54,10 +54,12 @@ async fn expire_dead_leases(app: &App) {
         return;
     };
     let dead = |owner: &str| lease_owner::holder(owner, me) == lease_owner::Holder::Dead;
-    match app.store.expire_dead_leases(dead).await {
+    let cfg = &app.config;
+    let wait = |death| dead_holder_wait_s(death, cfg.backoff_base_s, cfg.backoff_max_s);
+    match app.store.expire_dead_leases(dead, wait).await {
         Ok(ids) => {
             for id in ids {
-                info!(job = %id, "its worker's process is gone: claimed again without waiting for the lease");
+                info!(job = %id, "its worker's process is gone: claimed again before its lease expires");
             }
         }
         Err(e) => warn!("checking the leases of dead workers failed: {e}"),
