@@ -197,6 +197,30 @@ fn a_peirce_cantilever_of_other_dimensions_reads_the_elastica_angle() {
     assert!((angle - 41.49).abs() < 0.5, "chord angle {angle}°");
 }
 
+/// A 1 m × 1 m sheet hanging from a 2 cm × 2 cm clamp at one corner swings far from its flat
+/// start (426 Newton iterations at 0.05 m edges): `simulate`'s default budget settles it (400
+/// did not), and the clamp carries the sheet's weight, 0.3 kg/m² · 1 m² · 9.81 m/s².
+#[test]
+fn a_sheet_hung_by_one_corner_settles_within_the_default_budget() {
+    let text = r#"{"ply": {"outline": [[0, 0], [1, 0], [1, 1], [0, 1]], "edge_length": 0.05},
+ "material": {"areal_density": 0.3, "thickness": 3e-4,
+              "membrane": {"young": 5e8, "poisson": 0.3}, "bending_rigidity": 1e-3},
+ "clamps": [{"region": [[-0.01, -0.01], [0.02, -0.01], [0.02, 0.02], [-0.01, 0.02]],
+             "translation": [0, 0, 0], "rotation": [0, 0, 0]}],
+ "gravity": [0, 0, -9.81]}"#;
+    let (code, stdout, stderr) = run(text);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["converged"], true);
+    let f = &v["clamps"][0]["force"];
+    let fz = f[2].as_f64().unwrap();
+    let weight = 0.3 * 9.81;
+    assert!(
+        (fz.abs() - weight).abs() < 1e-3 * weight,
+        "{f} against {weight} N"
+    );
+}
+
 #[test]
 fn missing_file_is_bad_input() {
     let out = layup()

@@ -161,10 +161,18 @@ pub struct ClampDoc {
     pub rotation: [f64; 3],
 }
 
+/// A scenario's Newton budget when `solver.max_iterations` is not given. `simulate` answers
+/// one question and may take its time; a planner's states have their own budget
+/// (`search.max_newton_iterations`). A 1 m × 1 m sheet hanging from a 2 cm clamp at one corner
+/// (E·h = 1.5e5 N/m, B = 1e-3 N·m) needs 426 / 431 / 481 iterations at 0.05 / 0.03 / 0.02 m
+/// edges (`BENCHMARKS.md`, session 30).
+pub const SIMULATE_MAX_ITERATIONS: usize = 2000;
+
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SolverDoc {
-    /// Newton budget (any number without a fraction: `400` or `400.0`).
+    /// Newton budget (any number without a fraction: `400` or `400.0`; default
+    /// [`SIMULATE_MAX_ITERATIONS`]).
     pub max_iterations: Option<super::integral::Integral<usize>>,
     pub tolerance_rel: Option<f64>,
     /// The bending discretisation: `hhj` (default) or `edge`.
@@ -276,7 +284,10 @@ impl Scenario {
                 "is empty: a sheet held by nothing has no static equilibrium under gravity",
             ));
         }
-        let mut solver = NewtonParams::default();
+        let mut solver = NewtonParams {
+            max_iterations: SIMULATE_MAX_ITERATIONS,
+            ..NewtonParams::default()
+        };
         if let Some(super::integral::Integral(n)) = doc.solver.max_iterations {
             if n == 0 || n > 100_000 {
                 return Err(InputError::new(
