@@ -79,11 +79,13 @@ fn single_move(
             grasps: std::slice::from_ref(a),
             joints: &[Some(qa.to_vec())],
             impedance: &[via],
+            sheet: None,
         },
         &MoveEnd {
             grasps: std::slice::from_ref(b),
             joints: &[Some(qb.to_vec())],
             impedance: &[b.pose.translation],
+            sheet: None,
         },
         &[regrasp],
     )
@@ -294,4 +296,83 @@ fn a_carried_move_keeps_the_arm_configuration_it_left_with() {
     assert!(!value.satisfied);
     let why = value.detail.unwrap();
     assert!(why.contains("robot 0") && why.contains("the mold"), "{why}");
+}
+
+/// A small patch of sheet points (1 cm across, in the y–z plane) centred at (x, −0.29, 0.542) m:
+/// where the UR10's wrist-1 link passes, 9 cm beside its TCP line (this arm's base is at
+/// x = 1.1 m, and the link sits ~11 cm from its TCP towards the base).
+fn patch_at(x: f64) -> Vec<Vector3<f64>> {
+    let mut out = Vec::new();
+    for i in -1..=1 {
+        for k in -1..=1 {
+            out.push(Vector3::new(
+                x,
+                -0.29 + 0.005 * i as f64,
+                0.542 + 0.005 * k as f64,
+            ));
+        }
+    }
+    out
+}
+
+/// Along a move the sheet moves linearly from the one end's predicted shape to the other's: a
+/// carried move 20 cm along x whose wrist-1 link ends 10 cm from a patch of sheet on either side
+/// is blocked on its way to the patch — one standing still at x = 0.54 m, or one moving from
+/// x = 0.64 to 0.44 m (both meet the link half way); a patch moving along 10 cm ahead of the
+/// link, or a sheet given at one end only (not checked), does not block it.
+#[test]
+fn a_move_is_checked_against_the_sheet_moving_between_its_two_shapes() {
+    let robots: Vec<RobotSetup> = ur10_pair().into_iter().take(1).collect();
+    let (a, b) = (tcp_at(0.55, -0.2, 0.35), tcp_at(0.75, -0.2, 0.35));
+    let (qa, qb) = (solution(&robots[0], &a), solution(&robots[0], &b));
+    let (ga, gb) = (grasp(a), grasp(b));
+    let mold = plane_at(0.0);
+    let run = |from: Option<&[Vector3<f64>]>, to: Option<&[Vector3<f64>]>| {
+        check_move(
+            &robots,
+            &mold,
+            &limits(),
+            &between_stages(0),
+            &MoveEnd {
+                grasps: std::slice::from_ref(&ga),
+                joints: &[Some(qa.clone())],
+                impedance: &[a.translation],
+                sheet: from,
+            },
+            &MoveEnd {
+                grasps: std::slice::from_ref(&gb),
+                joints: &[Some(qb.clone())],
+                impedance: &[b.translation],
+                sheet: to,
+            },
+            &[false],
+        )
+    };
+    assert_eq!(run(None, None).blocked, None);
+    let (still, start, end) = (patch_at(0.54), patch_at(0.64), patch_at(0.44));
+    for (from, to) in [(&still, &still), (&start, &end)] {
+        let why = run(Some(from), Some(to))
+            .blocked
+            .expect("the link meets the patch half way");
+        let at: f64 = why
+            .split(" % of the way")
+            .next()
+            .and_then(|h| h.rsplit(' ').next())
+            .and_then(|p| p.parse().ok())
+            .unwrap_or_else(|| panic!("{why}"));
+        assert!(
+            why.contains("robot 0") && why.contains("links") && why.contains("the sheet"),
+            "{why}"
+        );
+        // Found where the link first comes within the clearance, before it reaches the patch.
+        assert!(at > 10.0 && at <= 50.0, "{why}");
+    }
+    let m = run(Some(&patch_at(0.34)), Some(&patch_at(0.54)));
+    assert_eq!(m.blocked, None, "{:?}", m.links);
+    assert!(
+        m.links[0].gap_m > 0.01 && m.links[0].gap_m < 0.06,
+        "{:?}",
+        m.links
+    );
+    assert_eq!(run(Some(&still), None).blocked, None);
 }

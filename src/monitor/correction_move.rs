@@ -2,11 +2,13 @@
 //! robot's way from the grasp it executes to the corrected one is checked as the planner checks
 //! the moves between stages (`planner::check_move`) — carried (a straight TCP move holding the
 //! sheet) where its grasp point stays, joint by joint where the correction shifts it along the
-//! edge (a regrasp) — its links keeping `limits.min_arm_clearance_m` from the mold and the other
-//! robots, its wrist not touching them. A correction whose move is blocked is not validated.
+//! edge (a regrasp) — its links keeping `limits.min_arm_clearance_m` from the mold, the other
+//! robots and the sheet (moving linearly from its expected shape to the corrected one), its
+//! wrist not touching them. A correction whose move is blocked is not validated.
 
 use nalgebra::Vector3;
 
+use crate::geometry::Point3;
 use crate::input::Job;
 use crate::part::Grasp;
 use crate::planner::{MoveCheck, MoveEnd, check_move};
@@ -16,17 +18,22 @@ pub fn to_corrected(stage: usize) -> String {
     format!("to the corrected grasps at stage {stage}")
 }
 
-/// Checks the move from `from` (at joint angles `from_joints`, rad per robot: the cell's
-/// reported ones, else the inverse kinematics nearest to the plan's) to `to` (at `to_joints`)
-/// at stage `stage`.
-pub fn check_correction_move(
-    job: &Job,
-    stage: usize,
-    from: &[Grasp],
-    from_joints: &[Option<Vec<f64>>],
-    to: &[Grasp],
-    to_joints: &[Option<Vec<f64>>],
-) -> MoveCheck {
+/// One end of a correction's move.
+pub struct Side<'a> {
+    pub grasps: &'a [Grasp],
+    /// Joint angles per robot (rad): at the start the cell's reported ones, else the inverse
+    /// kinematics nearest to the plan's; at the end the corrected state's.
+    pub joints: &'a [Option<Vec<f64>>],
+    /// The sheet there (m): as the session expects it at the start, the corrected state's
+    /// re-simulated one at the end.
+    pub sheet: &'a [Point3],
+}
+
+/// Checks the move from `from` to `to` at stage `stage`.
+pub fn check_correction_move(job: &Job, stage: usize, from: &Side, to: &Side) -> MoveCheck {
+    let (from_joints, from_sheet, to_joints, to_sheet) =
+        (from.joints, from.sheet, to.joints, to.sheet);
+    let (from, to) = (from.grasps, to.grasps);
     let perimeter = job.part.boundary.perimeter_m();
     let regrasp: Vec<bool> = from
         .iter()
@@ -44,11 +51,13 @@ pub fn check_correction_move(
             grasps: from,
             joints: from_joints,
             impedance: &via(from),
+            sheet: Some(from_sheet),
         },
         &MoveEnd {
             grasps: to,
             joints: to_joints,
             impedance: &via(to),
+            sheet: Some(to_sheet),
         },
         &regrasp,
     )

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
-use super::correction_move::check_correction_move;
+use super::correction_move::{Side, check_correction_move};
 use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
@@ -361,7 +361,20 @@ impl MonitorSession {
                     .collect()
             }
         };
-        let check = check_correction_move(job, stage, from, &from_joints, to, &r.joints);
+        let check = check_correction_move(
+            job,
+            stage,
+            &Side {
+                grasps: from,
+                joints: &from_joints,
+                sheet: &self.positions[stage],
+            },
+            &Side {
+                grasps: to,
+                joints: &r.joints,
+                sheet: &r.positions,
+            },
+        );
         if let Some(why) = check.blocked {
             let mut blocked = m;
             blocked.satisfied = false;

@@ -91,11 +91,13 @@ fn one_move(
             grasps: &a.candidate.grasps,
             joints: start,
             impedance: &a.candidate.after_impedance,
+            sheet: a.positions.as_deref(),
         },
         &MoveEnd {
             grasps: &b.candidate.grasps,
             joints: &b.joints,
             impedance: &b.candidate.after_impedance,
+            sheet: b.positions.as_deref(),
         },
         &regrasp,
     );

@@ -44,11 +44,12 @@ pub struct PlannedGrasp {
     /// after letting go).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub move_kind: Option<String>,
-    /// Smallest gap (m) of its links along that move, to the mold or another robot (the sheet
-    /// is not checked along moves); constraint 8 wants at least `limits.min_arm_clearance_m`.
+    /// Smallest gap (m) of its links along that move, to the mold, another robot or the sheet
+    /// (moving linearly between the two states' predicted shapes, away from the jaws);
+    /// constraint 8 wants at least `limits.min_arm_clearance_m`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub move_arm_clearance_m: Option<f64>,
-    /// What that gap is to: `mold` or `robot k`.
+    /// What that gap is to: `mold`, `sheet` or `robot k`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub move_arm_clearance_to: Option<String>,
     /// The same for the wrist (≥ 0: no contact).

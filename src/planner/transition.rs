@@ -16,15 +16,18 @@
 //!
 //! The moves are sampled at the same fraction for every robot, each sample at most
 //! [`STEP_M`] of TCP travel, [`STEP_RAD`] of TCP rotation and (PTP) [`STEP_RAD`] of any joint
-//! from the last; at every sample the links keep `limits.min_arm_clearance_m` from the mold and
-//! the other robots, the wrist does not touch them (as at the states). The sheet, which moves
-//! meanwhile, is not checked against (its shape between two equilibria is not simulated).
+//! from the last; at every sample the links keep `limits.min_arm_clearance_m` from the mold,
+//! the other robots and the sheet, the wrist does not touch them (as at the states). The sheet's
+//! shape between two equilibria is not simulated: where both ends give their predicted sheet,
+//! its vertices are taken to move linearly from the one to the other, and the sheet within
+//! [`jaw_exemption_m`] of any robot's TCP at either end (where the jaws hold it, let go of it
+//! or take it) is not checked against.
 
 use crate::constraints::{
     ARM_HORIZON_M, ArmBodyCapsules, ArmChoice, ConstraintValue, Gap, Limits, Surroundings,
-    arm_capsules, clearance_among, with_clearance,
+    arm_capsules, clearance_among, jaw_exemption_m, with_clearance,
 };
-use crate::geometry::MoldQuery;
+use crate::geometry::{MoldQuery, Point3};
 use crate::part::Grasp;
 use crate::robot::{IkParams, IkPreference, Pose, RobotSetup, rotation_angle, rotation_log};
 use nalgebra::{Rotation3, Vector3};
@@ -68,6 +71,9 @@ pub struct MoveEnd<'a> {
     /// Each robot's TCP position in the state's impedance layer i' (m), where the draping of
     /// the stage leaves it: a move leaves from there.
     pub impedance: &'a [Vector3<f64>],
+    /// The state's predicted sheet (m, per vertex); `None`: the move is not checked against
+    /// the sheet.
+    pub sheet: Option<&'a [Point3]>,
 }
 
 /// What a move showed, per robot.
@@ -255,14 +261,43 @@ pub fn check_move(
     }
     fractions.sort_by(f64::total_cmp);
     fractions.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
-    let around = Surroundings {
-        mold,
-        sheet: None,
-        horizon_m: ARM_HORIZON_M,
+    // The sheet along the move: the vertices both ends have, away from every jaw at either end.
+    let sheets: Option<(Vec<Point3>, Vec<Point3>)> = match (from.sheet, to.sheet) {
+        (Some(a), Some(b)) if a.len() == b.len() => {
+            let jaws: Vec<(Point3, f64)> = (0..n)
+                .flat_map(|r| {
+                    let e = jaw_exemption_m(&robots[r]);
+                    [
+                        (from.grasps[r].pose.translation, e),
+                        (to.grasps[r].pose.translation, e),
+                    ]
+                })
+                .collect();
+            let away = |p: &Point3| jaws.iter().all(|(t, e)| (p - t).norm() > *e);
+            Some(
+                a.iter()
+                    .zip(b)
+                    .filter(|(p, q)| away(p) && away(q))
+                    .map(|(p, q)| (*p, *q))
+                    .unzip(),
+            )
+        }
+        _ => None,
     };
+    let mut sheet: Vec<Point3> = sheets.as_ref().map_or_else(Vec::new, |(a, _)| a.clone());
     let limit = limits.min_arm_clearance_m;
     for (k, &sigma) in fractions.iter().enumerate() {
         let percent = 100.0 * sigma;
+        if let Some((a, b)) = &sheets {
+            for ((p, x), y) in sheet.iter_mut().zip(a).zip(b) {
+                *p = x + (y - x) * sigma;
+            }
+        }
+        let around = Surroundings {
+            mold,
+            sheet: sheets.as_ref().map(|_| sheet.as_slice()),
+            horizon_m: ARM_HORIZON_M,
+        };
         let mut grasps: Vec<Grasp> = from.grasps[..n].to_vec();
         for r in 0..n {
             match at(&paths[r], &legs[r], sigma) {

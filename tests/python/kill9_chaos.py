@@ -10,7 +10,7 @@ drain and prints one JSON report: jobs by status, how many distinct plans each k
 (`bad`, expected empty), acknowledged cancels that did not end cancelled, and SQLite's
 integrity check. Exit code 1 when `bad` is not empty or the integrity check fails.
 """
-import json, os, random, signal, sqlite3, subprocess, sys, tempfile, time, urllib.request, urllib.error
+import atexit, json, os, random, signal, sqlite3, subprocess, sys, tempfile, time, urllib.request, urllib.error
 BIN = sys.argv[1]; SEED = int(sys.argv[2]) if len(sys.argv) > 2 else 1
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 random.seed(SEED)
@@ -43,7 +43,14 @@ table = json.load(open(os.path.join(REPO, "examples/table_job.json")))
 parta = json.load(open(os.path.join(REPO, "examples/parts/part_a.json")))
 parts = {"table": table, "part_a": parta}
 submitted = {}   # key -> (id, kind)
+try:
+    req("GET", "/readyz")
+    raise SystemExit(f"port {PORT} already answers (a server left from another run?): pick another SEED")
+except (urllib.error.URLError, ConnectionError, TimeoutError):
+    pass
 p = start(); wait_up(p)
+# Whatever ends this script (an assertion, a drain timeout) stops the server it started.
+atexit.register(lambda: p.poll() is None and (p.send_signal(signal.SIGKILL), p.wait()))
 kills = 0; n = 0; acked_cancel = set()
 deadline = time.time() + (float(sys.argv[3]) if len(sys.argv) > 3 else 240.0)
 while time.time() < deadline:
@@ -86,7 +93,7 @@ while True:
         statuses[key] = j
     pending = [k for k, j in statuses.items() if j["status"] in ("queued", "running")]
     if not pending: break
-    if time.time() - t0 > 900: raise SystemExit(f"not drained: {pending}")
+    if time.time() - t0 > 1800: raise SystemExit(f"not drained: {pending}")
     time.sleep(2)
 plans = {}
 bad = []
