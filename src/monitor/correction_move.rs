@@ -31,34 +31,34 @@ pub struct Side<'a> {
 
 /// Checks the move from `from` to `to` at stage `stage`.
 pub fn check_correction_move(job: &Job, stage: usize, from: &Side, to: &Side) -> MoveCheck {
-    let (from_joints, from_sheet, to_joints, to_sheet) =
-        (from.joints, from.sheet, to.joints, to.sheet);
-    let (from, to) = (from.grasps, to.grasps);
     let perimeter = job.part.boundary.perimeter_m();
     let regrasp: Vec<bool> = from
+        .grasps
         .iter()
-        .zip(to)
+        .zip(to.grasps)
         .map(|(a, b)| crate::planner::arc_step_m(a.at.s_m, b.at.s_m, perimeter).abs() > 1e-9)
         .collect();
     // Straight from pose to pose: no impedance layer within a stage.
     let via = |g: &[Grasp]| -> Vec<Vector3<f64>> { g.iter().map(|g| g.pose.translation).collect() };
+    let (via_from, via_to) = (via(from.grasps), via(to.grasps));
     check_move(
         &job.robots,
         &job.part.mold_query,
         &job.limits,
         &to_corrected(stage),
-        &MoveEnd {
-            grasps: from,
-            joints: from_joints,
-            impedance: &via(from),
-            sheet: Some(from_sheet),
-        },
-        &MoveEnd {
-            grasps: to,
-            joints: to_joints,
-            impedance: &via(to),
-            sheet: Some(to_sheet),
-        },
+        &end(from, &via_from),
+        &end(to, &via_to),
         &regrasp,
     )
+}
+
+/// A side of a correction's move as the planner's move end, leaving from (or arriving at) its
+/// TCP positions `impedance` (m).
+fn end<'a>(side: &Side<'a>, impedance: &'a [Vector3<f64>]) -> MoveEnd<'a> {
+    MoveEnd {
+        grasps: side.grasps,
+        joints: side.joints,
+        impedance,
+        sheet: Some(side.sheet),
+    }
 }
