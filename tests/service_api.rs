@@ -830,6 +830,27 @@ async fn health_reflection_openapi_and_metrics() {
         "#/components/schemas/Job"
     );
     assert!(doc["components"]["schemas"]["Job"]["properties"]["ply"].is_object());
+    // A request line over the HTTP layer's limit answers 414 on any path, documented as such.
+    // (Over 64 KiB: HTTP clients refuse to build such a request, so it goes raw.)
+    {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let addr = s.http.trim_start_matches("http://").to_string();
+        let mut tcp = tokio::net::TcpStream::connect(&addr).await.unwrap();
+        let line = format!(
+            "GET /v1/jobs/{} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n",
+            "x".repeat(70_000)
+        );
+        tcp.write_all(line.as_bytes()).await.unwrap();
+        let mut answer = Vec::new();
+        let _ = tcp.read_to_end(&mut answer).await;
+        let head = String::from_utf8_lossy(&answer[..answer.len().min(40)]).to_string();
+        assert!(head.starts_with("HTTP/1.1 414"), "{head}");
+    }
+    for (path, ops) in doc["paths"].as_object().unwrap() {
+        for (method, op) in ops.as_object().unwrap() {
+            assert!(op["responses"]["414"].is_object(), "{method} {path}");
+        }
+    }
     // Without tokens the server takes every request unauthenticated: the contract asks for no
     // token (a client generated from it sends none, a checker expects none).
     assert!(!doc["paths"].to_string().contains("security"), "{doc}");

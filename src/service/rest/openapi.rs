@@ -59,6 +59,22 @@ pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
             c.remove("securitySchemes");
         }
     }
+    // Every operation may meet the HTTP layer's request-line limit (hyper answers 414 with an
+    // empty body before any handler runs, e.g. a path parameter holding a whole document).
+    if let Some(paths) = doc["paths"].as_object_mut() {
+        for op in paths.values_mut().filter_map(|p| p.as_object_mut()) {
+            for o in op.values_mut().filter_map(|o| o.as_object_mut()) {
+                if let Some(r) = o.get_mut("responses").and_then(|r| r.as_object_mut()) {
+                    r.entry("414").or_insert_with(|| {
+                        serde_json::json!({
+                            "description": "URI too long: the request line is over the HTTP \
+                                            layer's limit (no body)"
+                        })
+                    });
+                }
+            }
+        }
+    }
     // The JOB schema's internal references point at its own `$defs`; re-root them.
     let text = JOB_SCHEMA.replace("\"#/$defs/", "\"#/components/schemas/Job/$defs/");
     let mut schema: serde_json::Value = serde_json::from_str(&text).expect("job schema is JSON");
