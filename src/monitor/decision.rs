@@ -589,24 +589,22 @@ pub fn decide(
                 },
             )
             .collect();
-        let ok = failed.is_empty();
-        if !ok {
+        if !failed.is_empty() {
             last_failed = Some(format!("gain scale {scale}: {}", failed.join(", ")));
+            continue;
         }
-        if ok {
-            return Intervention {
-                case: Case::Correct,
-                errors: errs,
-                corrected: Some(candidate),
-                resim: Some(resim),
-                reason: format!(
-                    "corrected (gain scale {scale}) for: {}; the corrected state re-simulated \
-                     and every constraint holds with the observed bias",
-                    what.join("; ")
-                ),
-                uncorrectable: false,
-            };
-        }
+        return Intervention {
+            case: Case::Correct,
+            errors: errs,
+            corrected: Some(candidate),
+            resim: Some(resim),
+            reason: format!(
+                "corrected (gain scale {scale}) for: {}; the corrected state re-simulated \
+                 and every constraint holds with the observed bias",
+                what.join("; ")
+            ),
+            uncorrectable: false,
+        };
     }
     let why = if corrections(grasps, material_fix, boundary, &errs, p, 1.0).is_none() {
         "no correction rule applies"

@@ -309,13 +309,7 @@ impl MonitorSession {
     /// the mold, the re-simulated sheet and the other robots — a correction that would bring an
     /// arm into the sheet is not validated.
     fn with_arms(&self, job: &Job, stage: usize, grasps: &[Grasp], mut r: Resim) -> Resim {
-        let planned = &self.archive[stage].joints;
-        let joints = grasps
-            .iter()
-            .zip(&job.robots)
-            .enumerate()
-            .map(|(k, (g, setup))| setup.joints_near(&g.pose, planned.get(k).map(Vec::as_slice)))
-            .collect();
+        let joints = self.joints_near_plan(job, stage, grasps);
         let around = Surroundings {
             mold: &job.part.mold_query,
             sheet: Some(&r.positions),
@@ -330,15 +324,27 @@ impl MonitorSession {
         r
     }
 
+    /// Each robot's joint angles with its TCP at `grasps[k]` at a stage: the plan's where the
+    /// pose is the plan's, else the inverse kinematics nearest to them (None: unreachable).
+    fn joints_near_plan(&self, job: &Job, stage: usize, grasps: &[Grasp]) -> Vec<Option<Vec<f64>>> {
+        let planned = &self.archive[stage].joints;
+        grasps
+            .iter()
+            .zip(&job.robots)
+            .enumerate()
+            .map(|(k, (g, setup))| setup.joints_near(&g.pose, planned.get(k).map(Vec::as_slice)))
+            .collect()
+    }
+
     /// A candidate correction's re-simulation `r` with constraint 8 judged along the move to
-    /// it as well: from the executed grasps `from` (the robots at the joint angles the cell
-    /// `reported`, else the inverse kinematics nearest to the plan's) to `to`
+    /// it as well: from the executed grasps `from` at the robots' angles `from_joints` (the
+    /// cell's reported ones, else the inverse kinematics nearest to the plan's) to `to`
     /// (`correction_move.rs`).
     fn with_move(
         &self,
         job: &Job,
         stage: usize,
-        (from, reported): (&[Grasp], Option<&[Vec<f64>]>),
+        (from, from_joints): (&[Grasp], &[Option<Vec<f64>>]),
         to: &[Grasp],
         mut r: Resim,
     ) -> Resim {
@@ -348,25 +354,12 @@ impl MonitorSession {
         if !m.satisfied {
             return r;
         }
-        let from_joints: Vec<Option<Vec<f64>>> = match reported {
-            Some(q) => q.iter().cloned().map(Some).collect(),
-            None => {
-                let planned = &self.archive[stage].joints;
-                from.iter()
-                    .zip(&job.robots)
-                    .enumerate()
-                    .map(|(k, (g, setup))| {
-                        setup.joints_near(&g.pose, planned.get(k).map(Vec::as_slice))
-                    })
-                    .collect()
-            }
-        };
         let check = check_correction_move(
             job,
             stage,
             &Side {
                 grasps: from,
-                joints: &from_joints,
+                joints: from_joints,
                 sheet: &self.positions[stage],
             },
             &Side {
@@ -633,11 +626,17 @@ impl MonitorSession {
             }
             None => self.unexplained_force_fix(stage, &grasps, &reference, &observed, &believed),
         };
-        let executed = (grasps.as_slice(), input.joints.as_deref());
+        // Where the arms are, resolved once for every candidate's move (and only if there is
+        // a candidate).
+        let executed_joints = std::cell::OnceCell::new();
         let validate = |g: &[Grasp]| {
             let job: &Job = estimated.as_ref().unwrap_or(&believed);
+            let from = executed_joints.get_or_init(|| match &input.joints {
+                Some(q) => q.iter().cloned().map(Some).collect(),
+                None => self.joints_near_plan(job, stage, &grasps),
+            });
             self.resimulate_with(job, stage, g)
-                .map(|r| self.with_move(job, stage, executed, g, r))
+                .map(|r| self.with_move(job, stage, (&grasps, from.as_slice()), g, r))
         };
         let intervention = decide(
             &reference,

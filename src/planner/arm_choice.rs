@@ -14,7 +14,7 @@ use crate::robot::{ArmModel, IkParams, IkPreference, RobotSetup, solve_ik_all};
 
 /// Seeds of the inverse kinematics when the first solution's body does not clear: enough to find
 /// every branch of a 6-DOF arm (up to 8) and several self-motions of a 7-DOF one.
-const ALTERNATIVE_SEEDS: usize = 48;
+pub(crate) const ALTERNATIVE_SEEDS: usize = 48;
 
 /// Chooses the joint angles of every robot (robot k holds `grasps[k]`), starting from
 /// `joints` (the best-manipulability solutions of the reachability check). Robots are taken in

@@ -7,7 +7,7 @@
 
 use std::collections::HashMap;
 
-use super::arm_choice::unwound;
+use super::arm_choice::{ALTERNATIVE_SEEDS, unwound};
 use super::evaluate_stage::EvaluatedState;
 use super::graph::arc_step_m;
 use super::transition::{MoveCheck, MoveEnd, arrival, between_stages, check_move, turn_distance};
@@ -166,7 +166,7 @@ pub(crate) fn walk(
     };
     let reach = reach_of(s0);
     let params = IkParams {
-        seeds: OTHER_BRANCH_SEEDS,
+        seeds: ALTERNATIVE_SEEDS,
         ..IkParams::default()
     };
     for (r, robot) in job.robots.iter().enumerate() {
@@ -211,10 +211,6 @@ pub(crate) fn walk(
     }
     Err(failed)
 }
-
-/// Seeds of the inverse kinematics for the other branches of the first pose (as the arm choice
-/// at a state uses).
-const OTHER_BRANCH_SEEDS: usize = 48;
 
 /// [`walk`] from the first stage's angles `start`.
 fn walk_from(
