@@ -1237,3 +1237,117 @@ fn a_correction_whose_move_drives_an_arm_into_the_cell_is_not_sent() {
         "no branch of robot 0 blocks its move to the correction"
     );
 }
+
+/// After a correction the cell goes on from the corrected grasps to the plan's next stage, and
+/// that move is checked too. The table job's droop correction at stage 1 spreads the grippers
+/// along the edge, so for stage 2 robot 0 lets go and regrasps, joint by joint from its
+/// corrected angles to stage 2's. With the plan's stage 2 the correction is sent. With stage
+/// 2's predicted sheet altered so that, moving linearly from the corrected sheet to it (as the
+/// move check has the sheet move), some of the sheet's vertices pass through the middle of
+/// robot 0's upper arm on that joint move — far from every jaw — the correction is not sent
+/// and the halt names the onward move and the sheet.
+#[test]
+fn a_correction_after_which_the_move_to_the_next_stage_is_blocked_is_not_sent() {
+    use layup::constraints::{ConstraintKind, jaw_exemption_m};
+    use layup::monitor::{Case, ObservationInput, StageArchive};
+    let (session, plan) = table_session_and_plan();
+    let job = std::sync::Arc::clone(session.job());
+    let archive = StageArchive::from_plan(&job.part, &plan);
+    let stage = 1;
+    assert!(archive.len() > stage + 1);
+    let grasps = session.grasps(stage).to_vec();
+    let d0 = session
+        .resimulate(stage, &grasps)
+        .unwrap()
+        .report
+        .get(ConstraintKind::Droop)
+        .unwrap()
+        .value
+        .unwrap();
+    let observe = |archive: Vec<StageArchive>| {
+        let mut s = layup::monitor::MonitorSession::new(std::sync::Arc::clone(&job), archive);
+        s.observe(&ObservationInput {
+            stage,
+            measured: vec![("droop".into(), d0 + 0.03)],
+            joints: Some(archive_joints(&plan, stage)),
+            ..ObservationInput::default()
+        })
+        .unwrap()
+        .intervention
+    };
+    let ok = observe(archive.clone());
+    assert_eq!(ok.case, Case::Correct, "{}", ok.reason);
+    let corrected = ok.corrected.as_ref().unwrap();
+    let next = &archive[stage + 1];
+    assert!(
+        (corrected[0].at.s_m - next.grasps[0].at.s_m).abs() > 1e-6,
+        "robot 0's corrected grasp point is stage 2's: no regrasp"
+    );
+    let resim = ok.resim.as_ref().unwrap();
+    let setup = &job.robots[0];
+    // Robot 0's joint move: each joint the shorter way from the corrected angles.
+    let from = resim.joints[0].clone().unwrap();
+    let to: Vec<f64> = next.joints[0]
+        .iter()
+        .zip(&from)
+        .map(|(b, a)| b + ((a - b) / std::f64::consts::TAU).round() * std::f64::consts::TAU)
+        .collect();
+    let upper_arm = |t: f64| {
+        let q: Vec<f64> = from.iter().zip(&to).map(|(a, b)| a + t * (b - a)).collect();
+        let parts = layup::robot::body_parts(setup, &q, 0.05, 0.05);
+        // The longest piece of DH link 1 (the UR10's 0.612 m upper arm).
+        let c = parts
+            .iter()
+            .filter(|(p, _)| *p == layup::robot::BodyPart::Link(1))
+            .map(|(_, c)| c)
+            .max_by(|x, y| (x.b - x.a).norm().total_cmp(&(y.b - y.a).norm()))
+            .expect("link 1");
+        0.5 * (c.a + c.b)
+    };
+    // Vertices far from every jaw at both ends of the move, each sent so that it is on the
+    // upper arm's axis at its own fraction t of the move.
+    let tcps: Vec<_> = corrected
+        .iter()
+        .chain(&next.grasps)
+        .map(|g| g.pose.translation)
+        .collect();
+    let reach = job.robots.iter().map(jaw_exemption_m).fold(0.0, f64::max);
+    let far = |p: &nalgebra::Vector3<f64>| tcps.iter().all(|t| (p - t).norm() > reach + 0.05);
+    let mut altered = archive.clone();
+    let mut moved = 0;
+    let mut vertices = (0..resim.positions.len()).filter(|&v| far(&resim.positions[v]));
+    'fractions: for k in 0..=100 {
+        let t = 0.25 + 0.005 * k as f64;
+        let p = upper_arm(t);
+        for v in vertices.by_ref() {
+            let r = resim.positions[v];
+            let target = r + (p - r) / t;
+            if far(&target) {
+                altered[stage + 1].positions[v] = target;
+                moved += 1;
+                continue 'fractions;
+            }
+        }
+    }
+    assert_eq!(moved, 101, "vertices placed");
+    let i = observe(altered);
+    assert_eq!(i.case, Case::Halt, "{}", i.reason);
+    assert!(i.uncorrectable, "{}", i.reason);
+    assert!(
+        i.reason
+            .contains("move from the corrected grasps at stage 1 to stage 2")
+            && i.reason.contains("robot 0")
+            && i.reason.contains("sheet"),
+        "{}",
+        i.reason
+    );
+}
+
+/// The plan's joint angles of a stage, per robot (rad).
+fn archive_joints(plan: &layup::planner::Plan, stage: usize) -> Vec<Vec<f64>> {
+    plan.stages[stage]
+        .grasps
+        .iter()
+        .map(|g| g.joints.clone())
+        .collect()
+}

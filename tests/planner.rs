@@ -323,6 +323,30 @@ fn chord_ratio_sets_how_taut_the_candidate_grasps_hold_the_sheet() {
     }
 }
 
+/// The impedance layer i' (SPEC §5): each TCP displaced δ = F_drape / K_impedance towards the
+/// drape line, i.e. back along its chord to the drape-line point behind its grasp.
+/// `impedance_point` (which the monitor uses for corrected grasps) gives every candidate's own
+/// layer-i' position.
+#[test]
+fn the_impedance_layer_is_the_compliance_back_along_the_chord() {
+    let job = small_job(false);
+    let delta = job.search.drape_force_n / job.search.impedance_n_m;
+    for stage in 0..job.part.zones.len() {
+        let (_, candidates) =
+            layup::planner::stage_candidates(&job.part, &job.robots, stage, &job.search, 0);
+        assert!(!candidates.is_empty());
+        for c in &candidates {
+            for ((g, after), start) in c.grasps.iter().zip(&c.after_impedance).zip(&c.chord_start) {
+                let p = g.pose.translation;
+                let expected = p + (start - p).normalize() * delta;
+                assert!((after - expected).norm() < 1e-12, "stage {stage}");
+                let point = layup::planner::impedance_point(&job.part, stage, &g.at, &p, delta);
+                assert!((point - expected).norm() < 1e-12, "stage {stage}");
+            }
+        }
+    }
+}
+
 /// Progressive widening over the chord ratios: a stage gets candidates at the next ratio only when
 /// every state at the ratios before is infeasible. The stages `[0.65]` alone blocks (a slack sheet
 /// sags onto the table at some stages; with the HHJ bending energy stage 2 of 3, where 0.6 blocks

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::cloud::{CloudParams, CloudStats, SensorCloud, process_with};
-use super::correction_move::{Side, check_correction_move};
+use super::correction_move::{Side, check_correction_move, check_onward_move};
 use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
@@ -395,7 +395,76 @@ impl MonitorSession {
             r.report.set(ConstraintKind::Manipulability, judged);
             r.joints = choice.joints;
         }
+        if let Some(why) = self.onward_blocked(job, stage, to, &r) {
+            if let Some(mut blocked) = r.report.get(ConstraintKind::Manipulability).cloned() {
+                blocked.satisfied = false;
+                r.report
+                    .set(ConstraintKind::Manipulability, blocked.with_detail(why));
+            }
+        }
         r
+    }
+
+    /// Why the cell could not go on from a corrected state `r` (grasps `to`) of `stage` to the
+    /// plan's next stage (`correction_move::check_onward_move`): its move blocked, or the arms
+    /// arriving there on a configuration that breaks constraint 8. `None`: it can (or the
+    /// corrected state already breaks constraint 8, or `stage` is the last).
+    fn onward_blocked(&self, job: &Job, stage: usize, to: &[Grasp], r: &Resim) -> Option<String> {
+        let next = stage + 1;
+        if next >= self.stages()
+            || !r
+                .report
+                .get(ConstraintKind::Manipulability)
+                .is_some_and(|m| m.satisfied)
+        {
+            return None;
+        }
+        let grasps = &self.grasps[next];
+        let joints = self.joints_near_plan(job, next, grasps);
+        let check = check_onward_move(
+            job,
+            stage,
+            &Side {
+                grasps: to,
+                joints: &r.joints,
+                sheet: &r.positions,
+            },
+            &Side {
+                grasps,
+                joints: &joints,
+                sheet: &self.positions[next],
+            },
+        );
+        if check.blocked.is_some() {
+            return check.blocked;
+        }
+        let moved = check.arrival.iter().zip(&joints).any(|(a, b)| {
+            b.as_ref()
+                .is_none_or(|b| crate::planner::turn_distance(a, b) > 1e-3)
+        });
+        let reach = self.reference[next]
+            .report
+            .get(ConstraintKind::Manipulability)?;
+        if !moved {
+            return None;
+        }
+        let (judged, _) = crate::planner::arrival(
+            &job.robots,
+            &job.part.mold_query,
+            &job.limits,
+            grasps,
+            Some(&self.positions[next]),
+            reach,
+            &check.arrival,
+        );
+        (!judged.satisfied).then(|| {
+            format!(
+                "the arms would arrive at stage {next}'s grasps on the configuration their \
+                 straight moves {} keep, and there {}",
+                super::correction_move::from_corrected(stage),
+                judged.detail.as_deref().unwrap_or("constraint 8 fails")
+            )
+        })
     }
 }
 

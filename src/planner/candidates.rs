@@ -250,6 +250,31 @@ fn permute(p: &mut Vec<usize>, i: usize, f: &mut impl FnMut(&[usize])) {
     }
 }
 
+/// Where the impedance displacement δ (`compliance_m`, m) takes a TCP at `position` (m) holding
+/// the sheet at `at` during the draping of `stage` (layer i'): δ along the unit direction from
+/// the TCP to the draped point of the drape line behind the grasp point — for the planner's own
+/// poses, back along their chord. `position` itself where the grasp point has no free length
+/// behind the line or the TCP sits on it.
+pub fn impedance_point(
+    part: &Part,
+    stage: usize,
+    at: &BoundaryPoint,
+    position: &Point3,
+    compliance_m: f64,
+) -> Point3 {
+    let v = part.zones[stage].direction;
+    let free = at.point.dot(&v) - part.drape_line_position(stage);
+    if free <= 1e-3 {
+        return *position;
+    }
+    let towards = part.target_of(&(at.point - v * free)) - position;
+    let n = towards.norm();
+    if n < 1e-9 {
+        return *position;
+    }
+    position + towards * (compliance_m / n)
+}
+
 /// The TCP pose for grasp point `at` at height fraction `f` and chord ratio `chord_ratio`, the
 /// unit direction from the TCP towards the drape line and the drape-line point the chord starts
 /// from. `None` when the point has no free length to hang from.

@@ -15,7 +15,7 @@ mod transition;
 
 pub use arm_choice::choose_arms;
 pub use candidates::ply_size_m;
-pub use candidates::{Candidate, StageFrame, stage_candidates};
+pub use candidates::{Candidate, StageFrame, impedance_point, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};
 pub use graph::{
     GraphNode, arc_step_m, brute_force_shortest, layered_shortest_path, transition_time_s,
