@@ -1351,3 +1351,112 @@ fn archive_joints(plan: &layup::planner::Plan, stage: usize) -> Vec<Vec<f64>> {
         .map(|g| g.joints.clone())
         .collect()
 }
+
+/// A session's state (`MonitorSession::state`) carries what it learnt beyond the plan, and a
+/// fresh session over the same plan that takes it up (`restore`, through its JSON) decides the
+/// next observation exactly as the session that learnt it: the table job's sheet 10 % softer and
+/// heavier, read and corrected at stage 0 (the material believed from then on, stage 0's
+/// reference the corrected state), then stage 1's forces made with the same error. The resumed
+/// session gives the same decision, errors and corrected grasps; a session without the state
+/// reads stage 1 alone (another material reading and tolerance). A state that does not fit the
+/// plan is refused naming the field, and the session is left as it was.
+#[test]
+fn a_resumed_session_decides_as_the_session_whose_state_it_took_up() {
+    use layup::monitor::{
+        Case, Intervention, MonitorSession, ObservationInput, RestoreError, SessionState,
+        StageArchive,
+    };
+    let (first, plan) = table_session_and_plan();
+    let job = std::sync::Arc::clone(first.job());
+    let archive = StageArchive::from_plan(&job.part, &plan);
+    let fresh = || MonitorSession::new(std::sync::Arc::clone(&job), archive.clone());
+    assert_eq!(fresh().state(), SessionState::default());
+    let forces_of = |s: &MonitorSession, stage: usize| {
+        let real = s.perturbed(-0.1, 0.1).unwrap();
+        s.resimulate_with(&real, stage, s.grasps(stage))
+            .unwrap()
+            .forces
+            .into_iter()
+            .map(Some)
+            .collect::<Vec<_>>()
+    };
+    let mut a = fresh();
+    let stage0 = ObservationInput {
+        stage: 0,
+        forces: forces_of(&a, 0),
+        ..ObservationInput::default()
+    };
+    let i0 = a.observe(&stage0).unwrap().intervention;
+    assert_eq!(i0.case, Case::Correct, "{}", i0.reason);
+    let state = a.state();
+    assert!(
+        state
+            .stages
+            .iter()
+            .any(|s| s.stage == 0 && s.corrected.is_some())
+    );
+    assert!(state.stages.iter().all(|s| s.belief.is_some()), "{state:?}");
+    let text = serde_json::to_string(&state).unwrap();
+    let back: SessionState = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, state);
+
+    let stage1 = ObservationInput {
+        stage: 1,
+        forces: forces_of(&a, 1),
+        ..ObservationInput::default()
+    };
+    let mut b = fresh();
+    b.restore(&back).unwrap();
+    assert_eq!(b.state(), state);
+    let key = |i: &Intervention| {
+        (
+            i.case,
+            i.reason.clone(),
+            i.errors
+                .iter()
+                .map(|e| (e.name.clone(), e.observed, e.reference, e.tolerance))
+                .collect::<Vec<_>>(),
+            i.corrected
+                .as_ref()
+                .map(|g| g.iter().map(|g| (g.at.s_m, g.pose)).collect::<Vec<_>>()),
+        )
+    };
+    let ia = a.observe(&stage1).unwrap().intervention;
+    let ib = b.observe(&stage1).unwrap().intervention;
+    assert_eq!(key(&ia), key(&ib));
+    let ic = fresh().observe(&stage1).unwrap().intervention;
+    let material = |i: &Intervention| {
+        i.errors
+            .iter()
+            .find(|e| e.name == "material_error")
+            .map(|e| (e.observed, e.tolerance))
+    };
+    assert_ne!(material(&ia), material(&ic), "stage 1 read the same alone");
+
+    // States that do not fit.
+    let mut c = fresh();
+    c.restore(&back).unwrap();
+    let before = c.state();
+    let mut wrong = back.clone();
+    wrong.stages[0].stage = 7;
+    assert!(matches!(
+        c.restore(&wrong),
+        Err(RestoreError::NoSuchStage { got: 7, .. })
+    ));
+    let mut wrong = back.clone();
+    let k = wrong
+        .stages
+        .iter()
+        .position(|s| s.corrected.is_some())
+        .unwrap();
+    wrong.stages[k].corrected.as_mut().unwrap().vertices.pop();
+    let e = c.restore(&wrong).unwrap_err();
+    assert!(e.to_string().contains("corrected.vertices"), "{e}");
+    let mut wrong = back.clone();
+    wrong.stages.push(wrong.stages[0].clone());
+    assert!(matches!(
+        c.restore(&wrong),
+        Err(RestoreError::Duplicate { .. })
+    ));
+    assert_eq!(c.state(), before);
+}

@@ -14,6 +14,7 @@ pub mod mold_band;
 pub mod restore;
 pub mod sensor_sim;
 pub mod session;
+pub mod session_state;
 pub mod shape;
 pub mod voxel;
 
@@ -22,4 +23,5 @@ pub use decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim,
 };
 pub use session::{MonitorSession, ObservationError, ObservationInput, Outcome, StageArchive};
+pub use session_state::{RestoreError, SessionState};
 pub use shape::{ObservedShape, ShapeParams};

@@ -101,10 +101,10 @@ pub struct Outcome {
 /// The monitoring of one plan's execution.
 pub struct MonitorSession {
     job: Arc<Job>,
-    archive: Vec<StageArchive>,
-    reference: Vec<Reference>,
-    grasps: Vec<Vec<Grasp>>,
-    positions: Vec<Vec<Point3>>,
+    pub(super) archive: Vec<StageArchive>,
+    pub(super) reference: Vec<Reference>,
+    pub(super) grasps: Vec<Vec<Grasp>>,
+    pub(super) positions: Vec<Vec<Point3>>,
     pub params: MonitorParams,
     pub cloud: CloudParams,
     pub shape: ShapeParams,
@@ -113,17 +113,17 @@ pub struct MonitorSession {
     sensitivity: std::sync::Mutex<Vec<Option<Sensitivity>>>,
     /// Per stage: the job with the material the last validated material correction estimated
     /// (at that stage or an earlier one: the sheet's material does not change between stages).
-    belief: Vec<Option<Arc<Job>>>,
+    pub(super) belief: Vec<Option<Arc<Job>>>,
     /// Per stage: the believed material error against the job's (signed: + softer and heavier,
     /// relative, first order), and that of the model the stage's reference was simulated with.
-    belief_offset: Vec<f64>,
-    reference_offset: Vec<f64>,
+    pub(super) belief_offset: Vec<f64>,
+    pub(super) reference_offset: Vec<f64>,
     /// Per stage: the standard uncertainty of the believed material error (None: the job's
     /// material, not read).
-    belief_sigma: Vec<Option<f64>>,
+    pub(super) belief_sigma: Vec<Option<f64>>,
     /// Per stage: whether a correction has been validated there (its reference and grasps are
     /// no longer the plan's).
-    corrected: Vec<bool>,
+    pub(super) corrected: Vec<bool>,
     /// Which voxels of the cell lie on the mold, from earlier observations.
     mold_band: MoldBandCache,
     /// Per stage: the sheet's shape as last seen (the predicted shape moved onto the cloud),
@@ -184,6 +184,14 @@ impl MonitorSession {
             seen: vec![None; n],
             mask_joints: vec![Vec::new(); n],
         }
+    }
+
+    /// Forgets what is only cached (force sensitivities, the robot mask's angles): after the
+    /// session's state was replaced.
+    pub(super) fn clear_caches(&mut self) {
+        let n = self.stages();
+        *self.sensitivity.lock().expect("sensitivity lock") = vec![None; n];
+        self.mask_joints = vec![Vec::new(); n];
     }
 
     pub fn robots(&self) -> usize {
@@ -469,7 +477,7 @@ impl MonitorSession {
 }
 
 /// `job` with its material off by a relative error (same mesh).
-fn perturbed_from(job: &Job, bending: f64, density: f64) -> Option<Job> {
+pub(super) fn perturbed_from(job: &Job, bending: f64, density: f64) -> Option<Job> {
     {
         let m = job.part.model.material();
         let material = crate::shell::Material::new(
