@@ -765,6 +765,136 @@ async fn batches_molds_and_monitoring() {
     );
     let detail: Value = serde_json::from_str(refused["detail"].as_str().unwrap()).unwrap();
     assert_eq!(detail["rejected_field"], "stage", "{detail}");
+
+    // Executions: the observations naming one share a session kept in the database, which a
+    // later stream (or REST call) naming it resumes. In `ply-1` stage 1 is corrected; a second
+    // stream on `ply-1` judges the same reading against the corrected state's expectation,
+    // while `ply-2` judges it against the plan's archive and corrects again.
+    let in_execution = |seq: u64, value: f64, e: &str| proto::Observation {
+        execution_id: e.into(),
+        ..obs(seq, 1, value)
+    };
+    let droop_error = |d: &proto::Decision| {
+        d.errors
+            .iter()
+            .find(|e| e.name == "droop")
+            .cloned()
+            .unwrap()
+    };
+    let first = |v: Vec<proto::Observation>| {
+        let mut g = g.clone();
+        async move {
+            let mut out = g.monitor(tokio_stream::iter(v)).await.unwrap().into_inner();
+            let mut got = Vec::new();
+            while let Some(d) = out.message().await.unwrap() {
+                got.push(d);
+            }
+            got
+        }
+    };
+    let a = first(vec![in_execution(20, droop + 0.03, "ply-1")]).await;
+    assert_eq!(
+        a[0].case,
+        proto::DecisionCase::Correct as i32,
+        "{}",
+        a[0].reason
+    );
+    assert_eq!(a[0].execution_id, "ply-1");
+    let b = first(vec![
+        in_execution(21, droop + 0.03, "ply-1"),
+        in_execution(22, droop + 0.03, "ply-2"),
+    ])
+    .await;
+    assert_ne!(
+        b[0].case,
+        proto::DecisionCase::Rejected as i32,
+        "{}",
+        b[0].reason
+    );
+    let resumed = droop_error(&b[0]).archived;
+    assert!(
+        (resumed - droop).abs() > 1e-6,
+        "resumed against the plan's droop {droop}"
+    );
+    // One stream monitors one execution.
+    assert_eq!(b[1].case, proto::DecisionCase::Rejected as i32);
+    assert_eq!(b[1].rejected_field, "execution_id");
+    let c = first(vec![in_execution(23, droop + 0.03, "ply-2")]).await;
+    assert_eq!(
+        c[0].case,
+        proto::DecisionCase::Correct as i32,
+        "{}",
+        c[0].reason
+    );
+    assert_eq!(droop_error(&c[0]).archived, droop);
+    // Over REST, naming the execution judges on its session too.
+    let r = client()
+        .post(s.url(&format!("/v1/jobs/{id}/observations")))
+        .json(&json!({"stage": 1, "sequence": 24, "execution_id": "ply-1",
+                       "measured": [{"name": "droop", "value": droop + 0.03}]}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["execution_id"], "ply-1", "{v}");
+    let reference = v["errors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["name"] == "droop")
+        .unwrap()["reference"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(reference, resumed);
+    let (_, ex) = get_json(&s, &format!("/v1/jobs/{id}/executions")).await;
+    let list = ex["executions"].as_array().unwrap();
+    let summary: Vec<(&str, i64, Vec<i64>)> = list
+        .iter()
+        .map(|e| {
+            (
+                e["execution_id"].as_str().unwrap(),
+                e["observations"].as_i64().unwrap(),
+                e["corrected_stages"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_i64().unwrap())
+                    .collect(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        summary,
+        vec![("ply-1", 3, vec![1]), ("ply-2", 1, vec![1])],
+        "{ex}"
+    );
+    let (code, one) = get_json(&s, &format!("/v1/jobs/{id}/executions/ply-1?state=true")).await;
+    assert_eq!(code, 200);
+    assert_eq!(one["state"]["stages"][0]["stage"], 1, "{one}");
+    let (code, _) = get_json(&s, &format!("/v1/jobs/{id}/executions/ply-9")).await;
+    assert_eq!(code, 404);
+    let (_, hist) = get_json(&s, &format!("/v1/jobs/{id}/decisions?execution_id=ply-1")).await;
+    let seqs: Vec<i64> = hist["decisions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["sequence"].as_i64().unwrap())
+        .collect();
+    assert_eq!(seqs, vec![20, 21, 22, 24], "{hist}");
+    // An execution id that is too long ends the stream it would open.
+    let mut long = g
+        .monitor(tokio_stream::iter(vec![in_execution(
+            25,
+            droop,
+            &"x".repeat(201),
+        )]))
+        .await
+        .unwrap()
+        .into_inner();
+    let e = long.message().await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("execution_id"), "{}", e.message());
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -1,7 +1,7 @@
 //! The queue under stress, black-box: `kill -9` of the server during a running job (restart
 //! finishes it; nothing lost or duplicated; at once, whatever the lease, on the same host),
 //! cancellation of a running job within a second, reads answering while every worker plans, and
-//! SIGTERM giving the running job back.
+//! SIGTERM giving the running job back; a monitored execution resumed after `kill -9`.
 
 mod support;
 
@@ -76,6 +76,84 @@ async fn a_restart_takes_a_killed_workers_job_without_waiting_for_its_lease() {
     let after = wait_job(&s, &id, LONG, status_is("succeeded")).await;
     assert_eq!(after["attempts"], 1, "{after}");
     assert_eq!(after["lease_expiries"], 1, "{after}");
+}
+
+/// One observation on a new Monitor stream, its decision.
+async fn judge_one(
+    s: &Server,
+    o: layup::service::proto::Observation,
+) -> layup::service::proto::Decision {
+    let mut out = s
+        .grpc_client()
+        .await
+        .monitor(tokio_stream::iter(vec![o]))
+        .await
+        .unwrap()
+        .into_inner();
+    out.message().await.unwrap().unwrap()
+}
+
+/// An execution's monitoring session survives `kill -9`: the table job's stage 1 corrected in
+/// execution `ply-7` (3 cm more droop than predicted), the server killed and restarted, and a
+/// new stream naming `ply-7` judges stage 1 against the corrected reference the stored state
+/// holds — not against the plan's archive, as a new execution does.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_monitored_execution_resumes_after_kill_9() {
+    use layup::service::proto;
+    let mut s = Server::start(1, &[]);
+    let (_, job) = submit(&s, &table_job(), None).await;
+    let id = job["id"].as_str().unwrap().to_string();
+    wait_job(&s, &id, LONG, status_is("succeeded")).await;
+    let (_, plan) = get_json(&s, &format!("/v1/jobs/{id}/plan")).await;
+    let droop = plan["stages"][1]["constraints"]["droop"]["value"]
+        .as_f64()
+        .unwrap();
+    let obs = |seq: u64, execution: &str| proto::Observation {
+        job_id: id.clone(),
+        execution_id: execution.into(),
+        stage: 1,
+        sequence: seq,
+        measured: vec![proto::MeasuredConstraint {
+            name: "droop".into(),
+            value: droop + 0.03,
+        }],
+        ..Default::default()
+    };
+    let reference = |d: &proto::Decision| {
+        d.errors
+            .iter()
+            .find(|e| e.name == "droop")
+            .unwrap()
+            .archived
+    };
+    let d1 = judge_one(&s, obs(1, "ply-7")).await;
+    assert_eq!(
+        d1.case,
+        proto::DecisionCase::Correct as i32,
+        "{}",
+        d1.reason
+    );
+    let path = format!("/v1/jobs/{id}/executions/ply-7?state=true");
+    let (_, before) = get_json(&s, &path).await;
+    let expected = before["state"]["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|st| st["stage"] == 1)
+        .unwrap()["corrected"]["constraints"]["droop"]["value"]
+        .as_f64()
+        .unwrap();
+    assert!((expected - droop).abs() > 1e-6, "{before}");
+
+    s.kill9();
+    s.restart();
+
+    let (_, after) = get_json(&s, &path).await;
+    assert_eq!(after["state"], before["state"]);
+    let d2 = judge_one(&s, obs(2, "ply-7")).await;
+    assert_eq!(reference(&d2), expected, "{}", d2.reason);
+    let fresh = judge_one(&s, obs(3, "ply-8")).await;
+    assert_eq!(reference(&fresh), droop);
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -20,7 +20,6 @@ use super::plan_doc::PlanDoc;
 use super::proto::planner_server::Planner;
 use super::proto::{self, JobStatus};
 use super::views::JobView;
-use crate::monitor::MonitorSession;
 
 type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 
@@ -294,8 +293,10 @@ impl Planner for PlannerService {
         let app = Arc::clone(&self.app);
         let (tx, rx) = mpsc::channel(16);
         tokio::spawn(async move {
-            // One session per stream: corrections sent on it become its stages' references.
-            let mut session: Option<(String, MonitorSession)> = None;
+            // One session per stream: corrections sent on it become its stages' references
+            // (kept in the database, and resumed by a later stream, when the observations name
+            // an execution).
+            let mut session: Option<(String, monitor::Execution)> = None;
             while let Some(msg) = input.next().await {
                 let obs = match msg {
                     Ok(obs) => obs,
@@ -310,26 +311,46 @@ impl Planner for PlannerService {
                     }
                 };
                 let t0 = Instant::now();
-                // One stream monitors one job: an observation naming another (or none) once the
-                // session is open is refused on the stream, which keeps its session (a typo in
-                // the cell must not cost the corrections already sent).
-                if let Some(id) = session
-                    .as_ref()
-                    .map(|(id, _)| id)
-                    .filter(|id| **id != obs.job_id)
-                {
-                    let e = ApiError::bad_request(
-                        "job_id",
-                        format!(
-                            "this stream monitors job `{id}`, got `{}`: open another Monitor stream for another job",
-                            clip(&obs.job_id, ECHO_MAX_CHARS)
-                        ),
-                    );
-                    let d = monitor::rejection(&app, id, obs.stage, obs.sequence, &e, t0).await;
-                    if tx.send(Ok(d)).await.is_err() {
-                        return;
+                // One stream monitors one job and one execution: an observation naming another
+                // (or none, or an invalid execution id) once the session is open is refused on
+                // the stream, which keeps its session (a typo in the cell must not cost the
+                // corrections already sent).
+                if let Some((id, open)) = &session {
+                    let refusal = if *id != obs.job_id {
+                        Some(ApiError::bad_request(
+                            "job_id",
+                            format!(
+                                "this stream monitors job `{id}`, got `{}`: open another Monitor stream for another job",
+                                clip(&obs.job_id, ECHO_MAX_CHARS)
+                            ),
+                        ))
+                    } else if open.id.as_deref().unwrap_or_default() != obs.execution_id {
+                        Some(ApiError::bad_request(
+                            "execution_id",
+                            format!(
+                                "this stream monitors execution `{}` of job `{id}`, got `{}`: open another Monitor stream for another execution",
+                                open.id.as_deref().unwrap_or_default(),
+                                clip(&obs.execution_id, ECHO_MAX_CHARS)
+                            ),
+                        ))
+                    } else {
+                        None
+                    };
+                    if let Some(e) = refusal {
+                        let d = monitor::rejection(
+                            &app,
+                            (id, open.id.as_deref()),
+                            obs.stage,
+                            obs.sequence,
+                            &e,
+                            t0,
+                        )
+                        .await;
+                        if tx.send(Ok(d)).await.is_err() {
+                            return;
+                        }
+                        continue;
                     }
-                    continue;
                 }
                 if obs.job_id.is_empty() {
                     let _ = tx
@@ -338,16 +359,23 @@ impl Planner for PlannerService {
                     return;
                 }
                 let s = match session.take() {
-                    Some((id, s)) if id == obs.job_id => s,
-                    _ => match monitor::open_session(&app, &obs.job_id).await {
-                        Ok(s) => s,
-                        Err(e) => {
-                            let _ = tx.send(Err(e.to_status())).await;
-                            return;
+                    Some((_, s)) => s,
+                    None => {
+                        let opened = match monitor::execution_id(&obs.execution_id) {
+                            Ok(e) => monitor::open_execution(&app, &obs.job_id, e.as_deref()).await,
+                            Err(e) => Err(e),
+                        };
+                        match opened {
+                            Ok(s) => s,
+                            Err(e) => {
+                                let _ = tx.send(Err(e.to_status())).await;
+                                return;
+                            }
                         }
-                    },
+                    }
                 };
                 let id = obs.job_id.clone();
+                let execution = s.id.clone();
                 let (stage, sequence) = (obs.stage, obs.sequence);
                 let (back, d) = monitor::judge(&app, s, obs, "grpc", t0).await;
                 let kept = back.is_some();
@@ -355,9 +383,15 @@ impl Planner for PlannerService {
                 // A refused observation (bad data, a stage that does not exist) is answered on
                 // the stream, which goes on with its session; anything else ends it.
                 let d = match d {
-                    Err(e) if kept && e.status.is_client_error() => {
-                        Ok(monitor::rejection(&app, &id, stage, sequence, &e, t0).await)
-                    }
+                    Err(e) if kept && e.status.is_client_error() => Ok(monitor::rejection(
+                        &app,
+                        (&id, execution.as_deref()),
+                        stage,
+                        sequence,
+                        &e,
+                        t0,
+                    )
+                    .await),
                     other => other,
                 };
                 let fatal = d.is_err();

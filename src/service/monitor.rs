@@ -14,6 +14,7 @@ use super::job_input::prepare;
 use super::jobs;
 use super::plan_doc::PlanDoc;
 use super::proto;
+use super::store::NewDecision;
 use crate::monitor::{
     Band, Case, MonitorSession, ObservationInput, Outcome, SensorCloud, decode_xyz_f32,
 };
@@ -34,6 +35,64 @@ pub async fn open_session(app: &App, id: &str) -> Result<MonitorSession, ApiErro
     let mut s = MonitorSession::new(job, archive);
     s.cloud.max_points = app.config.monitor_max_points;
     Ok(s)
+}
+
+/// A monitoring session and the execution of the plan it belongs to.
+pub struct Execution {
+    pub session: MonitorSession,
+    /// The execution named (`None`: the session is its own, forgotten with it).
+    pub id: Option<String>,
+    /// The session state last stored (JSON), so that only changes are written.
+    saved: String,
+}
+
+/// The longest execution id (characters).
+pub const EXECUTION_ID_MAX_CHARS: usize = 200;
+
+/// An observation's `execution_id`: empty is none; else 1–200 characters, no control
+/// characters.
+pub fn execution_id(raw: &str) -> Result<Option<String>, ApiError> {
+    if raw.is_empty() {
+        return Ok(None);
+    }
+    if raw.chars().count() > EXECUTION_ID_MAX_CHARS || raw.chars().any(char::is_control) {
+        return Err(ApiError::bad_request(
+            "execution_id",
+            format!("must be 1–{EXECUTION_ID_MAX_CHARS} characters without control characters"),
+        ));
+    }
+    Ok(Some(raw.to_string()))
+}
+
+/// Opens a session on job `id` in execution `execution` (`None`: a session of its own): an
+/// execution already stored is resumed with what its session had learnt.
+pub async fn open_execution(
+    app: &App,
+    id: &str,
+    execution: Option<&str>,
+) -> Result<Execution, ApiError> {
+    let mut session = open_session(app, id).await?;
+    let mut saved = String::new();
+    if let Some(e) = execution
+        && let Some(row) = app.store.get_execution(id, e).await?
+    {
+        let state: crate::monitor::SessionState = serde_json::from_str(&row.state)
+            .map_err(|err| ApiError::internal(format!("execution `{e}`: stored state: {err}")))?;
+        session.restore(&state).map_err(|err| {
+            ApiError::new(
+                axum::http::StatusCode::CONFLICT,
+                "execution_mismatch",
+                format!("execution `{e}` was stored for another plan of this job: {err}"),
+            )
+            .field("execution_id")
+        })?;
+        saved = row.state;
+    }
+    Ok(Execution {
+        session,
+        id: execution.map(str::to_string),
+        saved,
+    })
 }
 
 /// The largest gripper force read as a load, N. A layup cell's grippers hold a sheet of a few
@@ -255,6 +314,7 @@ pub fn observation_message(
         commanded_poses: commanded.iter().map(pose_message).collect(),
         measured: Vec::new(),
         joint_angles: Vec::new(),
+        execution_id: String::new(),
     }
 }
 
@@ -289,6 +349,7 @@ pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto:
             _ => Vec::new(),
         },
         rejected_field: String::new(),
+        execution_id: o.execution_id.clone(),
         errors: i
             .errors
             .iter()
@@ -327,6 +388,7 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
     };
     json!({
         "job_id": d.job_id,
+        "execution_id": (!d.execution_id.is_empty()).then_some(&d.execution_id),
         "stage": d.stage,
         "sequence": d.sequence,
         "decision": case,
@@ -358,7 +420,7 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
 /// stream gives.
 pub async fn rejection(
     app: &App,
-    job_id: &str,
+    (job_id, execution_id): (&str, Option<&str>),
     stage: u32,
     sequence: u64,
     e: &ApiError,
@@ -367,19 +429,17 @@ pub async fn rejection(
     let seconds = started.elapsed().as_secs_f64();
     let reason = e.message();
     let detail = json!({"rejected_field": e.field, "latency_s": seconds});
-    if let Err(err) = app
-        .store
-        .insert_decision(
-            job_id,
-            stage as i64,
-            sequence as i64,
-            "rejected",
-            &reason,
-            &detail.to_string(),
-            "grpc",
-        )
-        .await
-    {
+    let row = NewDecision {
+        job_id,
+        execution_id,
+        stage: stage as i64,
+        sequence: sequence as i64,
+        decision: "rejected",
+        reason: &reason,
+        detail: &detail.to_string(),
+        source: "grpc",
+    };
+    if let Err(err) = app.store.insert_decision(&row, None).await {
         tracing::warn!(job = %job_id, "refusal not stored: {err}");
     }
     crate::service::metrics::Metrics::get().monitor_decision("rejected", seconds);
@@ -392,31 +452,40 @@ pub async fn rejection(
         reason,
         rejected_field: e.field.clone().unwrap_or_default(),
         latency_s: seconds,
+        execution_id: execution_id.unwrap_or_default().to_string(),
         ..Default::default()
     }
 }
 
 /// Judges one observation on a blocking thread (the session moves there and back; `None` back
-/// when that thread failed) and stores the decision.
+/// when that thread failed) and stores the decision — with the execution's session state when
+/// the session belongs to a named execution and the observation changed it.
 pub async fn judge(
     app: &App,
-    session: MonitorSession,
+    execution: Execution,
     obs: proto::Observation,
     source: &str,
     started: std::time::Instant,
-) -> (Option<MonitorSession>, Result<proto::Decision, ApiError>) {
+) -> (Option<Execution>, Result<proto::Decision, ApiError>) {
     // Decoding the clouds is part of the work: it runs on the monitor pool too.
     let joined = tokio::task::spawn_blocking(move || {
-        let mut s = session;
+        let mut e = execution;
         let r = crate::service::threads::monitor_pool().install(|| {
-            observation(&obs, s.robots(), s.cloud.max_points).map(|input| s.observe(&input))
+            observation(&obs, e.session.robots(), e.session.cloud.max_points)
+                .map(|input| e.session.observe(&input))
         });
-        (s, obs, r)
+        // What the session now knows, for the execution's record.
+        let state =
+            e.id.as_ref()
+                .filter(|_| matches!(r, Ok(Ok(_))))
+                .and_then(|_| serde_json::to_string(&e.session.state()).ok())
+                .filter(|t| *t != e.saved);
+        (e, obs, r, state)
     })
     .await;
-    let (session, obs, result) = match joined {
-        Ok((s, o, Ok(r))) => (s, o, r),
-        Ok((s, _, Err(e))) => return (Some(s), Err(e)),
+    let (mut execution, obs, result, state) = match joined {
+        Ok((e, o, Ok(r), state)) => (e, o, r, state),
+        Ok((e, _, Err(err), _)) => return (Some(e), Err(err)),
         Err(e) => {
             // The session is lost with the panicked thread; the caller reopens one.
             return (
@@ -440,27 +509,30 @@ pub async fn judge(
                 | crate::monitor::ObservationError::NotFinite(_) => "measured".into(),
                 _ => "clouds".into(),
             };
-            return (Some(session), Err(bad(field, e.to_string())));
+            return (Some(execution), Err(bad(field, e.to_string())));
         }
     };
     let d = decision(&obs, &out, started.elapsed().as_secs_f64());
     app.metrics
         .monitor_decision(case_name(out.intervention.case), d.latency_s);
-    let detail = decision_json(&d);
-    if let Err(e) = app
-        .store
-        .insert_decision(
-            &obs.job_id,
-            obs.stage as i64,
-            obs.sequence as i64,
-            case_name(out.intervention.case),
-            &out.intervention.reason,
-            &detail.to_string(),
-            source,
-        )
-        .await
-    {
-        tracing::warn!(job = %obs.job_id, "decision not stored: {e}");
+    let detail = decision_json(&d).to_string();
+    let row = NewDecision {
+        job_id: &obs.job_id,
+        execution_id: execution.id.as_deref(),
+        stage: obs.stage as i64,
+        sequence: obs.sequence as i64,
+        decision: case_name(out.intervention.case),
+        reason: &out.intervention.reason,
+        detail: &detail,
+        source,
+    };
+    match app.store.insert_decision(&row, state.as_deref()).await {
+        Ok(()) => {
+            if let Some(t) = state {
+                execution.saved = t;
+            }
+        }
+        Err(e) => tracing::warn!(job = %obs.job_id, "decision not stored: {e}"),
     }
-    (Some(session), Ok(d))
+    (Some(execution), Ok(d))
 }

@@ -529,48 +529,132 @@ pub struct DecisionRow {
     pub source: String,
     /// Unix time, ms.
     pub created_at: i64,
+    /// The execution it was made in (none: a session of its own).
+    pub execution_id: Option<String>,
+}
+
+/// A decision to store.
+pub struct NewDecision<'a> {
+    pub job_id: &'a str,
+    /// The execution it was made in (none: a session of its own).
+    pub execution_id: Option<&'a str>,
+    pub stage: i64,
+    pub sequence: i64,
+    /// `continue`, `correct`, `halt` or `rejected`.
+    pub decision: &'a str,
+    pub reason: &'a str,
+    /// JSON text.
+    pub detail: &'a str,
+    /// `grpc` or `rest`.
+    pub source: &'a str,
+}
+
+/// One stored execution of a plan.
+#[derive(Clone, Debug, FromRow)]
+pub struct ExecutionRow {
+    pub execution_id: String,
+    /// JSON text: `monitor::SessionState`.
+    pub state: String,
+    /// Observations judged in it (refused ones not counted).
+    pub observations: i64,
+    /// Unix time, ms.
+    pub created_at: i64,
+    pub updated_at: i64,
 }
 
 impl Store {
     #[allow(clippy::too_many_arguments)]
+    /// Stores a decision and, when it was made in a named execution, the execution's session
+    /// state (`None`: unchanged) and its observation count — in one transaction, so a resumed
+    /// session never lacks a correction its history shows.
     pub async fn insert_decision(
         &self,
-        job_id: &str,
-        stage: i64,
-        sequence: i64,
-        decision: &str,
-        reason: &str,
-        detail: &str,
-        source: &str,
+        d: &NewDecision<'_>,
+        state: Option<&str>,
     ) -> Result<(), StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
         sqlx::query(
             "INSERT INTO decisions (job_id, stage, sequence, decision, reason, detail, source, \
-             created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+             created_at, execution_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
-        .bind(job_id)
-        .bind(stage)
-        .bind(sequence)
-        .bind(decision)
-        .bind(reason)
-        .bind(detail)
-        .bind(source)
-        .bind(now_ms())
-        .execute(&self.pool)
+        .bind(d.job_id)
+        .bind(d.stage)
+        .bind(d.sequence)
+        .bind(d.decision)
+        .bind(d.reason)
+        .bind(d.detail)
+        .bind(d.source)
+        .bind(now)
+        .bind(d.execution_id)
+        .execute(&mut *tx)
         .await?;
+        // A refused observation was not judged: it is in the history, not in the execution.
+        if let Some(e) = d.execution_id.filter(|_| d.decision != "rejected") {
+            sqlx::query(
+                "INSERT INTO executions (job_id, execution_id, state, observations, created_at, \
+                 updated_at) VALUES (?1, ?2, COALESCE(?3, '{\"stages\":[]}'), 1, ?4, ?4) \
+                 ON CONFLICT (job_id, execution_id) DO UPDATE SET \
+                 state = COALESCE(?3, state), observations = observations + 1, updated_at = ?4",
+            )
+            .bind(d.job_id)
+            .bind(e)
+            .bind(state)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
         Ok(())
     }
 
-    /// A job's decisions, oldest first (at most `limit`).
-    pub async fn list_decisions(
+    /// An execution of a job's plan.
+    pub async fn get_execution(
+        &self,
+        job_id: &str,
+        execution_id: &str,
+    ) -> Result<Option<ExecutionRow>, StoreError> {
+        Ok(sqlx::query_as::<_, ExecutionRow>(
+            "SELECT execution_id, state, observations, created_at, updated_at FROM executions \
+             WHERE job_id = ? AND execution_id = ?",
+        )
+        .bind(job_id)
+        .bind(execution_id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// A job's executions, oldest first (at most `limit`).
+    pub async fn list_executions(
         &self,
         job_id: &str,
         limit: i64,
-    ) -> Result<Vec<DecisionRow>, StoreError> {
-        Ok(sqlx::query_as::<_, DecisionRow>(
-            "SELECT id, job_id, stage, sequence, decision, reason, detail, source, created_at \
-             FROM decisions WHERE job_id = ? ORDER BY id LIMIT ?",
+    ) -> Result<Vec<ExecutionRow>, StoreError> {
+        Ok(sqlx::query_as::<_, ExecutionRow>(
+            "SELECT execution_id, state, observations, created_at, updated_at FROM executions \
+             WHERE job_id = ? ORDER BY created_at, execution_id LIMIT ?",
         )
         .bind(job_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// A job's decisions, oldest first (at most `limit`); only those of one execution when
+    /// `execution_id` is given.
+    pub async fn list_decisions(
+        &self,
+        job_id: &str,
+        execution_id: Option<&str>,
+        limit: i64,
+    ) -> Result<Vec<DecisionRow>, StoreError> {
+        Ok(sqlx::query_as::<_, DecisionRow>(
+            "SELECT id, job_id, stage, sequence, decision, reason, detail, source, created_at, \
+             execution_id FROM decisions WHERE job_id = ?1 \
+             AND (?2 IS NULL OR execution_id = ?2) ORDER BY id LIMIT ?3",
+        )
+        .bind(job_id)
+        .bind(execution_id)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?)

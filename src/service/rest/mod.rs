@@ -89,6 +89,11 @@ pub fn router(app: Arc<App>) -> Router {
             post(observations::cloud_file),
         )
         .route("/v1/jobs/{id}/decisions", get(observations::decisions))
+        .route("/v1/jobs/{id}/executions", get(observations::executions))
+        .route(
+            "/v1/jobs/{id}/executions/{execution_id}",
+            get(observations::execution),
+        )
         .route("/v1/batches", post(batches::submit))
         .route("/v1/batches/{id}", get(batches::get_batch))
         .route("/v1/molds", post(molds::upload).get(molds::list))

@@ -1,6 +1,8 @@
 //! Offline monitoring over REST: judge a recorded stage observation (JSON with base64 clouds, or
 //! a PLY/PCD cloud file) against the plan — each request on a fresh session whose references are
-//! the plan's archive — and list the decisions stored with a job (from gRPC and REST).
+//! the plan's archive, or, naming an execution, on that execution's stored session (corrections
+//! made in it stay its references) — and list the decisions and executions stored with a job
+//! (from gRPC and REST).
 
 use std::sync::Arc;
 
@@ -19,9 +21,10 @@ use crate::monitor::cloud_file::{read_pcd, read_ply_cloud};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
-use crate::service::monitor::{decision_json, judge, open_session};
+use crate::service::monitor::{decision_json, execution_id, judge, open_execution};
 use crate::service::proto;
 use crate::service::store::DecisionRow;
+use crate::service::store::ExecutionRow;
 
 /// A pose: position (m) and rotation vector (axis × angle, rad).
 #[derive(Debug, Deserialize, ToSchema)]
@@ -91,6 +94,11 @@ pub struct ObservationBody {
     /// poses).
     #[serde(default)]
     pub joint_angles: Vec<Vec<f64>>,
+    /// The execution of the plan this observation belongs to (1–200 characters): judged on
+    /// that execution's session, which it then updates (see the gRPC `Observation`). Absent: a
+    /// fresh session against the plan alone.
+    #[serde(default)]
+    pub execution_id: Option<String>,
 }
 
 fn v3(a: [f64; 3]) -> Option<proto::Vec3> {
@@ -123,7 +131,8 @@ async fn decide_one(
     id: &str,
     obs: proto::Observation,
 ) -> Result<DecisionView, ApiError> {
-    let session = open_session(app, id).await?;
+    let execution = execution_id(&obs.execution_id)?;
+    let session = open_execution(app, id, execution.as_deref()).await?;
     let (_, d) = judge(app, session, obs, "rest", std::time::Instant::now()).await;
     Ok(DecisionView {
         decision: decision_json(&d?),
@@ -199,6 +208,7 @@ pub async fn observe(
                 value: m.value,
             })
             .collect(),
+        execution_id: o.execution_id.clone().unwrap_or_default(),
     };
     Ok(Json(decide_one(&app, &id, obs).await?))
 }
@@ -211,6 +221,8 @@ pub struct CloudQuery {
     #[param(pattern = "^(ply|pcd)$")]
     pub format: String,
     pub sensor_id: Option<String>,
+    /// The execution of the plan the cloud belongs to (see `ObservationBody.execution_id`).
+    pub execution_id: Option<String>,
 }
 
 /// Judge a stage from one point-cloud file (PLY or PCD, points in the cell frame, m).
@@ -275,6 +287,7 @@ pub async fn cloud_file(
             xyz_f32: crate::monitor::encode_xyz_f32(&packed),
             sensor_to_cell: None,
         }],
+        execution_id: q.execution_id.unwrap_or_default(),
         ..Default::default()
     };
     Ok(Json(decide_one(&app, &id, obs).await?))
@@ -287,6 +300,8 @@ pub struct DecisionQuery {
     /// At most this many, oldest first (1..=10000, default 1000).
     #[param(minimum = 1, maximum = 10000)]
     pub limit: Option<i64>,
+    /// Only the decisions made in this execution.
+    pub execution_id: Option<String>,
 }
 
 /// The decisions stored with a job.
@@ -323,6 +338,127 @@ pub async fn decisions(
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
     Ok(Json(DecisionList {
-        decisions: app.store.list_decisions(&id, limit).await?,
+        decisions: app
+            .store
+            .list_decisions(&id, q.execution_id.as_deref(), limit)
+            .await?,
     }))
+}
+
+/// One execution of a job's plan and what its monitoring session has learnt.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ExecutionView {
+    pub execution_id: String,
+    /// Observations judged in it.
+    pub observations: i64,
+    /// Unix time, ms.
+    pub created_at: i64,
+    pub updated_at: i64,
+    /// The stages whose references a correction replaced.
+    pub corrected_stages: Vec<usize>,
+    /// The believed material error per stage where one is believed (relative, + softer and
+    /// heavier), as `[stage, error]`.
+    pub believed_material_error: Vec<(usize, f64)>,
+    /// The whole session state (grasps executed, corrected references with their expected
+    /// sheet, believed material): with `?state=true` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub state: Option<serde_json::Value>,
+}
+
+fn execution_view(row: ExecutionRow, with_state: bool) -> Result<ExecutionView, ApiError> {
+    let state: crate::monitor::SessionState = serde_json::from_str(&row.state)
+        .map_err(|e| ApiError::internal(format!("execution `{}`: {e}", row.execution_id)))?;
+    Ok(ExecutionView {
+        corrected_stages: state
+            .stages
+            .iter()
+            .filter(|s| s.corrected.is_some())
+            .map(|s| s.stage)
+            .collect(),
+        believed_material_error: state
+            .stages
+            .iter()
+            .filter_map(|s| s.belief.as_ref().map(|b| (s.stage, b.offset)))
+            .collect(),
+        state: if with_state {
+            Some(serde_json::to_value(&state).map_err(ApiError::internal)?)
+        } else {
+            None
+        },
+        execution_id: row.execution_id,
+        observations: row.observations,
+        created_at: row.created_at,
+        updated_at: row.updated_at,
+    })
+}
+
+/// A job's executions.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ExecutionList {
+    pub executions: Vec<ExecutionView>,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct ExecutionQuery {
+    /// Include the whole session state (default false).
+    pub state: Option<bool>,
+}
+
+/// The executions of a job's plan that observations named, oldest first (at most 1000).
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/executions", tag = "monitoring",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, body = ExecutionList), (status = 400, body = ErrorBody),
+              (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn executions(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<ExecutionList>, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    app.store
+        .get_job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    let rows = app.store.list_executions(&id, 1000).await?;
+    Ok(Json(ExecutionList {
+        executions: rows
+            .into_iter()
+            .map(|r| execution_view(r, false))
+            .collect::<Result<_, _>>()?,
+    }))
+}
+
+/// One execution of a job's plan: what its monitoring session has learnt.
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/executions/{execution_id}", tag = "monitoring",
+    params(("id" = String, Path, description = "Job id"),
+           ("execution_id" = String, Path, description = "Execution id"), ExecutionQuery),
+    responses((status = 200, body = ExecutionView), (status = 400, body = ErrorBody),
+              (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn execution(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path((id, execution_id)): Path<(String, String)>,
+    q: Result<Query<ExecutionQuery>, QueryRejection>,
+) -> Result<Json<ExecutionView>, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    let q = query(q)?;
+    app.store
+        .get_job(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    let row = app
+        .store
+        .get_execution(&id, &execution_id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("execution", &execution_id))?;
+    Ok(Json(execution_view(row, q.state.unwrap_or(false))?))
 }

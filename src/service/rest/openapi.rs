@@ -25,7 +25,8 @@ impl utoipa::Modify for Bearer {
         jobs::submit, jobs::list, jobs::get_job, jobs::cancel, jobs::plan, jobs::stage,
         jobs::stage_obj, batches::submit, batches::get_batch, molds::upload, molds::list,
         molds::get_mold, observations::observe, observations::cloud_file,
-        observations::decisions, system::healthz, system::readyz, system::metrics,
+        observations::decisions, observations::executions, observations::execution,
+        system::healthz, system::readyz, system::metrics,
     ),
     modifiers(&Bearer),
     tags(
