@@ -4,7 +4,9 @@ one Monitor stream: the plan's own sheet (its vertices as the cloud) and forces 
 (also with the robots' joint angles reported),
 forces 1.5x the simulated ones must halt (beyond the material-error halt limit), and malformed
 observations (a NaN joint angle among them) are answered REJECTED naming the field while the
-stream goes on. A message that does
+stream goes on. Observations naming an execution share a stored session: stage 1 corrected in
+one execution is judged against the corrected reference on a later stream naming it, against the
+plan's on a stream naming another. A message that does
 not decode ends a Monitor stream with gRPC's status for it (INTERNAL), not with OK.
 
     python tests/python/grpc_cell_client.py PATH/TO/layup      (needs grpcio, grpcio-reflection)
@@ -22,7 +24,7 @@ from google.protobuf import message_factory
 import layup_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-CONTINUE, HALT, REJECTED = 1, 3, 4  # layup.v1.DecisionCase
+CONTINUE, CORRECT, HALT, REJECTED = 1, 2, 3, 4  # layup.v1.DecisionCase
 SUCCEEDED = 3  # layup.v1.JobStatus
 
 
@@ -118,6 +120,28 @@ def main(binary):
                             (REJECTED, "wrenches[0].force_n"), (REJECTED, "job_id"),
                             (REJECTED, "joint_angles[0].rad[2]")], report
 
+        # Executions: 3 cm more droop than planned at stage 1 is corrected in `py-ply-1`; a new
+        # stream naming `py-ply-1` resumes its session (the reference is the corrected state's),
+        # one naming `py-ply-2` starts from the plan.
+        droop = next(c.value for c in commands[1].stage.constraints if c.name == "droop")
+
+        def droop_reading(sequence, execution):
+            o = Observation(job_id=job.id, stage=1, sequence=sequence, execution_id=execution)
+            o.measured.add(name="droop", value=droop + 0.03)
+            return o
+
+        def one(o):
+            (d,) = list(monitor(iter([o]), timeout=120))
+            assert d.execution_id == o.execution_id, d
+            return d, next(e.archived for e in d.errors if e.name == "droop")
+
+        first, _ = one(droop_reading(20, "py-ply-1"))
+        assert first.case == CORRECT, first.reason
+        resumed, resumed_ref = one(droop_reading(21, "py-ply-1"))
+        assert resumed.case != REJECTED and abs(resumed_ref - droop) > 1e-6, (resumed_ref, droop)
+        other, other_ref = one(droop_reading(22, "py-ply-2"))
+        assert other.case == CORRECT and other_ref == droop, (other.reason, other_ref, droop)
+
         raw = channel.stream_stream("/layup.v1.Planner/Monitor",
                                     request_serializer=lambda b: b,
                                     response_deserializer=lambda b: b)
@@ -127,7 +151,7 @@ def main(binary):
         except grpc.RpcError as e:
             assert e.code() == grpc.StatusCode.INTERNAL and "decode" in e.details(), e
         print("python gRPC cell client: SubmitJob, StreamStages, Monitor "
-              "(continue, halt, rejected): ok")
+              "(continue, halt, rejected, executions resumed): ok")
     finally:
         server.kill()
         server.wait()
