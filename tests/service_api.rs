@@ -952,6 +952,8 @@ async fn health_reflection_openapi_and_metrics() {
         "/v1/jobs/{id}/plan",
         "/v1/batches",
         "/v1/molds",
+        "/v1/jobs/{id}/executions",
+        "/v1/jobs/{id}/executions/{execution_id}",
     ] {
         assert!(doc["paths"][p].is_object(), "{p} missing");
     }

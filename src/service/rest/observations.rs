@@ -356,14 +356,21 @@ pub struct ExecutionView {
     pub updated_at: i64,
     /// The stages whose references a correction replaced.
     pub corrected_stages: Vec<usize>,
-    /// The believed material error per stage where one is believed (relative, + softer and
-    /// heavier), as `[stage, error]`.
-    pub believed_material_error: Vec<(usize, f64)>,
+    /// The believed material error of each stage where one is believed.
+    pub believed_material: Vec<BelievedMaterial>,
     /// The whole session state (grasps executed, corrected references with their expected
     /// sheet, believed material): with `?state=true` only.
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub state: Option<serde_json::Value>,
+}
+
+/// The material believed at a stage.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct BelievedMaterial {
+    pub stage: usize,
+    /// Relative error against the job's material (+: softer and heavier).
+    pub material_error: f64,
 }
 
 fn execution_view(row: ExecutionRow, with_state: bool) -> Result<ExecutionView, ApiError> {
@@ -376,10 +383,15 @@ fn execution_view(row: ExecutionRow, with_state: bool) -> Result<ExecutionView, 
             .filter(|s| s.corrected.is_some())
             .map(|s| s.stage)
             .collect(),
-        believed_material_error: state
+        believed_material: state
             .stages
             .iter()
-            .filter_map(|s| s.belief.as_ref().map(|b| (s.stage, b.offset)))
+            .filter_map(|s| {
+                s.belief.as_ref().map(|b| BelievedMaterial {
+                    stage: s.stage,
+                    material_error: b.offset,
+                })
+            })
             .collect(),
         state: if with_state {
             Some(serde_json::to_value(&state).map_err(ApiError::internal)?)
