@@ -1389,6 +1389,11 @@ fn a_resumed_session_decides_as_the_session_whose_state_it_took_up() {
     let i0 = a.observe(&stage0).unwrap().intervention;
     assert_eq!(i0.case, Case::Correct, "{}", i0.reason);
     let state = a.state();
+    assert_ne!(
+        a.revision(),
+        fresh().revision(),
+        "a correction changes the state"
+    );
     assert!(
         state
             .stages

@@ -132,6 +132,8 @@ pub struct MonitorSession {
     /// Per stage and robot: the last TCP pose the robot mask was made for, with its joint
     /// angles (None: unreachable).
     mask_joints: Vec<Vec<Option<MaskJoints>>>,
+    /// Counts the changes of what [`MonitorSession::state`] holds.
+    pub(super) revision: u64,
 }
 
 /// A TCP pose and the joint angles (rad) that reach it (None: unreachable).
@@ -183,7 +185,14 @@ impl MonitorSession {
             mold_band: MoldBandCache::new(),
             seen: vec![None; n],
             mask_joints: vec![Vec::new(); n],
+            revision: 0,
         }
+    }
+
+    /// Changes whenever what [`MonitorSession::state`] holds changes (a correction, other
+    /// grasps executed, a restored state): the state need not be stored again while it stays.
+    pub fn revision(&self) -> u64 {
+        self.revision
     }
 
     /// Forgets what is only cached (force sensitivities, the robot mask's angles): after the
@@ -775,8 +784,10 @@ impl MonitorSession {
             self.corrected[stage] = true;
             self.grasps[stage] = g.clone();
             self.positions[stage] = resim.positions.clone();
-        } else {
+            self.revision += 1;
+        } else if self.grasps[stage] != grasps {
             self.grasps[stage] = grasps;
+            self.revision += 1;
         }
         out.intervention = intervention;
         let forces_read = observed.forces.iter().any(Option::is_some);

@@ -351,6 +351,7 @@ impl MonitorSession {
             self.belief_sigma[stage] = sigma;
         }
         self.clear_caches();
+        self.revision += 1;
         Ok(())
     }
 }

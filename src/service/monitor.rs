@@ -42,8 +42,8 @@ pub struct Execution {
     pub session: MonitorSession,
     /// The execution named (`None`: the session is its own, forgotten with it).
     pub id: Option<String>,
-    /// The session state last stored (JSON), so that only changes are written.
-    saved: String,
+    /// The session's revision last stored, so that only changes are written.
+    saved: u64,
 }
 
 /// The longest execution id (characters).
@@ -72,7 +72,6 @@ pub async fn open_execution(
     execution: Option<&str>,
 ) -> Result<Execution, ApiError> {
     let mut session = open_session(app, id).await?;
-    let mut saved = String::new();
     if let Some(e) = execution
         && let Some(row) = app.store.get_execution(id, e).await?
     {
@@ -86,8 +85,8 @@ pub async fn open_execution(
             )
             .field("execution_id")
         })?;
-        saved = row.state;
     }
+    let saved = session.revision();
     Ok(Execution {
         session,
         id: execution.map(str::to_string),
@@ -474,12 +473,13 @@ pub async fn judge(
             observation(&obs, e.session.robots(), e.session.cloud.max_points)
                 .map(|input| e.session.observe(&input))
         });
-        // What the session now knows, for the execution's record.
+        // What the session now knows, for the execution's record, when it changed.
+        let revision = e.session.revision();
         let state =
             e.id.as_ref()
-                .filter(|_| matches!(r, Ok(Ok(_))))
+                .filter(|_| matches!(r, Ok(Ok(_))) && revision != e.saved)
                 .and_then(|_| serde_json::to_string(&e.session.state()).ok())
-                .filter(|t| *t != e.saved);
+                .map(|t| (t, revision));
         (e, obs, r, state)
     })
     .await;
@@ -526,10 +526,14 @@ pub async fn judge(
         detail: &detail,
         source,
     };
-    match app.store.insert_decision(&row, state.as_deref()).await {
+    match app
+        .store
+        .insert_decision(&row, state.as_ref().map(|(t, _)| t.as_str()))
+        .await
+    {
         Ok(()) => {
-            if let Some(t) = state {
-                execution.saved = t;
+            if let Some((_, revision)) = state {
+                execution.saved = revision;
             }
         }
         Err(e) => tracing::warn!(job = %obs.job_id, "decision not stored: {e}"),
