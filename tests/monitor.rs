@@ -1154,33 +1154,17 @@ fn a_resimulated_state_with_the_arms_in_each_other_fails_constraint_8() {
 /// move. Both ends of the move are clear of the mold: only the way between them fails.
 #[test]
 fn a_correction_whose_move_drives_an_arm_into_the_cell_is_not_sent() {
-    use layup::constraints::{ArmChoice, ConstraintKind, Surroundings};
-    use layup::monitor::{Case, ObservationInput, StageArchive};
+    use layup::constraints::{ArmChoice, Surroundings};
+    use layup::monitor::{Case, StageArchive};
     use layup::robot::{IkParams, solve_ik_all};
     let (session, plan) = table_session_and_plan();
     let job = std::sync::Arc::clone(session.job());
     let archive = StageArchive::from_plan(&job.part, &plan);
     let stage = 1;
     let grasps = session.grasps(stage).to_vec();
-    let d0 = session
-        .resimulate(stage, &grasps)
-        .unwrap()
-        .report
-        .get(ConstraintKind::Droop)
-        .unwrap()
-        .value
-        .unwrap();
+    let d0 = resimulated_droop(&session, stage);
     let observe = |joints: Option<Vec<Vec<f64>>>| {
-        let mut s =
-            layup::monitor::MonitorSession::new(std::sync::Arc::clone(&job), archive.clone());
-        s.observe(&ObservationInput {
-            stage,
-            measured: vec![("droop".into(), d0 + 0.03)],
-            joints,
-            ..ObservationInput::default()
-        })
-        .unwrap()
-        .intervention
+        droop_decision(&job, archive.clone(), stage, d0 + 0.03, joints)
     };
     let planned: Vec<Vec<f64>> = archive[stage].joints.clone();
     let ok = observe(Some(planned.clone()));
@@ -1248,32 +1232,22 @@ fn a_correction_whose_move_drives_an_arm_into_the_cell_is_not_sent() {
 /// and the halt names the onward move and the sheet.
 #[test]
 fn a_correction_after_which_the_move_to_the_next_stage_is_blocked_is_not_sent() {
-    use layup::constraints::{ConstraintKind, jaw_exemption_m};
-    use layup::monitor::{Case, ObservationInput, StageArchive};
+    use layup::constraints::jaw_exemption_m;
+    use layup::monitor::{Case, StageArchive};
     let (session, plan) = table_session_and_plan();
     let job = std::sync::Arc::clone(session.job());
     let archive = StageArchive::from_plan(&job.part, &plan);
     let stage = 1;
     assert!(archive.len() > stage + 1);
-    let grasps = session.grasps(stage).to_vec();
-    let d0 = session
-        .resimulate(stage, &grasps)
-        .unwrap()
-        .report
-        .get(ConstraintKind::Droop)
-        .unwrap()
-        .value
-        .unwrap();
+    let d0 = resimulated_droop(&session, stage);
     let observe = |archive: Vec<StageArchive>| {
-        let mut s = layup::monitor::MonitorSession::new(std::sync::Arc::clone(&job), archive);
-        s.observe(&ObservationInput {
+        droop_decision(
+            &job,
+            archive,
             stage,
-            measured: vec![("droop".into(), d0 + 0.03)],
-            joints: Some(archive_joints(&plan, stage)),
-            ..ObservationInput::default()
-        })
-        .unwrap()
-        .intervention
+            d0 + 0.03,
+            Some(archive_joints(&plan, stage)),
+        )
     };
     let ok = observe(archive.clone());
     assert_eq!(ok.case, Case::Correct, "{}", ok.reason);
@@ -1464,4 +1438,36 @@ fn a_resumed_session_decides_as_the_session_whose_state_it_took_up() {
         Err(RestoreError::Duplicate { .. })
     ));
     assert_eq!(c.state(), before);
+}
+
+/// The droop (m) of `stage` re-simulated at the session's grasps.
+fn resimulated_droop(session: &layup::monitor::MonitorSession, stage: usize) -> f64 {
+    session
+        .resimulate(stage, session.grasps(stage))
+        .unwrap()
+        .report
+        .get(layup::constraints::ConstraintKind::Droop)
+        .unwrap()
+        .value
+        .unwrap()
+}
+
+/// The decision of a fresh session over `archive` on a droop of `droop_m` (m) measured at
+/// `stage`, with the joint angles the cell reports (if any).
+fn droop_decision(
+    job: &std::sync::Arc<layup::input::Job>,
+    archive: Vec<layup::monitor::StageArchive>,
+    stage: usize,
+    droop_m: f64,
+    joints: Option<Vec<Vec<f64>>>,
+) -> layup::monitor::Intervention {
+    let mut s = layup::monitor::MonitorSession::new(std::sync::Arc::clone(job), archive);
+    s.observe(&layup::monitor::ObservationInput {
+        stage,
+        measured: vec![("droop".into(), droop_m)],
+        joints,
+        ..Default::default()
+    })
+    .unwrap()
+    .intervention
 }

@@ -333,16 +333,22 @@ pub async fn decisions(
             format!("must be 1..=10000, got {limit}"),
         ));
     }
-    app.store
-        .get_job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    job_exists(&app, &id).await?;
     Ok(Json(DecisionList {
         decisions: app
             .store
             .list_decisions(&id, q.execution_id.as_deref(), limit)
             .await?,
     }))
+}
+
+/// 404 unless job `id` exists.
+async fn job_exists(app: &App, id: &str) -> Result<(), ApiError> {
+    app.store
+        .get_job(id)
+        .await?
+        .map(|_| ())
+        .ok_or_else(|| ApiError::not_found("job", id))
 }
 
 /// One execution of a job's plan and what its monitoring session has learnt.
@@ -433,10 +439,7 @@ pub async fn executions(
     Path(id): Path<String>,
 ) -> Result<Json<ExecutionList>, ApiError> {
     authorize(&app, &headers, Access::Read)?;
-    app.store
-        .get_job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    job_exists(&app, &id).await?;
     let rows = app.store.list_executions(&id, 1000).await?;
     Ok(Json(ExecutionList {
         executions: rows
@@ -463,10 +466,7 @@ pub async fn execution(
 ) -> Result<Json<ExecutionView>, ApiError> {
     authorize(&app, &headers, Access::Read)?;
     let q = query(q)?;
-    app.store
-        .get_job(&id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    job_exists(&app, &id).await?;
     let row = app
         .store
         .get_execution(&id, &execution_id)
