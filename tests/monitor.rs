@@ -1438,6 +1438,9 @@ fn a_resumed_session_decides_as_the_session_whose_state_it_took_up() {
         Err(RestoreError::Duplicate { .. })
     ));
     assert_eq!(c.state(), before);
+    // Restoring replaces what a session held: the empty state is the plan's.
+    c.restore(&SessionState::default()).unwrap();
+    assert_eq!(c.state(), SessionState::default());
 }
 
 /// The droop (m) of `stage` re-simulated at the session's grasps.

@@ -184,7 +184,8 @@ impl MonitorSession {
     }
 
     /// Takes up a stored state (from [`MonitorSession::state`] of a session over the same
-    /// plan). Checked whole before anything changes: on an error the session is as it was.
+    /// plan): the session is then as a fresh one that learnt `state`, whatever it held before.
+    /// Checked whole before anything changes: on an error the session is as it was.
     pub fn restore(&mut self, state: &SessionState) -> Result<(), RestoreError> {
         let n = self.stages();
         let robots = self.robots();
@@ -316,7 +317,21 @@ impl MonitorSession {
                 beliefs.push((s.stage, job, b.offset, b.sigma));
             }
         }
-        // Applied.
+        // Applied to the plan's references: the session is then the one that learnt `state`.
+        for stage in 0..n {
+            let a = &self.archive[stage];
+            self.grasps[stage] = a.grasps.clone();
+            self.positions[stage] = a.positions.clone();
+            self.reference[stage] = Reference {
+                report: a.report.clone(),
+                forces: a.forces.clone(),
+            };
+            self.corrected[stage] = false;
+            self.belief[stage] = None;
+            self.belief_offset[stage] = 0.0;
+            self.belief_sigma[stage] = None;
+            self.reference_offset[stage] = 0.0;
+        }
         for (stage, g) in grasps_of {
             self.grasps[stage] = g;
         }
