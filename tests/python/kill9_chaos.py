@@ -8,7 +8,12 @@ kills the server with SIGKILL every 0.2-3 s, restarting it each time; then lets 
 drain and prints one JSON report: jobs by status, how many distinct plans each kind ended with
 (1: every re-run gave the same plan), the jobs that did not succeed and were not cancelled
 (`bad`, expected empty), acknowledged cancels that did not end cancelled, and SQLite's
-integrity check. Exit code 1 when `bad` is not empty or the integrity check fails.
+integrity check. Between kills it also judges droop readings of succeeded table jobs over REST
+in executions (`chaos-e…`); at the end every execution's stored session must agree with its
+decision history (its corrected stages are the stages with a `correct` decision, its count the
+judged observations): a decision and the session state it made are stored together or not at
+all. Exit code 1 when `bad` or `executions_inconsistent` is not empty or the integrity check
+fails.
 """
 import atexit, json, os, random, signal, sqlite3, subprocess, sys, tempfile, time, urllib.request, urllib.error
 BIN = sys.argv[1]; SEED = int(sys.argv[2]) if len(sys.argv) > 2 else 1
@@ -51,7 +56,7 @@ except (urllib.error.URLError, ConnectionError, TimeoutError):
 p = start(); wait_up(p)
 # Whatever ends this script (an assertion, a drain timeout) stops the server it started.
 atexit.register(lambda: p.poll() is None and (p.send_signal(signal.SIGKILL), p.wait()))
-kills = 0; n = 0; acked_cancel = set()
+kills = 0; n = 0; acked_cancel = set(); executions = {}   # execution id -> job id
 deadline = time.time() + (float(sys.argv[3]) if len(sys.argv) > 3 else 240.0)
 while time.time() < deadline:
     # submit a few jobs, some re-submitted with the same key
@@ -78,6 +83,21 @@ while time.time() < deadline:
         try:
             st, js = req("POST", f"/v1/jobs/{submitted[key][0]}/cancel")
             if st == 200: acked_cancel.add(key)
+        except Exception: pass
+    # Monitoring in executions: a droop reading of a succeeded table job (some beyond the
+    # tolerance, so corrected), in a few executions per job.
+    done = [jid for jid, kind in submitted.values() if kind == "table"]
+    for _ in range(random.randint(0, 3)):
+        if not done: break
+        jid = random.choice(done)
+        try:
+            st, js = req("GET", f"/v1/jobs/{jid}")
+            if st != 200 or js["status"] != "succeeded": continue
+            eid = f"chaos-e{random.randint(0, 5)}-{jid[:8]}"
+            obs = {"stage": random.randint(0, 2), "execution_id": eid,
+                   "measured": [{"name": "droop", "value": random.uniform(0.05, 0.13)}]}
+            st, js = req("POST", f"/v1/jobs/{jid}/observations", obs)
+            if st == 200: executions[eid] = jid
         except Exception: pass
     time.sleep(random.uniform(0.2, 3.0))
     p.send_signal(signal.SIGKILL); p.wait(); kills += 1
@@ -108,6 +128,18 @@ for key, j in statuses.items():
         pass
     else:
         bad.append((key, j["status"], j.get("error"), j.get("attempts")))
+# Every execution's stored session against its history (also those whose POST the kill cut off).
+inconsistent = []
+seen_exec = 0
+for jid in set(executions.values()):
+    st, ex = req("GET", f"/v1/jobs/{jid}/executions")
+    for e in ex["executions"]:
+        seen_exec += 1
+        st, h = req("GET", f"/v1/jobs/{jid}/decisions?execution_id={e['execution_id']}")
+        rows = [r for r in h["decisions"] if r["decision"] != "rejected"]
+        corrected = sorted({r["stage"] for r in rows if r["decision"] == "correct"})
+        if corrected != e["corrected_stages"] or len(rows) != e["observations"]:
+            inconsistent.append((jid, e["execution_id"], corrected, e["corrected_stages"], len(rows), e["observations"]))
 p.send_signal(signal.SIGKILL); p.wait()
 con = sqlite3.connect(f"{work}/layup.db"); ic = con.execute("pragma integrity_check").fetchone()[0]
 print(json.dumps({"seed": SEED, "kills": kills, "jobs": len(submitted),
@@ -115,5 +147,6 @@ print(json.dumps({"seed": SEED, "kills": kills, "jobs": len(submitted),
                   "distinct_plans": {k: len(v) for k, v in plans.items()},
                   "T": {k: sorted(t for _, t in v) for k, v in plans.items()},
                   "bad": bad, "cancel_acked_not_cancelled": [k for k in acked_cancel if statuses[k]["status"] not in ("cancelled",)],
+                  "executions": seen_exec, "executions_inconsistent": inconsistent,
                   "integrity": ic, "work": work}, indent=1))
-sys.exit(1 if bad or ic != "ok" else 0)
+sys.exit(1 if bad or inconsistent or ic != "ok" else 0)
