@@ -882,6 +882,11 @@ async fn batches_molds_and_monitoring() {
         .map(|r| r["sequence"].as_i64().unwrap())
         .collect();
     assert_eq!(seqs, vec![20, 21, 22, 24], "{hist}");
+    // A stream opened in no execution stays in none.
+    let d = first(vec![obs(26, 1, droop), in_execution(27, droop, "ply-1")]).await;
+    assert_eq!(d[1].case, proto::DecisionCase::Rejected as i32);
+    assert_eq!(d[1].rejected_field, "execution_id");
+    assert!(d[1].reason.contains("no execution"), "{}", d[1].reason);
     // An execution id that is too long ends the stream it would open.
     let mut long = g
         .monitor(tokio_stream::iter(vec![in_execution(

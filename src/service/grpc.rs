@@ -327,11 +327,16 @@ impl Planner for PlannerService {
                     } else if open.id.as_deref().unwrap_or_default() != obs.execution_id {
                         Some(ApiError::bad_request(
                             "execution_id",
-                            format!(
-                                "this stream monitors execution `{}` of job `{id}`, got `{}`: open another Monitor stream for another execution",
-                                open.id.as_deref().unwrap_or_default(),
-                                clip(&obs.execution_id, ECHO_MAX_CHARS)
-                            ),
+                            match open.id.as_deref() {
+                                Some(e) => format!(
+                                    "this stream monitors execution `{e}` of job `{id}`, got `{}`: open another Monitor stream for another execution",
+                                    clip(&obs.execution_id, ECHO_MAX_CHARS)
+                                ),
+                                None => format!(
+                                    "this stream's session belongs to no execution (its first observation named none), got `{}`: open another Monitor stream for that execution",
+                                    clip(&obs.execution_id, ECHO_MAX_CHARS)
+                                ),
+                            },
                         ))
                     } else {
                         None
