@@ -459,12 +459,12 @@ impl MonitorSession {
             b.as_ref()
                 .is_none_or(|b| crate::planner::turn_distance(a, b) > 1e-3)
         });
-        let reach = self.reference[next]
-            .report
-            .get(ConstraintKind::Manipulability)?;
         if !moved {
             return None;
         }
+        let reach = self.reference[next]
+            .report
+            .get(ConstraintKind::Manipulability)?;
         let (judged, _) = crate::planner::arrival(
             &job.robots,
             &job.part.mold_query,

@@ -563,7 +563,6 @@ pub struct ExecutionRow {
 }
 
 impl Store {
-    #[allow(clippy::too_many_arguments)]
     /// Stores a decision and, when it was made in a named execution, the execution's session
     /// state (`None`: unchanged) and its observation count — in one transaction, so a resumed
     /// session never lacks a correction its history shows.
