@@ -882,6 +882,100 @@ async fn batches_molds_and_monitoring() {
         .map(|r| r["sequence"].as_i64().unwrap())
         .collect();
     assert_eq!(seqs, vec![20, 21, 22, 24], "{hist}");
+    // Two streams open on one execution take turns on its stored session: a stream whose
+    // session was opened before another stream corrected stage 1 judges its next observation
+    // on the corrected state, not on the plan it had taken up (which would correct again).
+    let (feed, rx) = tokio::sync::mpsc::channel(4);
+    let mut early = g
+        .clone()
+        .monitor(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    feed.send(in_execution(30, droop, "ply-3")).await.unwrap();
+    let opened = early.message().await.unwrap().unwrap();
+    assert_ne!(
+        opened.case,
+        proto::DecisionCase::Rejected as i32,
+        "{}",
+        opened.reason
+    );
+    let other = first(vec![in_execution(31, droop + 0.03, "ply-3")]).await;
+    assert_eq!(
+        other[0].case,
+        proto::DecisionCase::Correct as i32,
+        "{}",
+        other[0].reason
+    );
+    feed.send(in_execution(32, droop + 0.03, "ply-3"))
+        .await
+        .unwrap();
+    let late = early.message().await.unwrap().unwrap();
+    assert_ne!(
+        late.case,
+        proto::DecisionCase::Rejected as i32,
+        "{}",
+        late.reason
+    );
+    let taken_up = droop_error(&late).archived;
+    assert!(
+        (taken_up - droop).abs() > 1e-6,
+        "the early stream judged against the plan's droop {droop}: {}",
+        late.reason
+    );
+    drop(feed);
+    assert!(early.message().await.unwrap().is_none());
+    let (_, three) = get_json(&s, &format!("/v1/jobs/{id}/executions/ply-3")).await;
+    assert_eq!(three["observations"], 3, "{three}");
+    // Concurrent REST calls on one execution are judged one after the other: each sees the
+    // state the one before left, as the same calls in sequence on another execution do.
+    let rest = |e: &'static str, seq: u64| {
+        let url = s.url(&format!("/v1/jobs/{id}/observations"));
+        async move {
+            let v: Value = client()
+                .post(url)
+                .json(&json!({"stage": 1, "sequence": seq, "execution_id": e,
+                               "measured": [{"name": "droop", "value": droop + 0.03}]}))
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            v
+        }
+    };
+    let mut in_turn = Vec::new();
+    for seq in 40..44 {
+        in_turn.push(rest("ply-4", seq).await["decision"].clone());
+    }
+    let calls: Vec<_> = (50..54)
+        .map(|seq| tokio::spawn(rest("ply-5", seq)))
+        .collect();
+    let mut at_once = Vec::new();
+    for c in calls {
+        at_once.push(c.await.unwrap());
+    }
+    let (_, hist5) = get_json(&s, &format!("/v1/jobs/{id}/decisions?execution_id=ply-5")).await;
+    let order: Vec<Value> = hist5["decisions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["decision"].clone())
+        .collect();
+    assert_eq!(
+        order, in_turn,
+        "concurrent calls each judged on the plan's state"
+    );
+    assert_eq!(
+        in_turn.iter().filter(|d| *d == "correct").count(),
+        1,
+        "{in_turn:?}"
+    );
+    assert!(
+        at_once.iter().all(|v| v["execution_id"] == "ply-5"),
+        "every call answered with a decision"
+    );
     // A stream opened in no execution stays in none.
     let d = first(vec![obs(26, 1, droop), in_execution(27, droop, "ply-1")]).await;
     assert_eq!(d[1].case, proto::DecisionCase::Rejected as i32);

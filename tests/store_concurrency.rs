@@ -203,3 +203,105 @@ async fn a_lease_of_a_dead_holder_is_brought_forward_by_the_wait_for_its_death()
     assert_eq!((a.status.as_str(), a.lease_expiries), ("running", 0));
     assert!(store.claim("x", hour, 20).await.unwrap().is_none());
 }
+
+/// Two servers on one database file judging in one execution: a decision judged on a state the
+/// execution has moved on from is not stored (the conditional write answers `Stale`), so every
+/// stored decision was judged on the state the one before left.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_decision_judged_on_a_stale_execution_is_not_stored() {
+    use layup::service::store::{DecisionStored, NewDecision};
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let a = Store::open(&url).await.unwrap();
+    let b = Store::open(&url).await.unwrap();
+    let id = a.insert_job(&job("executed", None), None).await.unwrap().0.id;
+    let row = |sequence: i64, state: &'static str| {
+        let d = NewDecision {
+            job_id: &id,
+            execution_id: Some("ply-1"),
+            stage: 0,
+            sequence,
+            decision: "continue",
+            reason: "ok",
+            detail: "{}",
+            source: "grpc",
+        };
+        (d, state)
+    };
+    let (d, s) = row(1, "{\"stages\":[],\"n\":1}");
+    assert_eq!(
+        a.insert_decision(&d, Some(s), Some(0)).await.unwrap(),
+        DecisionStored::Stored {
+            observations: Some(1)
+        }
+    );
+    // The other server had taken the execution up before that decision.
+    let (d, s) = row(2, "{\"stages\":[],\"n\":2}");
+    assert_eq!(
+        b.insert_decision(&d, Some(s), Some(0)).await.unwrap(),
+        DecisionStored::Stale { observations: 1 }
+    );
+    let stored = b.get_execution(&id, "ply-1").await.unwrap().unwrap();
+    assert_eq!(
+        (stored.observations, stored.state.as_str()),
+        (1, "{\"stages\":[],\"n\":1}")
+    );
+    assert_eq!(
+        b.list_decisions(&id, Some("ply-1"), 100)
+            .await
+            .unwrap()
+            .len(),
+        1
+    );
+
+    // Writers on both stores, each retrying on the count it last read: all land, one by one.
+    const WRITERS: usize = 4;
+    const EACH: i64 = 15;
+    let mut tasks = Vec::new();
+    for w in 0..WRITERS {
+        let store = if w % 2 == 0 { a.clone() } else { b.clone() };
+        let id = id.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut stale = 0;
+            for i in 0..EACH {
+                loop {
+                    let seen = store.execution_observations(&id, "ply-1").await.unwrap();
+                    let d = NewDecision {
+                        job_id: &id,
+                        execution_id: Some("ply-1"),
+                        stage: 0,
+                        sequence: 100 * w as i64 + i,
+                        decision: "continue",
+                        reason: "ok",
+                        detail: "{}",
+                        source: "grpc",
+                    };
+                    match store.insert_decision(&d, None, Some(seen)).await.unwrap() {
+                        DecisionStored::Stored { observations } => {
+                            assert_eq!(observations, Some(seen + 1));
+                            break;
+                        }
+                        DecisionStored::Stale { observations } => {
+                            assert!(observations > seen);
+                            stale += 1;
+                        }
+                    }
+                }
+            }
+            stale
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap();
+    }
+    let total = 1 + WRITERS as i64 * EACH;
+    let stored = a.get_execution(&id, "ply-1").await.unwrap().unwrap();
+    assert_eq!(stored.observations, total);
+    assert_eq!(
+        a.list_decisions(&id, Some("ply-1"), 1000)
+            .await
+            .unwrap()
+            .len() as i64,
+        total
+    );
+}

@@ -42,6 +42,8 @@ pub struct App {
     pub instance: String,
     /// This process's identity (None where `/proc` does not tell).
     pub process: Option<super::lease_owner::ProcessId>,
+    /// One judgement at a time per named execution.
+    pub executions: super::execution_lock::ExecutionLocks,
 }
 
 impl App {
@@ -61,6 +63,7 @@ impl App {
             busy_workers: AtomicUsize::new(0),
             instance: super::lease_owner::instance(&nonce, process.as_ref()),
             process,
+            executions: Default::default(),
         })
     }
 

@@ -6,6 +6,7 @@ pub mod api_error;
 pub mod app;
 pub mod auth;
 pub mod config;
+pub mod execution_lock;
 pub mod grpc;
 pub mod job_input;
 pub mod jobs;

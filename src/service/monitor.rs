@@ -14,7 +14,7 @@ use super::job_input::prepare;
 use super::jobs;
 use super::plan_doc::PlanDoc;
 use super::proto;
-use super::store::NewDecision;
+use super::store::{DecisionStored, NewDecision};
 use crate::monitor::{
     Band, Case, MonitorSession, ObservationInput, Outcome, SensorCloud, decode_xyz_f32,
 };
@@ -44,6 +44,8 @@ pub struct Execution {
     pub id: Option<String>,
     /// The session's revision last stored, so that only changes are written.
     saved: u64,
+    /// The execution's stored observation count the session has taken up (0: none stored).
+    observations: i64,
 }
 
 /// The longest execution id (characters).
@@ -71,27 +73,46 @@ pub async fn open_execution(
     id: &str,
     execution: Option<&str>,
 ) -> Result<Execution, ApiError> {
-    let mut session = open_session(app, id).await?;
-    if let Some(e) = execution
-        && let Some(row) = app.store.get_execution(id, e).await?
-    {
-        let state: crate::monitor::SessionState = serde_json::from_str(&row.state)
-            .map_err(|err| ApiError::internal(format!("execution `{e}`: stored state: {err}")))?;
-        session.restore(&state).map_err(|err| {
-            ApiError::new(
-                axum::http::StatusCode::CONFLICT,
-                "execution_mismatch",
-                format!("execution `{e}` was stored for another plan of this job: {err}"),
-            )
-            .field("execution_id")
-        })?;
-    }
+    let session = open_session(app, id).await?;
     let saved = session.revision();
-    Ok(Execution {
+    let mut e = Execution {
         session,
         id: execution.map(str::to_string),
         saved,
-    })
+        observations: 0,
+    };
+    if execution.is_some() {
+        take_up_stored(app, id, &mut e).await?;
+    }
+    Ok(e)
+}
+
+/// Puts the execution's stored state (the plan's, when none is stored) into the session.
+async fn take_up_stored(app: &App, job: &str, execution: &mut Execution) -> Result<(), ApiError> {
+    let Some(e) = execution.id.clone() else {
+        return Ok(());
+    };
+    let (state, observations) = match app.store.get_execution(job, &e).await? {
+        Some(row) => {
+            let state: crate::monitor::SessionState =
+                serde_json::from_str(&row.state).map_err(|err| {
+                    ApiError::internal(format!("execution `{e}`: stored state: {err}"))
+                })?;
+            (state, row.observations)
+        }
+        None => (Default::default(), 0),
+    };
+    execution.session.restore(&state).map_err(|err| {
+        ApiError::new(
+            axum::http::StatusCode::CONFLICT,
+            "execution_mismatch",
+            format!("execution `{e}` was stored for another plan of this job: {err}"),
+        )
+        .field("execution_id")
+    })?;
+    execution.saved = execution.session.revision();
+    execution.observations = observations;
+    Ok(())
 }
 
 /// The largest gripper force read as a load, N. A layup cell's grippers hold a sheet of a few
@@ -438,7 +459,7 @@ pub async fn rejection(
         detail: &detail.to_string(),
         source: "grpc",
     };
-    if let Err(err) = app.store.insert_decision(&row, None).await {
+    if let Err(err) = app.store.insert_decision(&row, None, None).await {
         tracing::warn!(job = %job_id, "refusal not stored: {err}");
     }
     crate::service::metrics::Metrics::get().monitor_decision("rejected", seconds);
@@ -456,16 +477,78 @@ pub async fn rejection(
     }
 }
 
-/// Judges one observation on a blocking thread (the session moves there and back; `None` back
-/// when that thread failed) and stores the decision — with the execution's session state when
-/// the session belongs to a named execution and the observation changed it.
+/// How often an observation is judged again when another process judged in its execution
+/// meanwhile, before the stale judgement is answered unstored.
+const STALE_RETRIES: usize = 3;
+
+/// Judges one observation and stores the decision — with the execution's session state when
+/// the session belongs to a named execution and the observation changed it. In a named
+/// execution the judgement waits for any other in this process and starts from the stored
+/// state when another stream, REST call or process has moved the execution on since this
+/// session last took it up.
 pub async fn judge(
+    app: &App,
+    mut execution: Execution,
+    mut obs: proto::Observation,
+    source: &str,
+    started: std::time::Instant,
+) -> (Option<Execution>, Result<proto::Decision, ApiError>) {
+    let Some(eid) = execution.id.clone() else {
+        return match judge_once(app, execution, obs, source, started, None).await {
+            Judged::Done(e, d) => (e, d),
+            Judged::Stale(e, _) => (Some(e), Err(ApiError::internal("unexpected stale"))),
+        };
+    };
+    let _turn = app.executions.lock(&obs.job_id, &eid).await;
+    for _ in 0..STALE_RETRIES {
+        let stored = match app.store.execution_observations(&obs.job_id, &eid).await {
+            Ok(n) => n,
+            Err(e) => return (Some(execution), Err(e.into())),
+        };
+        if stored != execution.observations
+            && let Err(e) = take_up_stored(app, &obs.job_id, &mut execution).await
+        {
+            return (Some(execution), Err(e));
+        }
+        let expected = Some(execution.observations);
+        match judge_once(app, execution, obs, source, started, expected).await {
+            Judged::Done(e, d) => return (e, d),
+            Judged::Stale(e, o) => {
+                tracing::info!(job = %o.job_id, execution = %eid, "execution moved on while judging: judged again");
+                (execution, obs) = (e, o);
+            }
+        }
+    }
+    let e = ApiError::new(
+        axum::http::StatusCode::CONFLICT,
+        "execution_busy",
+        format!(
+            "execution `{eid}` kept moving on while this observation was judged ({STALE_RETRIES} \
+             times): other streams or servers are judging in it; send it again"
+        ),
+    )
+    .field("execution_id");
+    (Some(execution), Err(e))
+}
+
+/// One judgement: the decision, or the session and observation back when the execution moved
+/// on (nothing stored).
+enum Judged {
+    Done(Option<Execution>, Result<proto::Decision, ApiError>),
+    Stale(Execution, proto::Observation),
+}
+
+/// Judges one observation on a blocking thread (the session moves there and back; `None` back
+/// when that thread failed) and stores the decision, on condition that the execution's stored
+/// observation count is `expected`.
+async fn judge_once(
     app: &App,
     execution: Execution,
     obs: proto::Observation,
     source: &str,
     started: std::time::Instant,
-) -> (Option<Execution>, Result<proto::Decision, ApiError>) {
+    expected: Option<i64>,
+) -> Judged {
     // Decoding the clouds is part of the work: it runs on the monitor pool too.
     let joined = tokio::task::spawn_blocking(move || {
         let mut e = execution;
@@ -485,10 +568,10 @@ pub async fn judge(
     .await;
     let (mut execution, obs, result, state) = match joined {
         Ok((e, o, Ok(r), state)) => (e, o, r, state),
-        Ok((e, _, Err(err), _)) => return (Some(e), Err(err)),
+        Ok((e, _, Err(err), _)) => return Judged::Done(Some(e), Err(err)),
         Err(e) => {
             // The session is lost with the panicked thread; the caller reopens one.
-            return (
+            return Judged::Done(
                 None,
                 Err(ApiError::internal(format!("monitor thread: {e}"))),
             );
@@ -509,12 +592,10 @@ pub async fn judge(
                 | crate::monitor::ObservationError::NotFinite(_) => "measured".into(),
                 _ => "clouds".into(),
             };
-            return (Some(execution), Err(bad(field, e.to_string())));
+            return Judged::Done(Some(execution), Err(bad(field, e.to_string())));
         }
     };
     let d = decision(&obs, &out, started.elapsed().as_secs_f64());
-    app.metrics
-        .monitor_decision(case_name(out.intervention.case), d.latency_s);
     let detail = decision_json(&d).to_string();
     let row = NewDecision {
         job_id: &obs.job_id,
@@ -528,15 +609,21 @@ pub async fn judge(
     };
     match app
         .store
-        .insert_decision(&row, state.as_ref().map(|(t, _)| t.as_str()))
+        .insert_decision(&row, state.as_ref().map(|(t, _)| t.as_str()), expected)
         .await
     {
-        Ok(()) => {
+        Ok(DecisionStored::Stored { observations }) => {
             if let Some((_, revision)) = state {
                 execution.saved = revision;
             }
+            if let Some(n) = observations {
+                execution.observations = n;
+            }
         }
+        Ok(DecisionStored::Stale { .. }) => return Judged::Stale(execution, obs),
         Err(e) => tracing::warn!(job = %obs.job_id, "decision not stored: {e}"),
     }
-    (Some(execution), Ok(d))
+    app.metrics
+        .monitor_decision(case_name(out.intervention.case), d.latency_s);
+    Judged::Done(Some(execution), Ok(d))
 }

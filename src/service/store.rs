@@ -549,6 +549,15 @@ pub struct NewDecision<'a> {
     pub source: &'a str,
 }
 
+/// What [`Store::insert_decision`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecisionStored {
+    /// Stored; in a named execution, its observation count now.
+    Stored { observations: Option<i64> },
+    /// Not stored: the execution had judged `observations` observations, not the expected count.
+    Stale { observations: i64 },
+}
+
 /// One stored execution of a plan.
 #[derive(Clone, Debug, FromRow)]
 pub struct ExecutionRow {
@@ -565,14 +574,38 @@ pub struct ExecutionRow {
 impl Store {
     /// Stores a decision and, when it was made in a named execution, the execution's session
     /// state (`None`: unchanged) and its observation count — in one transaction, so a resumed
-    /// session never lacks a correction its history shows.
+    /// session never lacks a correction its history shows. With `expected` (the execution's
+    /// observation count the judging session had taken up; 0: none stored), nothing is stored
+    /// when the execution has moved on since (another stream or process judged in it): the
+    /// answer is then [`DecisionStored::Stale`] and the caller judges again on the stored state.
     pub async fn insert_decision(
         &self,
         d: &NewDecision<'_>,
         state: Option<&str>,
-    ) -> Result<(), StoreError> {
+        expected: Option<i64>,
+    ) -> Result<DecisionStored, StoreError> {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
+        // A refused observation was not judged: it is in the history, not in the execution.
+        let execution = d.execution_id.filter(|_| d.decision != "rejected");
+        let mut count = None;
+        if let Some(e) = execution {
+            let stored: Option<i64> = sqlx::query_scalar(
+                "SELECT observations FROM executions WHERE job_id = ? AND execution_id = ?",
+            )
+            .bind(d.job_id)
+            .bind(e)
+            .fetch_optional(&mut *tx)
+            .await?;
+            let stored = stored.unwrap_or(0);
+            if expected.is_some_and(|x| x != stored) {
+                tx.rollback().await?;
+                return Ok(DecisionStored::Stale {
+                    observations: stored,
+                });
+            }
+            count = Some(stored + 1);
+        }
         sqlx::query(
             "INSERT INTO decisions (job_id, stage, sequence, decision, reason, detail, source, \
              created_at, execution_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -588,8 +621,7 @@ impl Store {
         .bind(d.execution_id)
         .execute(&mut *tx)
         .await?;
-        // A refused observation was not judged: it is in the history, not in the execution.
-        if let Some(e) = d.execution_id.filter(|_| d.decision != "rejected") {
+        if let Some(e) = execution {
             sqlx::query(
                 "INSERT INTO executions (job_id, execution_id, state, observations, created_at, \
                  updated_at) VALUES (?1, ?2, COALESCE(?3, '{\"stages\":[]}'), 1, ?4, ?4) \
@@ -604,7 +636,26 @@ impl Store {
             .await?;
         }
         tx.commit().await?;
-        Ok(())
+        Ok(DecisionStored::Stored {
+            observations: count,
+        })
+    }
+
+    /// How many observations execution `execution_id` of job `job_id` has judged (0: none
+    /// stored).
+    pub async fn execution_observations(
+        &self,
+        job_id: &str,
+        execution_id: &str,
+    ) -> Result<i64, StoreError> {
+        let n: Option<i64> = sqlx::query_scalar(
+            "SELECT observations FROM executions WHERE job_id = ? AND execution_id = ?",
+        )
+        .bind(job_id)
+        .bind(execution_id)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(n.unwrap_or(0))
     }
 
     /// An execution of a job's plan.
