@@ -463,6 +463,22 @@ async fn tokens_and_roles_on_rest_and_grpc() {
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 200);
+    // Deleting takes the role that stores: submit for jobs, cell for executions.
+    for (token, path) in [
+        (reader, format!("/v1/jobs/{id}")),
+        (cell, format!("/v1/jobs/{id}")),
+        (reader, format!("/v1/jobs/{id}/executions/ply-1")),
+        (submitter, format!("/v1/jobs/{id}/executions/ply-1")),
+        (reader, "/v1/molds/m".to_string()),
+    ] {
+        let r = c
+            .delete(s.url(&path))
+            .bearer_auth(token)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 403, "DELETE {path}");
+    }
     let r = c.get(s.url("/healthz")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
 
@@ -1055,6 +1071,13 @@ async fn health_reflection_openapi_and_metrics() {
         "/v1/jobs/{id}/executions/{execution_id}",
     ] {
         assert!(doc["paths"][p].is_object(), "{p} missing");
+    }
+    for p in [
+        "/v1/jobs/{id}",
+        "/v1/jobs/{id}/executions/{execution_id}",
+        "/v1/molds/{id}",
+    ] {
+        assert!(doc["paths"][p]["delete"].is_object(), "DELETE {p} missing");
     }
     assert_eq!(
         doc["paths"]["/v1/jobs"]["post"]["requestBody"]["content"]["application/json"]["schema"]["$ref"],

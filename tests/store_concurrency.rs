@@ -214,7 +214,12 @@ async fn a_decision_judged_on_a_stale_execution_is_not_stored() {
     let url = format!("sqlite://{}", dir.path().join("layup.db").display());
     let a = Store::open(&url).await.unwrap();
     let b = Store::open(&url).await.unwrap();
-    let id = a.insert_job(&job("executed", None), None).await.unwrap().0.id;
+    let id = a
+        .insert_job(&job("executed", None), None)
+        .await
+        .unwrap()
+        .0
+        .id;
     let row = |sequence: i64, state: &'static str| {
         let d = NewDecision {
             job_id: &id,

@@ -19,6 +19,7 @@ pub mod progress;
 pub mod proto;
 pub mod queue;
 pub mod rest;
+pub mod retention;
 pub mod server;
 pub mod store;
 pub mod threads;

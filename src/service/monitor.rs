@@ -621,7 +621,16 @@ async fn judge_once(
             }
         }
         Ok(DecisionStored::Stale { .. }) => return Judged::Stale(execution, obs),
-        Err(e) => tracing::warn!(job = %obs.job_id, "decision not stored: {e}"),
+        Err(e) => {
+            // A job deleted while a stream was open on it: say so rather than answer unstored.
+            if let Ok(None) = app.store.get_job(&obs.job_id).await {
+                return Judged::Done(
+                    Some(execution),
+                    Err(ApiError::not_found("job", &obs.job_id)),
+                );
+            }
+            tracing::warn!(job = %obs.job_id, "decision not stored: {e}");
+        }
     }
     app.metrics
         .monitor_decision(case_name(out.intervention.case), d.latency_s);

@@ -109,3 +109,21 @@ impl JobView {
         }
     }
 }
+
+/// What a `DELETE` removed.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct DeletedView {
+    /// `job`, `execution` or `mold`.
+    pub deleted: &'static str,
+    /// The id of what was deleted (a job's, a mold's, or an execution's own id).
+    pub id: String,
+    /// The job an execution belonged to.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub job_id: Option<String>,
+    /// Monitoring decisions deleted with it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decisions: Option<i64>,
+    /// Executions deleted with it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub executions: Option<i64>,
+}

@@ -17,8 +17,9 @@ use crate::service::app::App;
 use crate::service::auth::{Access, Role};
 use crate::service::jobs::{self, SubmitOptions};
 use crate::service::plan_doc::PlanDoc;
+use crate::service::retention::JobDeletion;
 use crate::service::store::{JobFilter, STATUSES, now_ms};
-use crate::service::views::JobView;
+use crate::service::views::{DeletedView, JobView};
 
 /// Maps a body-extraction failure (too large, unreadable) to an API error.
 pub(super) fn body(b: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
@@ -258,6 +259,50 @@ pub async fn cancel(
 ) -> Result<(StatusCode, Json<JobView>), ApiError> {
     authorize(&app, &headers, Access::Role(Role::Submit))?;
     Ok((StatusCode::ACCEPTED, Json(jobs::cancel(&app, &id).await?)))
+}
+
+/// Delete a finished job (succeeded, failed or cancelled) with its plan, monitoring decisions
+/// and executions. A queued or running job is refused: cancel it first.
+#[utoipa::path(
+    delete, path = "/v1/jobs/{id}", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "Deleted", body = DeletedView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "Queued or running: cancel it first", body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn delete_job(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<DeletedView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    match app.store.delete_job(&id).await? {
+        JobDeletion::Deleted {
+            decisions,
+            executions,
+        } => {
+            tracing::info!(job = %id, decisions, executions, "job deleted");
+            Ok(Json(DeletedView {
+                deleted: "job",
+                id,
+                job_id: None,
+                decisions: Some(decisions),
+                executions: Some(executions),
+            }))
+        }
+        JobDeletion::NotFound => Err(ApiError::not_found("job", &id)),
+        JobDeletion::Active { status } => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "job_active",
+            format!(
+                "job `{id}` is {status}: cancel it (POST /v1/jobs/{id}/cancel) before deleting it"
+            ),
+        )),
+    }
 }
 
 /// The plan (PLAN.json, as `layup plan --out` writes it).

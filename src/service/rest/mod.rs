@@ -75,7 +75,7 @@ pub fn router(app: Arc<App>) -> Router {
     let app_mold_files = app.config.mold_dir.is_some();
     let api = Router::new()
         .route("/v1/jobs", post(jobs::submit).get(jobs::list))
-        .route("/v1/jobs/{id}", get(jobs::get_job))
+        .route("/v1/jobs/{id}", get(jobs::get_job).delete(jobs::delete_job))
         .route("/v1/jobs/{id}/cancel", post(jobs::cancel))
         .route("/v1/jobs/{id}/plan", get(jobs::plan))
         .route("/v1/jobs/{id}/stages/{stage}", get(jobs::stage))
@@ -92,12 +92,15 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/jobs/{id}/executions", get(observations::executions))
         .route(
             "/v1/jobs/{id}/executions/{execution_id}",
-            get(observations::execution),
+            get(observations::execution).delete(observations::delete_execution),
         )
         .route("/v1/batches", post(batches::submit))
         .route("/v1/batches/{id}", get(batches::get_batch))
         .route("/v1/molds", post(molds::upload).get(molds::list))
-        .route("/v1/molds/{id}", get(molds::get_mold))
+        .route(
+            "/v1/molds/{id}",
+            get(molds::get_mold).delete(molds::delete_mold),
+        )
         .route("/healthz", get(system::healthz))
         .route("/readyz", get(system::readyz))
         .route("/metrics", get(system::metrics))

@@ -19,7 +19,9 @@ use crate::geometry::{LengthUnit, MeshFormat, MoldLimits, read_mold};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
+use crate::service::retention::MoldDeletion;
 use crate::service::store::MoldRow;
+use crate::service::views::DeletedView;
 
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
@@ -141,4 +143,48 @@ pub async fn get_mold(
         .await?
         .map(Json)
         .ok_or_else(|| ApiError::not_found("mold", &id))
+}
+
+/// Delete an uploaded mold. Refused while a stored job names it (the planner and the monitor
+/// load it from here): delete those jobs first.
+#[utoipa::path(
+    delete, path = "/v1/molds/{id}", tag = "molds",
+    params(("id" = String, Path, description = "Mold id")),
+    responses(
+        (status = 200, description = "Deleted", body = DeletedView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "Jobs name it", body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn delete_mold(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<DeletedView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    match app.store.delete_mold(&id).await? {
+        MoldDeletion::Deleted => Ok(Json(DeletedView {
+            deleted: "mold",
+            id,
+            job_id: None,
+            decisions: None,
+            executions: None,
+        })),
+        MoldDeletion::NotFound => Err(ApiError::not_found("mold", &id)),
+        MoldDeletion::InUse { jobs, count } => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "mold_in_use",
+            format!(
+                "mold `{id}` is named by {count} job(s) ({}{}): delete them first",
+                jobs.join(", "),
+                if count as usize > jobs.len() {
+                    ", …"
+                } else {
+                    ""
+                }
+            ),
+        )),
+    }
 }

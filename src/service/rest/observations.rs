@@ -25,6 +25,7 @@ use crate::service::monitor::{decision_json, execution_id, judge, open_execution
 use crate::service::proto;
 use crate::service::store::DecisionRow;
 use crate::service::store::ExecutionRow;
+use crate::service::views::DeletedView;
 
 /// A pose: position (m) and rotation vector (axis × angle, rad).
 #[derive(Debug, Deserialize, ToSchema)]
@@ -473,4 +474,40 @@ pub async fn execution(
         .await?
         .ok_or_else(|| ApiError::not_found("execution", &execution_id))?;
     Ok(Json(execution_view(row, q.state.unwrap_or(false))?))
+}
+
+/// Delete an execution of a job's plan: its stored session and the decisions made in it. An
+/// observation naming it afterwards starts from the plan again (a stream still open on it
+/// takes that up with its next observation).
+#[utoipa::path(
+    delete, path = "/v1/jobs/{id}/executions/{execution_id}", tag = "monitoring",
+    params(("id" = String, Path, description = "Job id"),
+           ("execution_id" = String, Path, description = "Execution id")),
+    responses((status = 200, description = "Deleted", body = DeletedView),
+              (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+              (status = 404, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn delete_execution(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path((id, execution_id)): Path<(String, String)>,
+) -> Result<Json<DeletedView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Cell))?;
+    job_exists(&app, &id).await?;
+    // Not while one of its observations is being judged here.
+    let _turn = app.executions.lock(&id, &execution_id).await;
+    let decisions = app
+        .store
+        .delete_execution(&id, &execution_id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("execution", &execution_id))?;
+    tracing::info!(job = %id, execution = %execution_id, decisions, "execution deleted");
+    Ok(Json(DeletedView {
+        deleted: "execution",
+        id: execution_id,
+        job_id: Some(id),
+        decisions: Some(decisions),
+        executions: None,
+    }))
 }

@@ -1,0 +1,135 @@
+//! Deleting what the service stores, on request: a finished job with its plan, monitoring
+//! history and executions; one execution of a plan (its stored session and its decisions); an
+//! uploaded mold no job refers to. Each deletion is one transaction; what is still needed (a
+//! job queued or running, a mold a job names) is refused, not deleted.
+
+use super::store::{Store, StoreError};
+
+/// What deleting a job did.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum JobDeletion {
+    /// Deleted, with this many decisions and executions.
+    Deleted { decisions: i64, executions: i64 },
+    /// No such job.
+    NotFound,
+    /// Not finished (queued or running): cancel it first.
+    Active { status: String },
+}
+
+/// What deleting a mold did.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum MoldDeletion {
+    Deleted,
+    NotFound,
+    /// Jobs (at most ten of them, oldest first) name it: the planner and the monitor load it.
+    InUse {
+        jobs: Vec<String>,
+        count: i64,
+    },
+}
+
+impl Store {
+    /// Deletes a finished (succeeded, failed or cancelled) job and everything stored with it.
+    pub async fn delete_job(&self, id: &str) -> Result<JobDeletion, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let status: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        let Some(status) = status else {
+            tx.rollback().await?;
+            return Ok(JobDeletion::NotFound);
+        };
+        if matches!(status.as_str(), "queued" | "running") {
+            tx.rollback().await?;
+            return Ok(JobDeletion::Active { status });
+        }
+        let executions = sqlx::query("DELETE FROM executions WHERE job_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as i64;
+        let decisions = sqlx::query("DELETE FROM decisions WHERE job_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as i64;
+        sqlx::query("DELETE FROM plans WHERE job_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM jobs WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(JobDeletion::Deleted {
+            decisions,
+            executions,
+        })
+    }
+
+    /// Deletes an execution of a job's plan: its stored session and the decisions made in it
+    /// (None: no such execution). A later observation naming it starts from the plan.
+    pub async fn delete_execution(
+        &self,
+        job_id: &str,
+        execution_id: &str,
+    ) -> Result<Option<i64>, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let n = sqlx::query("DELETE FROM executions WHERE job_id = ? AND execution_id = ?")
+            .bind(job_id)
+            .bind(execution_id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        if n == 0 {
+            tx.rollback().await?;
+            return Ok(None);
+        }
+        let decisions = sqlx::query("DELETE FROM decisions WHERE job_id = ? AND execution_id = ?")
+            .bind(job_id)
+            .bind(execution_id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as i64;
+        tx.commit().await?;
+        Ok(Some(decisions))
+    }
+
+    /// Deletes an uploaded mold that no stored job names (`"mold": {"id": …}`).
+    pub async fn delete_mold(&self, id: &str) -> Result<MoldDeletion, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM molds WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if exists.is_none() {
+            tx.rollback().await?;
+            return Ok(MoldDeletion::NotFound);
+        }
+        const NAMES: &str = "FROM jobs WHERE json_valid(spec) \
+                             AND json_type(spec, '$.mold') = 'object' \
+                             AND json_extract(spec, '$.mold.id') = ?";
+        let count: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) {NAMES}"))
+            .bind(id)
+            .fetch_one(&mut *tx)
+            .await?;
+        if count > 0 {
+            let jobs: Vec<String> = sqlx::query_scalar(&format!(
+                "SELECT id {NAMES} ORDER BY created_at, id LIMIT 10"
+            ))
+            .bind(id)
+            .fetch_all(&mut *tx)
+            .await?;
+            tx.rollback().await?;
+            return Ok(MoldDeletion::InUse { jobs, count });
+        }
+        sqlx::query("DELETE FROM molds WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(MoldDeletion::Deleted)
+    }
+}

@@ -1,0 +1,221 @@
+//! Deleting what the service stores (black box over REST and gRPC): a finished job with its
+//! plan, decisions and executions; one execution (a stream still open on it starts again from
+//! the plan); an uploaded mold only when no job names it; nothing else is touched.
+
+mod support;
+
+use std::time::Duration;
+
+use layup::service::proto;
+use serde_json::{Value, json};
+use support::*;
+
+const LONG: Duration = Duration::from_secs(120);
+
+async fn delete(s: &Server, path: &str) -> (u16, Value) {
+    let r = client().delete(s.url(path)).send().await.unwrap();
+    let code = r.status().as_u16();
+    (code, r.json().await.unwrap_or(Value::Null))
+}
+
+async fn observe(s: &Server, id: &str, execution: &str, seq: u64, droop: f64) -> Value {
+    let r = client()
+        .post(s.url(&format!("/v1/jobs/{id}/observations")))
+        .json(
+            &json!({"stage": 1, "sequence": seq, "execution_id": execution,
+                       "measured": [{"name": "droop", "value": droop}]}),
+        )
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    r.json().await.unwrap()
+}
+
+fn archived_droop(d: &proto::Decision) -> f64 {
+    d.errors
+        .iter()
+        .find(|e| e.name == "droop")
+        .unwrap()
+        .archived
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
+    let s = Server::start(1, &[]);
+    // A mold uploaded and a job planned on it, and a job planned on the inline table.
+    let table = table_job();
+    let stl = {
+        let v = table["mold"]["vertices"].as_array().unwrap();
+        let mut t = String::from("solid t\n");
+        for tri in table["mold"]["triangles"].as_array().unwrap() {
+            t.push_str(" facet normal 0 0 1\n  outer loop\n");
+            for i in tri.as_array().unwrap() {
+                let p = &v[i.as_u64().unwrap() as usize];
+                t.push_str(&format!("   vertex {} {} {}\n", p[0], p[1], p[2]));
+            }
+            t.push_str("  endloop\n endfacet\n");
+        }
+        t + "endsolid t\n"
+    };
+    let r = client()
+        .post(s.url("/v1/molds?format=stl&unit=m&name=table"))
+        .body(stl)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+    let mold: Value = r.json().await.unwrap();
+    let mold_id = mold["id"].as_str().unwrap().to_string();
+    let mut on_mold = table_job();
+    on_mold["mold"] = json!({"id": mold_id});
+    let (_, a) = submit(&s, &on_mold, Some("key-a")).await;
+    let a = a["id"].as_str().unwrap().to_string();
+    let (_, b) = submit(&s, &table_job(), None).await;
+    let b = b["id"].as_str().unwrap().to_string();
+    wait_job(&s, &a, LONG, status_is("succeeded")).await;
+    wait_job(&s, &b, LONG, status_is("succeeded")).await;
+
+    // A mold a job names is not deleted.
+    let (code, e) = delete(&s, &format!("/v1/molds/{mold_id}")).await;
+    assert_eq!((code, &e["error"]), (409, &json!("mold_in_use")), "{e}");
+    assert!(e["detail"].as_str().unwrap().contains(&a), "{e}");
+
+    // Two executions of job b, one corrected at stage 1.
+    let (_, plan) = get_json(&s, &format!("/v1/jobs/{b}/plan")).await;
+    let droop = plan["stages"][1]["constraints"]["droop"]["value"]
+        .as_f64()
+        .unwrap();
+    let first = observe(&s, &b, "ply-1", 1, droop + 0.03).await;
+    assert_eq!(first["decision"], "correct", "{first}");
+    observe(&s, &b, "ply-1", 2, droop + 0.03).await;
+    observe(&s, &b, "ply-2", 3, droop).await;
+
+    // A stream open on ply-1 (its session has taken up the corrected stage 1).
+    let mut g = s.grpc_client().await;
+    let (feed, rx) = tokio::sync::mpsc::channel(4);
+    let mut stream = g
+        .monitor(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    let in_ply1 = |seq: u64| proto::Observation {
+        job_id: b.clone(),
+        execution_id: "ply-1".into(),
+        stage: 1,
+        sequence: seq,
+        measured: vec![proto::MeasuredConstraint {
+            name: "droop".into(),
+            value: droop + 0.03,
+        }],
+        ..Default::default()
+    };
+    feed.send(in_ply1(4)).await.unwrap();
+    let before = stream.message().await.unwrap().unwrap();
+    assert!(
+        (archived_droop(&before) - droop).abs() > 1e-6,
+        "ply-1 is judged on its corrected stage 1"
+    );
+
+    // Deleting ply-1: its session and decisions go, ply-2 and the job stay.
+    let (code, v) = delete(&s, &format!("/v1/jobs/{b}/executions/ply-1")).await;
+    assert_eq!(code, 200, "{v}");
+    assert_eq!(
+        (&v["deleted"], &v["id"], &v["job_id"], &v["decisions"]),
+        (&json!("execution"), &json!("ply-1"), &json!(b), &json!(3)),
+        "{v}"
+    );
+    let (code, _) = get_json(&s, &format!("/v1/jobs/{b}/executions/ply-1")).await;
+    assert_eq!(code, 404);
+    let (code, _) = delete(&s, &format!("/v1/jobs/{b}/executions/ply-1")).await;
+    assert_eq!(code, 404, "deleted once");
+    let (_, hist) = get_json(&s, &format!("/v1/jobs/{b}/decisions")).await;
+    let seqs: Vec<i64> = hist["decisions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["sequence"].as_i64().unwrap())
+        .collect();
+    assert_eq!(seqs, vec![3], "only ply-2's decision is left: {hist}");
+    // The open stream's next observation starts from the plan again: against the plan's droop
+    // it is corrected, as ply-1's first observation was.
+    feed.send(in_ply1(5)).await.unwrap();
+    let after = stream.message().await.unwrap().unwrap();
+    assert_eq!(archived_droop(&after), droop, "{}", after.reason);
+    assert_eq!(
+        after.case,
+        proto::DecisionCase::Correct as i32,
+        "{}",
+        after.reason
+    );
+    drop(feed);
+    assert!(stream.message().await.unwrap().is_none());
+    let (_, one) = get_json(&s, &format!("/v1/jobs/{b}/executions/ply-1")).await;
+    assert_eq!(one["observations"], 1, "{one}");
+
+    // A queued or running job is not deleted; an unknown one is 404.
+    let (_, slow) = submit(&s, &slow_job("slow"), None).await;
+    let slow = slow["id"].as_str().unwrap().to_string();
+    let (code, e) = delete(&s, &format!("/v1/jobs/{slow}")).await;
+    assert_eq!((code, &e["error"]), (409, &json!("job_active")), "{e}");
+    client()
+        .post(s.url(&format!("/v1/jobs/{slow}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    wait_job(&s, &slow, LONG, status_is("cancelled")).await;
+    let (code, _) = delete(&s, "/v1/jobs/no-such-job").await;
+    assert_eq!(code, 404);
+
+    // Job b goes with its plan, decisions and executions; job a and the mold stay.
+    let (code, v) = delete(&s, &format!("/v1/jobs/{b}")).await;
+    assert_eq!(code, 200, "{v}");
+    assert_eq!(
+        (&v["decisions"], &v["executions"]),
+        (&json!(2), &json!(2)),
+        "{v}"
+    );
+    for p in [
+        "",
+        "/plan",
+        "/decisions",
+        "/executions",
+        "/executions/ply-2",
+    ] {
+        let (code, _) = get_json(&s, &format!("/v1/jobs/{b}{p}")).await;
+        assert_eq!(code, 404, "/v1/jobs/{b}{p} after deletion");
+    }
+    let (code, _) = get_json(&s, &format!("/v1/jobs/{a}/plan")).await;
+    assert_eq!(code, 200);
+    let (code, v) = delete(&s, &format!("/v1/jobs/{slow}")).await;
+    assert_eq!(
+        (code, &v["deleted"]),
+        (200, &json!("job")),
+        "a cancelled job: {v}"
+    );
+    let (_, list) = get_json(&s, "/v1/jobs").await;
+    let ids: Vec<&str> = list["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, vec![a.as_str()]);
+
+    // With its job gone the mold can go; a job naming it afterwards is refused at submit.
+    let (code, e) = delete(&s, &format!("/v1/molds/{mold_id}")).await;
+    assert_eq!(code, 409, "job a still names it: {e}");
+    let (code, _) = delete(&s, &format!("/v1/jobs/{a}")).await;
+    assert_eq!(code, 200);
+    let (code, v) = delete(&s, &format!("/v1/molds/{mold_id}")).await;
+    assert_eq!((code, &v["deleted"]), (200, &json!("mold")), "{v}");
+    let (code, _) = get_json(&s, &format!("/v1/molds/{mold_id}")).await;
+    assert_eq!(code, 404);
+    let (code, e) = submit(&s, &on_mold, None).await;
+    assert_eq!(code, 422, "{e}");
+    assert_eq!(e["field"], "mold.id", "{e}");
+    // The idempotency key of a deleted job is free again: a new job, not the deleted one.
+    let (code, again) = submit(&s, &table_job(), Some("key-a")).await;
+    assert_eq!(code, 202, "{again}");
+    assert_ne!(again["id"], json!(a));
+}
