@@ -167,12 +167,26 @@ async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
     let (code, _) = delete(&s, "/v1/jobs/no-such-job").await;
     assert_eq!(code, 404);
 
-    // Job b goes with its plan, decisions and executions; job a and the mold stay.
+    // Job b goes with its plan, decisions (ply-2's, ply-1's new one, the plain stream's) and
+    // executions; job a and the mold stay. A stream open on it when it goes is told so.
+    let (feed, rx) = tokio::sync::mpsc::channel(4);
+    let mut open = g
+        .monitor(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    let plain = |seq: u64| proto::Observation {
+        execution_id: String::new(),
+        ..in_ply1(seq)
+    };
+    feed.send(plain(6)).await.unwrap();
+    let d = open.message().await.unwrap().unwrap();
+    assert_ne!(d.case, proto::DecisionCase::Rejected as i32, "{}", d.reason);
     let (code, v) = delete(&s, &format!("/v1/jobs/{b}")).await;
     assert_eq!(code, 200, "{v}");
     assert_eq!(
         (&v["decisions"], &v["executions"]),
-        (&json!(2), &json!(2)),
+        (&json!(3), &json!(2)),
         "{v}"
     );
     for p in [
@@ -185,6 +199,11 @@ async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
         let (code, _) = get_json(&s, &format!("/v1/jobs/{b}{p}")).await;
         assert_eq!(code, 404, "/v1/jobs/{b}{p} after deletion");
     }
+    feed.send(plain(7)).await.unwrap();
+    let d = open.message().await.unwrap().unwrap();
+    assert_eq!(d.case, proto::DecisionCase::Rejected as i32, "{}", d.reason);
+    assert_eq!(d.reason, format!("no job `{b}`"));
+    drop(feed);
     let (code, _) = get_json(&s, &format!("/v1/jobs/{a}/plan")).await;
     assert_eq!(code, 200);
     let (code, v) = delete(&s, &format!("/v1/jobs/{slow}")).await;
