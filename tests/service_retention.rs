@@ -238,3 +238,106 @@ async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
     assert_eq!(code, 202, "{again}");
     assert_ne!(again["id"], json!(a));
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn batches_are_listed_cancelled_and_deleted_whole() {
+    let s = Server::start(1, &[]);
+    let post = |body: Value| {
+        let url = s.url("/v1/batches");
+        async move {
+            let r = client().post(url).json(&body).send().await.unwrap();
+            assert_eq!(r.status().as_u16(), 202);
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    let quick = post(json!({"name": "quick", "jobs": [table_job(), table_job()]})).await;
+    let quick_id = quick["id"].as_str().unwrap().to_string();
+    for j in quick["jobs"].as_array().unwrap() {
+        wait_job(&s, j["id"].as_str().unwrap(), LONG, status_is("succeeded")).await;
+    }
+    // One worker: the first slow job runs, the others wait in the queue.
+    let slow =
+        post(json!({"name": "slow", "jobs": [slow_job("s0"), slow_job("s1"), slow_job("s2")]}))
+            .await;
+    let slow_id = slow["id"].as_str().unwrap().to_string();
+    let t = std::time::Instant::now();
+    loop {
+        let (_, b) = get_json(&s, &format!("/v1/batches/{slow_id}")).await;
+        if b["counts"]["running"] == 1 {
+            assert_eq!(b["counts"]["queued"], 2, "{b}");
+            break;
+        }
+        assert!(t.elapsed() < LONG, "no slow job started: {b}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+
+    // Listed newest first, a page at a time, with their counts.
+    let (code, page) = get_json(&s, "/v1/batches?limit=1").await;
+    assert_eq!(code, 200, "{page}");
+    assert_eq!(page["batches"][0]["id"], json!(slow_id), "{page}");
+    assert_eq!(page["batches"][0]["total"], 3);
+    assert_eq!(page["batches"][0]["finished"], false);
+    let cursor = page["next_cursor"].as_str().unwrap();
+    let (_, page2) = get_json(&s, &format!("/v1/batches?limit=1&cursor={cursor}")).await;
+    assert_eq!(page2["batches"][0]["id"], json!(quick_id), "{page2}");
+    assert_eq!(page2["batches"][0]["counts"]["succeeded"], 2);
+    let cursor = page2["next_cursor"].as_str().unwrap();
+    let (_, page3) = get_json(&s, &format!("/v1/batches?limit=1&cursor={cursor}")).await;
+    assert_eq!(page3["batches"], json!([]), "{page3}");
+    assert!(page3.get("next_cursor").is_none());
+    let (code, e) = get_json(&s, "/v1/batches?limit=0").await;
+    assert_eq!((code, &e["field"]), (400, &json!("limit")));
+    let (code, e) = get_json(&s, "/v1/batches?cursor=nonsense").await;
+    assert_eq!((code, &e["field"]), (400, &json!("cursor")));
+
+    // A batch with jobs unfinished is not deleted; cancelled, it is.
+    let (code, e) = delete(&s, &format!("/v1/batches/{slow_id}")).await;
+    assert_eq!((code, &e["error"]), (409, &json!("batch_active")), "{e}");
+    let r = client()
+        .post(s.url(&format!("/v1/batches/{slow_id}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(
+        v["counts"]["queued"], 0,
+        "queued jobs cancelled at once: {v}"
+    );
+    for j in slow["jobs"].as_array().unwrap() {
+        wait_job(&s, j["id"].as_str().unwrap(), LONG, status_is("cancelled")).await;
+    }
+    let (code, v) = delete(&s, &format!("/v1/batches/{slow_id}")).await;
+    assert_eq!(code, 200, "{v}");
+    assert_eq!(
+        (&v["deleted"], &v["jobs"]),
+        (&json!("batch"), &json!(3)),
+        "{v}"
+    );
+    let (code, _) = get_json(&s, &format!("/v1/batches/{slow_id}")).await;
+    assert_eq!(code, 404);
+    for j in slow["jobs"].as_array().unwrap() {
+        let (code, _) = get_json(&s, &format!("/v1/jobs/{}", j["id"].as_str().unwrap())).await;
+        assert_eq!(code, 404);
+    }
+    // The other batch and its plans are untouched; cancelling a finished batch changes nothing.
+    let r = client()
+        .post(s.url(&format!("/v1/batches/{quick_id}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["counts"]["succeeded"], 2, "{v}");
+    let job = quick["jobs"][0]["id"].as_str().unwrap();
+    let (code, _) = get_json(&s, &format!("/v1/jobs/{job}/plan")).await;
+    assert_eq!(code, 200);
+    let (code, _) = delete(&s, "/v1/batches/no-such-batch").await;
+    assert_eq!(code, 404);
+    let r = client()
+        .post(s.url("/v1/batches/no-such-batch/cancel"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+}

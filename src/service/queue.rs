@@ -352,6 +352,38 @@ impl Store {
         self.get_job(id).await
     }
 
+    /// Requests cancellation of every unfinished job of a batch (as [`Store::cancel`] does for
+    /// one), in one transaction. Returns the ids of the jobs it touched.
+    pub async fn cancel_batch(&self, batch_id: &str) -> Result<Vec<String>, StoreError> {
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        let ids: Vec<String> = sqlx::query_scalar(
+            "SELECT id FROM jobs WHERE batch_id = ? AND status IN ('queued', 'running') \
+             ORDER BY created_at, id",
+        )
+        .bind(batch_id)
+        .fetch_all(&mut *tx)
+        .await?;
+        sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?1, \
+             updated_at = ?1 WHERE batch_id = ?2 AND status = 'queued'",
+        )
+        .bind(now)
+        .bind(batch_id)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(
+            "UPDATE jobs SET cancel_requested = 1, updated_at = ?1 \
+             WHERE batch_id = ?2 AND status = 'running'",
+        )
+        .bind(now)
+        .bind(batch_id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(ids)
+    }
+
     /// Jobs waiting to run (queued), for the queue-depth gauge.
     pub async fn queue_depth(&self) -> Result<i64, StoreError> {
         Ok(

@@ -1,5 +1,5 @@
 //! Deleting what the service stores, on request: a finished job with its plan, monitoring
-//! history and executions; one execution of a plan (its stored session and its decisions); an
+//! history and executions; a batch whose jobs have all finished, with them; one execution of a plan (its stored session and its decisions); an
 //! uploaded mold no job refers to. Each deletion is one transaction; what is still needed (a
 //! job queued or running, a mold a job names) is refused, not deleted.
 
@@ -14,6 +14,22 @@ pub enum JobDeletion {
     NotFound,
     /// Not finished (queued or running): cancel it first.
     Active { status: String },
+}
+
+/// What deleting a batch did.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum BatchDeletion {
+    /// Deleted with this many jobs (and their decisions and executions).
+    Deleted {
+        jobs: i64,
+        decisions: i64,
+        executions: i64,
+    },
+    NotFound,
+    /// This many of its jobs are queued or running: cancel the batch first.
+    Active {
+        jobs: i64,
+    },
 }
 
 /// What deleting a mold did.
@@ -64,6 +80,60 @@ impl Store {
             .await?;
         tx.commit().await?;
         Ok(JobDeletion::Deleted {
+            decisions,
+            executions,
+        })
+    }
+
+    /// Deletes a batch whose jobs have all finished, with every one of them (as
+    /// [`Store::delete_job`]).
+    pub async fn delete_batch(&self, id: &str) -> Result<BatchDeletion, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM batches WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+        if exists.is_none() {
+            tx.rollback().await?;
+            return Ok(BatchDeletion::NotFound);
+        }
+        let active: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM jobs WHERE batch_id = ? AND status IN ('queued', 'running')",
+        )
+        .bind(id)
+        .fetch_one(&mut *tx)
+        .await?;
+        if active > 0 {
+            tx.rollback().await?;
+            return Ok(BatchDeletion::Active { jobs: active });
+        }
+        const OF_BATCH: &str = "job_id IN (SELECT id FROM jobs WHERE batch_id = ?)";
+        let executions = sqlx::query(&format!("DELETE FROM executions WHERE {OF_BATCH}"))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as i64;
+        let decisions = sqlx::query(&format!("DELETE FROM decisions WHERE {OF_BATCH}"))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as i64;
+        sqlx::query(&format!("DELETE FROM plans WHERE {OF_BATCH}"))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        let jobs = sqlx::query("DELETE FROM jobs WHERE batch_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as i64;
+        sqlx::query("DELETE FROM batches WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(BatchDeletion::Deleted {
+            jobs,
             decisions,
             executions,
         })

@@ -289,6 +289,28 @@ impl Store {
         )
     }
 
+    /// Batches, newest first, after the keyset cursor `after` ((created_at, id) of the last
+    /// batch of the previous page).
+    pub async fn list_batches(
+        &self,
+        limit: i64,
+        after: Option<(i64, String)>,
+    ) -> Result<Vec<BatchRow>, StoreError> {
+        let first_page = after.is_none();
+        let (t, id) = after.unwrap_or((0, String::new()));
+        Ok(sqlx::query_as::<_, BatchRow>(
+            "SELECT id, name, created_at FROM batches \
+             WHERE ?1 OR created_at < ?2 OR (created_at = ?2 AND id < ?3) \
+             ORDER BY created_at DESC, id DESC LIMIT ?4",
+        )
+        .bind(first_page)
+        .bind(t)
+        .bind(id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     pub async fn get_job(&self, id: &str) -> Result<Option<JobRow>, StoreError> {
         Ok(
             sqlx::query_as::<_, JobRow>(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))

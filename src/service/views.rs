@@ -113,13 +113,16 @@ impl JobView {
 /// What a `DELETE` removed.
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct DeletedView {
-    /// `job`, `execution` or `mold`.
+    /// `job`, `batch`, `execution` or `mold`.
     pub deleted: &'static str,
     /// The id of what was deleted (a job's, a mold's, or an execution's own id).
     pub id: String,
     /// The job an execution belonged to.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub job_id: Option<String>,
+    /// Jobs deleted with it (a batch).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jobs: Option<i64>,
     /// Monitoring decisions deleted with it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub decisions: Option<i64>,

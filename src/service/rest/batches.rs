@@ -6,20 +6,21 @@ use std::sync::Arc;
 
 use axum::Json;
 use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
-use axum::extract::{Path, State};
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
+use utoipa::{IntoParams, ToSchema};
 
 use super::authorize;
-use super::jobs::{body, idempotency_key, parse_body, utf8};
+use super::jobs::{body, cursor, idempotency_key, parse_body, query, utf8};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
 use crate::service::jobs::{SubmitOptions, check_options, validate};
+use crate::service::retention::BatchDeletion;
 use crate::service::store::{JobFilter, now_ms};
-use crate::service::views::JobView;
+use crate::service::views::{DeletedView, JobView};
 
 /// A batch to submit.
 #[derive(Debug, Deserialize, ToSchema)]
@@ -53,12 +54,40 @@ pub struct BatchView {
     pub jobs: Vec<JobView>,
 }
 
-async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
-    let b = app
-        .store
-        .get_batch(id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("batch", id))?;
+/// A batch without its jobs (the batch list).
+#[derive(Debug, Serialize, ToSchema)]
+pub struct BatchSummary {
+    pub id: String,
+    pub name: String,
+    pub created_at_ms: i64,
+    /// Jobs by status (all five).
+    pub counts: BTreeMap<String, i64>,
+    pub total: i64,
+    /// Every job has ended (succeeded, failed or cancelled).
+    pub finished: bool,
+}
+
+/// A page of batches, newest first.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct BatchPage {
+    pub batches: Vec<BatchSummary>,
+    /// Pass as `cursor` for the next page; absent on the last page.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct BatchListQuery {
+    /// Page size, 1..=500 (default 50).
+    #[param(minimum = 1, maximum = 500)]
+    pub limit: Option<i64>,
+    /// `next_cursor` of the previous page.
+    pub cursor: Option<String>,
+}
+
+async fn counts(app: &App, id: &str) -> Result<(BTreeMap<String, i64>, i64, bool), ApiError> {
     let counts: BTreeMap<String, i64> = app
         .store
         .count_by_status(Some(id))
@@ -66,6 +95,19 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
         .into_iter()
         .collect();
     let total = counts.values().sum();
+    let finished = ["queued", "running"]
+        .iter()
+        .all(|s| counts.get(*s).copied().unwrap_or(0) == 0);
+    Ok((counts, total, finished))
+}
+
+async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
+    let b = app
+        .store
+        .get_batch(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("batch", id))?;
+    let (counts, total, finished) = counts(app, id).await?;
     let rows = app
         .store
         .list_jobs(&JobFilter {
@@ -75,9 +117,6 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
         })
         .await?;
     let now = now_ms();
-    let finished = ["queued", "running"]
-        .iter()
-        .all(|s| counts.get(*s).copied().unwrap_or(0) == 0);
     Ok(BatchView {
         id: b.id,
         name: b.name,
@@ -184,4 +223,120 @@ pub async fn get_batch(
 ) -> Result<Json<BatchView>, ApiError> {
     authorize(&app, &headers, Access::Read)?;
     Ok(Json(view(&app, &id).await?))
+}
+
+/// List batches, newest first, with keyset pagination (each with its job counts).
+#[utoipa::path(
+    get, path = "/v1/batches", tag = "batches", params(BatchListQuery),
+    responses((status = 200, body = BatchPage), (status = 400, body = ErrorBody),
+              (status = 401, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn list(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    q: Result<Query<BatchListQuery>, QueryRejection>,
+) -> Result<Json<BatchPage>, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    let q = query(q)?;
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=500).contains(&limit) {
+        return Err(ApiError::bad_request(
+            "limit",
+            format!("must be 1..=500, got {limit}"),
+        ));
+    }
+    let after = q.cursor.as_deref().map(cursor).transpose()?;
+    let rows = app.store.list_batches(limit, after).await?;
+    let next_cursor = (rows.len() as i64 == limit)
+        .then(|| rows.last().map(|r| format!("{}_{}", r.created_at, r.id)))
+        .flatten();
+    let mut batches = Vec::with_capacity(rows.len());
+    for b in rows {
+        let (counts, total, finished) = counts(&app, &b.id).await?;
+        batches.push(BatchSummary {
+            id: b.id,
+            name: b.name,
+            created_at_ms: b.created_at,
+            counts,
+            total,
+            finished,
+        });
+    }
+    Ok(Json(BatchPage {
+        batches,
+        next_cursor,
+    }))
+}
+
+/// Cancel every unfinished job of a batch: queued ones at once, running ones at their
+/// planner's next checkpoint. Finished jobs keep their results.
+#[utoipa::path(
+    post, path = "/v1/batches/{id}/cancel", tag = "batches",
+    params(("id" = String, Path, description = "Batch id")),
+    responses((status = 202, description = "Cancelled or cancellation requested", body = BatchView),
+              (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+              (status = 404, body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn cancel(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<(StatusCode, Json<BatchView>), ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    app.store
+        .get_batch(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("batch", &id))?;
+    for job in app.store.cancel_batch(&id).await? {
+        app.cancel_live(&job);
+        app.changed(&job);
+    }
+    Ok((StatusCode::ACCEPTED, Json(view(&app, &id).await?)))
+}
+
+/// Delete a batch whose jobs have all finished, with its jobs (their plans, decisions and
+/// executions). A batch with jobs queued or running is refused: cancel it first.
+#[utoipa::path(
+    delete, path = "/v1/batches/{id}", tag = "batches",
+    params(("id" = String, Path, description = "Batch id")),
+    responses((status = 200, description = "Deleted", body = DeletedView),
+              (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+              (status = 404, body = ErrorBody),
+              (status = 409, description = "Jobs queued or running: cancel it first", body = ErrorBody)),
+    security(("bearer" = []))
+)]
+pub async fn delete(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<DeletedView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    match app.store.delete_batch(&id).await? {
+        BatchDeletion::Deleted {
+            jobs,
+            decisions,
+            executions,
+        } => {
+            tracing::info!(batch = %id, jobs, decisions, executions, "batch deleted");
+            Ok(Json(DeletedView {
+                deleted: "batch",
+                id,
+                job_id: None,
+                jobs: Some(jobs),
+                decisions: Some(decisions),
+                executions: Some(executions),
+            }))
+        }
+        BatchDeletion::NotFound => Err(ApiError::not_found("batch", &id)),
+        BatchDeletion::Active { jobs } => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "batch_active",
+            format!(
+                "batch `{id}` has {jobs} job(s) queued or running: cancel it (POST \
+                 /v1/batches/{id}/cancel) before deleting it"
+            ),
+        )),
+    }
 }

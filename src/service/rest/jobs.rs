@@ -157,6 +157,13 @@ pub struct JobPage {
     pub next_cursor: Option<String>,
 }
 
+/// A keyset cursor `{created_at}_{id}` as a page's `next_cursor` gives it.
+pub(super) fn cursor(c: &str) -> Result<(i64, String), ApiError> {
+    c.split_once('_')
+        .and_then(|(t, id)| t.parse::<i64>().ok().map(|t| (t, id.to_string())))
+        .ok_or_else(|| ApiError::bad_request("cursor", "not a cursor from this API"))
+}
+
 /// List jobs, newest first, with filters and keyset pagination.
 #[utoipa::path(
     get, path = "/v1/jobs", tag = "jobs", params(ListQuery),
@@ -189,14 +196,7 @@ pub async fn list(
             format!("must be 1..=500, got {limit}"),
         ));
     }
-    let after = match &q.cursor {
-        None => None,
-        Some(c) => Some(
-            c.split_once('_')
-                .and_then(|(t, id)| t.parse::<i64>().ok().map(|t| (t, id.to_string())))
-                .ok_or_else(|| ApiError::bad_request("cursor", "not a cursor from this API"))?,
-        ),
-    };
+    let after = q.cursor.as_deref().map(cursor).transpose()?;
     let rows = app
         .store
         .list_jobs(&JobFilter {
@@ -290,6 +290,7 @@ pub async fn delete_job(
                 deleted: "job",
                 id,
                 job_id: None,
+                jobs: None,
                 decisions: Some(decisions),
                 executions: Some(executions),
             }))

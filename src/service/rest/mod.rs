@@ -94,8 +94,12 @@ pub fn router(app: Arc<App>) -> Router {
             "/v1/jobs/{id}/executions/{execution_id}",
             get(observations::execution).delete(observations::delete_execution),
         )
-        .route("/v1/batches", post(batches::submit))
-        .route("/v1/batches/{id}", get(batches::get_batch))
+        .route("/v1/batches", post(batches::submit).get(batches::list))
+        .route(
+            "/v1/batches/{id}",
+            get(batches::get_batch).delete(batches::delete),
+        )
+        .route("/v1/batches/{id}/cancel", post(batches::cancel))
         .route("/v1/molds", post(molds::upload).get(molds::list))
         .route(
             "/v1/molds/{id}",

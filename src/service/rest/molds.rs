@@ -169,6 +169,7 @@ pub async fn delete_mold(
             deleted: "mold",
             id,
             job_id: None,
+            jobs: None,
             decisions: None,
             executions: None,
         })),

@@ -507,6 +507,7 @@ pub async fn delete_execution(
         deleted: "execution",
         id: execution_id,
         job_id: Some(id),
+        jobs: None,
         decisions: Some(decisions),
         executions: None,
     }))
