@@ -310,3 +310,57 @@ async fn a_decision_judged_on_a_stale_execution_is_not_stored() {
         total
     );
 }
+
+/// A mold deleted while a job naming it is submitted: either the job is stored and the mold
+/// kept (the deletion refused), or the mold is gone and the job refused naming `mold.id` —
+/// never a stored job whose mold is gone.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_mold_and_a_job_naming_it_are_never_deleted_and_stored_at_once() {
+    use layup::service::retention::MoldDeletion;
+    use layup::service::store::StoreError;
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let store = Store::open(&url).await.unwrap();
+    let (mut kept, mut deleted) = (0, 0);
+    for round in 0..30 {
+        let mold = store
+            .insert_mold("m", "stl", "m", b"solid m\nendsolid m\n", 3, 1)
+            .await
+            .unwrap();
+        let job = NewJob {
+            spec: format!(
+                "{{\"name\":\"r{round}\",\"mold\":{{\"id\":\"{}\"}}}}",
+                mold.id
+            ),
+            ..job(&format!("r{round}"), None)
+        };
+        let (a, b) = (store.clone(), store.clone());
+        let id = mold.id.clone();
+        let del = tokio::spawn(async move { a.delete_mold(&id).await.unwrap() });
+        let ins = tokio::spawn(async move { b.insert_job(&job, None).await });
+        let (del, ins) = (del.await.unwrap(), ins.await.unwrap());
+        match (del, ins) {
+            (MoldDeletion::InUse { count: 1, .. }, Ok(_)) => kept += 1,
+            (MoldDeletion::Deleted, Err(StoreError::MoldGone { id, field })) => {
+                assert_eq!((id.as_str(), field.as_str()), (mold.id.as_str(), "mold.id"));
+                deleted += 1;
+            }
+            (d, i) => panic!("round {round}: deletion {d:?} with submit {i:?}"),
+        }
+        let still = store.get_mold(&mold.id).await.unwrap().is_some();
+        let named = store
+            .list_jobs(&layup::service::store::JobFilter {
+                limit: 500,
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .iter()
+            .any(|j| j.name == format!("r{round}"));
+        assert!(
+            still || !named,
+            "round {round}: a stored job names a deleted mold"
+        );
+    }
+    assert_eq!(kept + deleted, 30);
+}

@@ -124,6 +124,15 @@ impl From<StoreError> for ApiError {
                 format!("Idempotency-Key `{k}` was already used for a different request body"),
             )
             .field("Idempotency-Key"),
+            StoreError::MoldGone { id, field } => Self::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_job",
+                format!(
+                    "no mold `{}` (deleted meanwhile)",
+                    clip(&id, ECHO_MAX_CHARS)
+                ),
+            )
+            .field(field),
             e => Self::internal(e),
         }
     }

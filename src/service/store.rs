@@ -17,6 +17,10 @@ pub enum StoreError {
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("idempotency key `{0}` was used for a different request")]
     IdempotencyConflict(String),
+    /// The uploaded mold a job names was deleted while the job was being submitted (`field`:
+    /// the JSON path of the id).
+    #[error("no mold `{id}`")]
+    MoldGone { id: String, field: String },
 }
 
 /// Unix time now, ms.
@@ -230,8 +234,16 @@ impl Store {
             .bind(key.map(|_| request))
             .execute(&mut *tx)
             .await?;
-            for j in jobs {
-                insert_job_in(&mut tx, j, Some(&batch.id)).await?;
+            for (i, j) in jobs.iter().enumerate() {
+                insert_job_in(&mut tx, j, Some(&batch.id))
+                    .await
+                    .map_err(|e| match e {
+                        StoreError::MoldGone { id, field } => StoreError::MoldGone {
+                            id,
+                            field: format!("jobs[{i}].{field}"),
+                        },
+                        e => e,
+                    })?;
             }
             tx.commit().await?;
             Ok::<_, StoreError>(())
@@ -469,6 +481,27 @@ async fn insert_job_in(
 ) -> Result<(JobRow, bool), StoreError> {
     if let Some(row) = find_by_key_in(tx, job).await? {
         return Ok((row, false));
+    }
+    // The mold it names is still there (a deletion and this submit are serialised by the
+    // write transactions; the submit checked it before).
+    let mold: Option<Option<String>> = sqlx::query_scalar(
+        "SELECT json_extract(?1, '$.mold.id') WHERE json_valid(?1) \
+         AND json_type(?1, '$.mold') = 'object'",
+    )
+    .bind(&job.spec)
+    .fetch_optional(&mut **tx)
+    .await?;
+    if let Some(Some(m)) = mold {
+        let exists: Option<i64> = sqlx::query_scalar("SELECT 1 FROM molds WHERE id = ?")
+            .bind(&m)
+            .fetch_optional(&mut **tx)
+            .await?;
+        if exists.is_none() {
+            return Err(StoreError::MoldGone {
+                id: m,
+                field: "mold.id".into(),
+            });
+        }
     }
     let now = now_ms();
     let id = new_id();
