@@ -12,10 +12,11 @@ integrity check. Between kills it also judges droop readings of succeeded table 
 in executions (`chaos-e…`); at the end every execution's stored session must agree with its
 decision history (its corrected stages are the stages with a `correct` decision, its count the
 judged observations): a decision and the session state it made are stored together or not at
-all. Exit code 1 when `bad` or `executions_inconsistent` is not empty or the integrity check
+all — also with bursts of three observations at once in one execution, and with executions
+and cancelled jobs deleted now and then (a deleted job must be gone, no row left naming it). Exit code 1 when `bad` or `executions_inconsistent` is not empty or the integrity check
 fails.
 """
-import atexit, json, os, random, signal, sqlite3, subprocess, sys, tempfile, time, urllib.request, urllib.error
+import atexit, json, os, random, signal, sqlite3, subprocess, sys, tempfile, threading, time, urllib.request, urllib.error
 BIN = sys.argv[1]; SEED = int(sys.argv[2]) if len(sys.argv) > 2 else 1
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 random.seed(SEED)
@@ -57,6 +58,7 @@ p = start(); wait_up(p)
 # Whatever ends this script (an assertion, a drain timeout) stops the server it started.
 atexit.register(lambda: p.poll() is None and (p.send_signal(signal.SIGKILL), p.wait()))
 kills = 0; n = 0; acked_cancel = set(); executions = {}   # execution id -> job id
+deleted = set(); deleted_executions = 0
 deadline = time.time() + (float(sys.argv[3]) if len(sys.argv) > 3 else 240.0)
 while time.time() < deadline:
     # submit a few jobs, some re-submitted with the same key
@@ -82,7 +84,7 @@ while time.time() < deadline:
         key = random.choice(list(submitted))
         try:
             st, js = req("POST", f"/v1/jobs/{submitted[key][0]}/cancel")
-            if st == 200: acked_cancel.add(key)
+            if st in (200, 202): acked_cancel.add(key)
         except Exception: pass
     # Monitoring in executions: a droop reading of a succeeded table job (some beyond the
     # tolerance, so corrected), in a few executions per job.
@@ -96,9 +98,26 @@ while time.time() < deadline:
             eid = f"chaos-e{random.randint(0, 5)}-{jid[:8]}"
             obs = {"stage": random.randint(0, 2), "execution_id": eid,
                    "measured": [{"name": "droop", "value": random.uniform(0.05, 0.13)}]}
+            # Sometimes three at once in the execution (judged one after the other).
+            burst = [threading.Thread(target=lambda: req("POST", f"/v1/jobs/{jid}/observations", obs))
+                     for _ in range(2 if random.random() < 0.2 else 0)]
+            for t in burst: t.start()
             st, js = req("POST", f"/v1/jobs/{jid}/observations", obs)
+            for t in burst: t.join()
             if st == 200: executions[eid] = jid
         except Exception: pass
+    # Deletions: an execution now and then, and a cancelled job.
+    try:
+        if executions and random.random() < 0.1:
+            eid = random.choice(list(executions))
+            st, _ = req("DELETE", f"/v1/jobs/{executions[eid]}/executions/{eid}")
+            if st == 200: deleted_executions += 1
+        gone = [k for k in acked_cancel if k not in deleted]
+        if gone and random.random() < 0.1:
+            key = random.choice(gone)
+            st, _ = req("DELETE", f"/v1/jobs/{submitted[key][0]}")
+            if st == 200: deleted.add(key)
+    except Exception: pass
     time.sleep(random.uniform(0.2, 3.0))
     p.send_signal(signal.SIGKILL); p.wait(); kills += 1
     p = start(); wait_up(p)
@@ -109,6 +128,9 @@ while True:
     statuses = {}
     for key, (jid, kind) in submitted.items():
         s, j = req("GET", f"/v1/jobs/{jid}")
+        if key in deleted:
+            assert s == 404, (s, j, key, "deleted, yet there")
+            continue
         assert s == 200, (s, j, key)
         statuses[key] = j
     pending = [k for k, j in statuses.items() if j["status"] in ("queued", "running")]
@@ -133,6 +155,7 @@ inconsistent = []
 seen_exec = 0
 for jid in set(executions.values()):
     st, ex = req("GET", f"/v1/jobs/{jid}/executions")
+    if st == 404: continue
     for e in ex["executions"]:
         seen_exec += 1
         st, h = req("GET", f"/v1/jobs/{jid}/decisions?execution_id={e['execution_id']}")
@@ -142,11 +165,14 @@ for jid in set(executions.values()):
             inconsistent.append((jid, e["execution_id"], corrected, e["corrected_stages"], len(rows), e["observations"]))
 p.send_signal(signal.SIGKILL); p.wait()
 con = sqlite3.connect(f"{work}/layup.db"); ic = con.execute("pragma integrity_check").fetchone()[0]
-print(json.dumps({"seed": SEED, "kills": kills, "jobs": len(submitted),
+orphans = sum(con.execute(f"SELECT COUNT(*) FROM {t} WHERE job_id NOT IN (SELECT id FROM jobs)").fetchone()[0]
+              for t in ("plans", "decisions", "executions"))
+print(json.dumps({"seed": SEED, "kills": kills, "jobs": len(submitted), "deleted_jobs": len(deleted),
+                  "deleted_executions": deleted_executions, "orphan_rows": orphans,
                   "by_status": {s: sum(1 for j in statuses.values() if j["status"] == s) for s in ("succeeded","failed","cancelled")},
                   "distinct_plans": {k: len(v) for k, v in plans.items()},
                   "T": {k: sorted(t for _, t in v) for k, v in plans.items()},
-                  "bad": bad, "cancel_acked_not_cancelled": [k for k in acked_cancel if statuses[k]["status"] not in ("cancelled",)],
+                  "bad": bad, "cancel_acked_not_cancelled": [k for k in acked_cancel if k not in deleted and statuses[k]["status"] not in ("cancelled",)],
                   "executions": seen_exec, "executions_inconsistent": inconsistent,
                   "integrity": ic, "work": work}, indent=1))
-sys.exit(1 if bad or inconsistent or ic != "ok" else 0)
+sys.exit(1 if bad or inconsistent or orphans or ic != "ok" else 0)
