@@ -332,30 +332,15 @@ impl Store {
     /// Requests cancellation: a queued job is cancelled at once, a running one is flagged for
     /// its worker. Returns the job after the change (None: no such job).
     pub async fn cancel(&self, id: &str) -> Result<Option<JobRow>, StoreError> {
-        let now = now_ms();
-        sqlx::query(
-            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?1, \
-             updated_at = ?1 WHERE id = ?2 AND status = 'queued'",
-        )
-        .bind(now)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        sqlx::query(
-            "UPDATE jobs SET cancel_requested = 1, updated_at = ?1 \
-             WHERE id = ?2 AND status = 'running'",
-        )
-        .bind(now)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
+        let mut tx = self.begin_write().await?;
+        request_cancel(&mut tx, "id", id).await?;
+        tx.commit().await?;
         self.get_job(id).await
     }
 
     /// Requests cancellation of every unfinished job of a batch (as [`Store::cancel`] does for
     /// one), in one transaction. Returns the ids of the jobs it touched.
     pub async fn cancel_batch(&self, batch_id: &str) -> Result<Vec<String>, StoreError> {
-        let now = now_ms();
         let mut tx = self.begin_write().await?;
         let ids: Vec<String> = sqlx::query_scalar(
             "SELECT id FROM jobs WHERE batch_id = ? AND status IN ('queued', 'running') \
@@ -364,22 +349,7 @@ impl Store {
         .bind(batch_id)
         .fetch_all(&mut *tx)
         .await?;
-        sqlx::query(
-            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?1, \
-             updated_at = ?1 WHERE batch_id = ?2 AND status = 'queued'",
-        )
-        .bind(now)
-        .bind(batch_id)
-        .execute(&mut *tx)
-        .await?;
-        sqlx::query(
-            "UPDATE jobs SET cancel_requested = 1, updated_at = ?1 \
-             WHERE batch_id = ?2 AND status = 'running'",
-        )
-        .bind(now)
-        .bind(batch_id)
-        .execute(&mut *tx)
-        .await?;
+        request_cancel(&mut tx, "batch_id", batch_id).await?;
         tx.commit().await?;
         Ok(ids)
     }
@@ -402,6 +372,33 @@ impl Store {
         .fetch_all(&self.pool)
         .await?)
     }
+}
+
+/// Cancels the queued jobs whose `column` (`id` or `batch_id`) is `value` and flags the running
+/// ones for their workers.
+async fn request_cancel(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    column: &'static str,
+    value: &str,
+) -> Result<(), StoreError> {
+    let now = now_ms();
+    sqlx::query(&format!(
+        "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?1, \
+         updated_at = ?1 WHERE {column} = ?2 AND status = 'queued'"
+    ))
+    .bind(now)
+    .bind(value)
+    .execute(&mut **tx)
+    .await?;
+    sqlx::query(&format!(
+        "UPDATE jobs SET cancel_requested = 1, updated_at = ?1 \
+         WHERE {column} = ?2 AND status = 'running'"
+    ))
+    .bind(now)
+    .bind(value)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -19,7 +19,7 @@ use crate::service::app::App;
 use crate::service::auth::{Access, Role};
 use crate::service::jobs::{SubmitOptions, check_options, validate};
 use crate::service::retention::BatchDeletion;
-use crate::service::store::{JobFilter, now_ms};
+use crate::service::store::{BatchRow, JobFilter, now_ms};
 use crate::service::views::{DeletedView, JobView};
 
 /// A batch to submit.
@@ -43,14 +43,8 @@ pub struct BatchRequest {
 /// A batch and its jobs.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct BatchView {
-    pub id: String,
-    pub name: String,
-    pub created_at_ms: i64,
-    /// Jobs by status (all five).
-    pub counts: BTreeMap<String, i64>,
-    pub total: i64,
-    /// Every job has ended (succeeded, failed or cancelled).
-    pub finished: bool,
+    #[serde(flatten)]
+    pub summary: BatchSummary,
     pub jobs: Vec<JobView>,
 }
 
@@ -87,10 +81,11 @@ pub struct BatchListQuery {
     pub cursor: Option<String>,
 }
 
-async fn counts(app: &App, id: &str) -> Result<(BTreeMap<String, i64>, i64, bool), ApiError> {
+/// A batch's counts by status.
+async fn summary(app: &App, b: BatchRow) -> Result<BatchSummary, ApiError> {
     let counts: BTreeMap<String, i64> = app
         .store
-        .count_by_status(Some(id))
+        .count_by_status(Some(&b.id))
         .await?
         .into_iter()
         .collect();
@@ -98,7 +93,14 @@ async fn counts(app: &App, id: &str) -> Result<(BTreeMap<String, i64>, i64, bool
     let finished = ["queued", "running"]
         .iter()
         .all(|s| counts.get(*s).copied().unwrap_or(0) == 0);
-    Ok((counts, total, finished))
+    Ok(BatchSummary {
+        id: b.id,
+        name: b.name,
+        created_at_ms: b.created_at,
+        counts,
+        total,
+        finished,
+    })
 }
 
 async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
@@ -107,7 +109,7 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
         .get_batch(id)
         .await?
         .ok_or_else(|| ApiError::not_found("batch", id))?;
-    let (counts, total, finished) = counts(app, id).await?;
+    let summary = summary(app, b).await?;
     let rows = app
         .store
         .list_jobs(&JobFilter {
@@ -118,12 +120,7 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
         .await?;
     let now = now_ms();
     Ok(BatchView {
-        id: b.id,
-        name: b.name,
-        created_at_ms: b.created_at,
-        counts,
-        total,
-        finished,
+        summary,
         jobs: rows
             .iter()
             .map(|r| JobView::from_row(r, None, now))
@@ -253,15 +250,7 @@ pub async fn list(
         .flatten();
     let mut batches = Vec::with_capacity(rows.len());
     for b in rows {
-        let (counts, total, finished) = counts(&app, &b.id).await?;
-        batches.push(BatchSummary {
-            id: b.id,
-            name: b.name,
-            created_at_ms: b.created_at,
-            counts,
-            total,
-            finished,
-        });
+        batches.push(summary(&app, b).await?);
     }
     Ok(Json(BatchPage {
         batches,
