@@ -287,6 +287,9 @@ async fn batches_are_listed_cancelled_and_deleted_whole() {
     assert!(page3.get("next_cursor").is_none());
     let (code, e) = get_json(&s, "/v1/batches?limit=0").await;
     assert_eq!((code, &e["field"]), (400, &json!("limit")));
+    let (code, all) = get_json(&s, "/v1/batches?cursor=").await;
+    assert_eq!(code, 200, "an empty cursor is the first page: {all}");
+    assert_eq!(all["batches"].as_array().unwrap().len(), 2);
     let (code, e) = get_json(&s, "/v1/batches?cursor=nonsense").await;
     assert_eq!((code, &e["field"]), (400, &json!("cursor")));
 

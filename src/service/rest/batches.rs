@@ -77,7 +77,7 @@ pub struct BatchListQuery {
     /// Page size, 1..=500 (default 50).
     #[param(minimum = 1, maximum = 500)]
     pub limit: Option<i64>,
-    /// `next_cursor` of the previous page.
+    /// `next_cursor` of the previous page (empty: the first page).
     pub cursor: Option<String>,
 }
 
@@ -243,7 +243,12 @@ pub async fn list(
             format!("must be 1..=500, got {limit}"),
         ));
     }
-    let after = q.cursor.as_deref().map(cursor).transpose()?;
+    let after = q
+        .cursor
+        .as_deref()
+        .filter(|c| !c.is_empty())
+        .map(cursor)
+        .transpose()?;
     let rows = app.store.list_batches(limit, after).await?;
     let next_cursor = (rows.len() as i64 == limit)
         .then(|| rows.last().map(|r| format!("{}_{}", r.created_at, r.id)))
