@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::authorize;
-use super::jobs::{body, cursor, idempotency_key, parse_body, query, utf8};
+use super::jobs::{body, idempotency_key, next_cursor, page, parse_body, query, utf8};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
@@ -236,23 +236,13 @@ pub async fn list(
 ) -> Result<Json<BatchPage>, ApiError> {
     authorize(&app, &headers, Access::Read)?;
     let q = query(q)?;
-    let limit = q.limit.unwrap_or(50);
-    if !(1..=500).contains(&limit) {
-        return Err(ApiError::bad_request(
-            "limit",
-            format!("must be 1..=500, got {limit}"),
-        ));
-    }
-    let after = q
-        .cursor
-        .as_deref()
-        .filter(|c| !c.is_empty())
-        .map(cursor)
-        .transpose()?;
+    let (limit, after) = page(q.limit, q.cursor.as_deref())?;
     let rows = app.store.list_batches(limit, after).await?;
-    let next_cursor = (rows.len() as i64 == limit)
-        .then(|| rows.last().map(|r| format!("{}_{}", r.created_at, r.id)))
-        .flatten();
+    let next_cursor = next_cursor(
+        rows.len(),
+        limit,
+        rows.last().map(|r| (r.created_at, r.id.as_str())),
+    );
     let mut batches = Vec::with_capacity(rows.len());
     for b in rows {
         batches.push(summary(&app, b).await?);

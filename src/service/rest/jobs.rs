@@ -157,11 +157,35 @@ pub struct JobPage {
     pub next_cursor: Option<String>,
 }
 
-/// A keyset cursor `{created_at}_{id}` as a page's `next_cursor` gives it.
-pub(super) fn cursor(c: &str) -> Result<(i64, String), ApiError> {
-    c.split_once('_')
-        .and_then(|(t, id)| t.parse::<i64>().ok().map(|t| (t, id.to_string())))
-        .ok_or_else(|| ApiError::bad_request("cursor", "not a cursor from this API"))
+/// A listing's page size (1..=500, default 50) and keyset position: the cursor
+/// `{created_at}_{id}` a page's `next_cursor` gives (empty or none: the first page).
+pub(super) fn page(
+    limit: Option<i64>,
+    cursor: Option<&str>,
+) -> Result<(i64, Option<(i64, String)>), ApiError> {
+    let limit = limit.unwrap_or(50);
+    if !(1..=500).contains(&limit) {
+        return Err(ApiError::bad_request(
+            "limit",
+            format!("must be 1..=500, got {limit}"),
+        ));
+    }
+    let after = match cursor.filter(|c| !c.is_empty()) {
+        None => None,
+        Some(c) => Some(
+            c.split_once('_')
+                .and_then(|(t, id)| t.parse::<i64>().ok().map(|t| (t, id.to_string())))
+                .ok_or_else(|| ApiError::bad_request("cursor", "not a cursor from this API"))?,
+        ),
+    };
+    Ok((limit, after))
+}
+
+/// The `next_cursor` of a page of `limit` rows whose last row is at (`created_at`, `id`).
+pub(super) fn next_cursor(rows: usize, limit: i64, last: Option<(i64, &str)>) -> Option<String> {
+    (rows as i64 == limit)
+        .then(|| last.map(|(t, id)| format!("{t}_{id}")))
+        .flatten()
 }
 
 /// List jobs, newest first, with filters and keyset pagination.
@@ -189,19 +213,7 @@ pub async fn list(
             format!("unknown status `{s}` ({})", STATUSES.join(", ")),
         ));
     }
-    let limit = q.limit.unwrap_or(50);
-    if !(1..=500).contains(&limit) {
-        return Err(ApiError::bad_request(
-            "limit",
-            format!("must be 1..=500, got {limit}"),
-        ));
-    }
-    let after = q
-        .cursor
-        .as_deref()
-        .filter(|c| !c.is_empty())
-        .map(cursor)
-        .transpose()?;
+    let (limit, after) = page(q.limit, q.cursor.as_deref())?;
     let rows = app
         .store
         .list_jobs(&JobFilter {
@@ -213,9 +225,11 @@ pub async fn list(
         })
         .await?;
     let now = now_ms();
-    let next_cursor = (rows.len() as i64 == limit)
-        .then(|| rows.last().map(|r| format!("{}_{}", r.created_at, r.id)))
-        .flatten();
+    let next_cursor = next_cursor(
+        rows.len(),
+        limit,
+        rows.last().map(|r| (r.created_at, r.id.as_str())),
+    );
     let jobs = rows
         .iter()
         .map(|r| {
