@@ -238,34 +238,6 @@ async fn post_raw(s: &Server, path: &str, body: Vec<u8>) -> (u16, Value) {
     (code, resp.json().await.expect("JSON error body"))
 }
 
-fn ascii_stl(tris: &[[[f64; 3]; 3]]) -> String {
-    let mut s = String::from("solid t\n");
-    for t in tris {
-        s.push_str(" facet normal 0 0 1\n  outer loop\n");
-        for p in t {
-            s.push_str(&format!("   vertex {} {} {}\n", p[0], p[1], p[2]));
-        }
-        s.push_str("  endloop\n endfacet\n");
-    }
-    s.push_str("endsolid t\n");
-    s
-}
-
-/// A flat square table split into `n` × `n` × 2 triangles (m).
-fn table_tris(n: usize) -> Vec<[[f64; 3]; 3]> {
-    let (x0, y0, w) = (-0.3, -0.3, 1.2);
-    let h = w / n as f64;
-    let mut out = Vec::new();
-    for i in 0..n {
-        for j in 0..n {
-            let (x, y) = (x0 + i as f64 * h, y0 + j as f64 * h);
-            out.push([[x, y, 0.0], [x + h, y, 0.0], [x + h, y + h, 0.0]]);
-            out.push([[x, y, 0.0], [x + h, y + h, 0.0], [x, y + h, 0.0]]);
-        }
-    }
-    out
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn bad_input_is_refused_naming_the_field_and_nothing_stored_is_lost() {
     let s = Server::start(

@@ -44,20 +44,7 @@ fn archived_droop(d: &proto::Decision) -> f64 {
 async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
     let s = Server::start(1, &[]);
     // A mold uploaded and a job planned on it, and a job planned on the inline table.
-    let table = table_job();
-    let stl = {
-        let v = table["mold"]["vertices"].as_array().unwrap();
-        let mut t = String::from("solid t\n");
-        for tri in table["mold"]["triangles"].as_array().unwrap() {
-            t.push_str(" facet normal 0 0 1\n  outer loop\n");
-            for i in tri.as_array().unwrap() {
-                let p = &v[i.as_u64().unwrap() as usize];
-                t.push_str(&format!("   vertex {} {} {}\n", p[0], p[1], p[2]));
-            }
-            t.push_str("  endloop\n endfacet\n");
-        }
-        t + "endsolid t\n"
-    };
+    let stl = ascii_stl(&table_tris(2));
     let r = client()
         .post(s.url("/v1/molds?format=stl&unit=m&name=table"))
         .body(stl)

@@ -60,24 +60,7 @@ impl Store {
             tx.rollback().await?;
             return Ok(JobDeletion::Active { status });
         }
-        let executions = sqlx::query("DELETE FROM executions WHERE job_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected() as i64;
-        let decisions = sqlx::query("DELETE FROM decisions WHERE job_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected() as i64;
-        sqlx::query("DELETE FROM plans WHERE job_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("DELETE FROM jobs WHERE id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
+        let (_, decisions, executions) = delete_jobs(&mut tx, "id", id).await?;
         tx.commit().await?;
         Ok(JobDeletion::Deleted {
             decisions,
@@ -107,26 +90,7 @@ impl Store {
             tx.rollback().await?;
             return Ok(BatchDeletion::Active { jobs: active });
         }
-        const OF_BATCH: &str = "job_id IN (SELECT id FROM jobs WHERE batch_id = ?)";
-        let executions = sqlx::query(&format!("DELETE FROM executions WHERE {OF_BATCH}"))
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected() as i64;
-        let decisions = sqlx::query(&format!("DELETE FROM decisions WHERE {OF_BATCH}"))
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected() as i64;
-        sqlx::query(&format!("DELETE FROM plans WHERE {OF_BATCH}"))
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        let jobs = sqlx::query("DELETE FROM jobs WHERE batch_id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected() as i64;
+        let (jobs, decisions, executions) = delete_jobs(&mut tx, "batch_id", id).await?;
         sqlx::query("DELETE FROM batches WHERE id = ?")
             .bind(id)
             .execute(&mut *tx)
@@ -202,4 +166,28 @@ impl Store {
         tx.commit().await?;
         Ok(MoldDeletion::Deleted)
     }
+}
+
+/// Deletes the jobs whose `column` (`id` or `batch_id`) is `value` with their plans, decisions
+/// and executions. Returns how many jobs, decisions and executions went.
+async fn delete_jobs(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    column: &'static str,
+    value: &str,
+) -> Result<(i64, i64, i64), StoreError> {
+    let of_jobs = format!("job_id IN (SELECT id FROM jobs WHERE {column} = ?)");
+    let mut deleted = [0i64; 3];
+    for (n, table) in deleted.iter_mut().zip(["executions", "decisions", "plans"]) {
+        *n = sqlx::query(&format!("DELETE FROM {table} WHERE {of_jobs}"))
+            .bind(value)
+            .execute(&mut **tx)
+            .await?
+            .rows_affected() as i64;
+    }
+    let jobs = sqlx::query(&format!("DELETE FROM jobs WHERE {column} = ?"))
+        .bind(value)
+        .execute(&mut **tx)
+        .await?
+        .rows_affected() as i64;
+    Ok((jobs, deleted[1], deleted[0]))
 }
