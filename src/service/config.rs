@@ -68,6 +68,11 @@ pub struct Config {
     /// counts when it is shorter. When it runs out, the job ends with the cheapest plan through
     /// the states shown feasible (`optimal: false`) or fails with `time_limit`.
     pub max_planning_s: Option<f64>,
+    /// Automatic retention, s (default none: nothing is deleted unless asked): a finished job
+    /// whose plan nobody has used for this long — finished this long ago, no observation judged
+    /// or refused since — is deleted with its plan, decisions and executions; a batch
+    /// goes when all of its jobs would (with them). Checked every tenth of it, at most hourly.
+    pub retain_finished_s: Option<f64>,
     /// Log filter (tracing `EnvFilter` syntax, default `info`).
     pub log: String,
 }
@@ -96,6 +101,7 @@ impl Default for Config {
             planner_nice: 10,
             mold_dir: None,
             max_planning_s: None,
+            retain_finished_s: None,
             log: "info".into(),
         }
     }
@@ -210,6 +216,9 @@ impl Config {
         if let Some(v) = env("LAYUP_MAX_PLANNING_S") {
             self.max_planning_s = Some(parse("LAYUP_MAX_PLANNING_S", &v)?);
         }
+        if let Some(v) = env("LAYUP_RETAIN_FINISHED_S") {
+            self.retain_finished_s = Some(parse("LAYUP_RETAIN_FINISHED_S", &v)?);
+        }
         if let Some(v) = env("LAYUP_DB") {
             self.db = v;
         }
@@ -304,6 +313,14 @@ impl Config {
                 return Err((
                     "max_planning_s".into(),
                     format!("must be in [1, 1e6] s, got {t}"),
+                ));
+            }
+        }
+        if let Some(t) = self.retain_finished_s {
+            if !(t.is_finite() && (60.0..=1e10).contains(&t)) {
+                return Err((
+                    "retain_finished_s".into(),
+                    format!("must be in [60, 1e10] s, got {t}"),
                 ));
             }
         }
@@ -463,6 +480,21 @@ key = "/etc/layup/key.pem"
         .unwrap();
         assert_eq!(c.max_planning_s, Some(3600.0));
         assert_eq!(Config::default().max_planning_s, None);
+        let e = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_RETAIN_FINISHED_S", "10")]),
+        )
+        .unwrap_err();
+        assert_eq!(e.setting, "retain_finished_s");
+        let c = Config::load(
+            &Overrides::default(),
+            &env_of(&[("LAYUP_RETAIN_FINISHED_S", "604800")]),
+        )
+        .unwrap();
+        assert_eq!(c.retain_finished_s, Some(604800.0));
+        assert_eq!(Config::default().retain_finished_s, None);
+        let c = Config::from_toml("retain_finished_s = 2592000").unwrap();
+        assert_eq!(c.retain_finished_s, Some(2592000.0));
         // The queue is one SQLite file: another database's URL is named, not tried as a file.
         let e = Config::load(
             &Overrides::default(),

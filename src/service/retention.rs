@@ -3,7 +3,49 @@
 //! uploaded mold no job refers to. Each deletion is one transaction; what is still needed (a
 //! job queued or running, a mold a job names) is refused, not deleted.
 
-use super::store::{Store, StoreError};
+use std::time::Duration;
+
+use tracing::{info, warn};
+
+use super::store::{Store, StoreError, now_ms};
+
+/// Jobs (and batches) one retention transaction deletes at most: a long backlog is worked off
+/// in short write transactions that let submits and workers in between.
+const SWEEP_MAX: i64 = 100;
+
+/// Runs forever: every tenth of `retain_s` (at least 1 s, at most an hour, the first at once)
+/// deletes what nobody has used for `retain_s` seconds ([`Store::delete_expired`]).
+pub async fn expire_unused(store: Store, retain_s: f64) {
+    let every = Duration::from_secs_f64((retain_s / 10.0).clamp(1.0, 3600.0));
+    loop {
+        let cutoff = now_ms() - (retain_s * 1e3) as i64;
+        let mut total = Expired::default();
+        loop {
+            match store.delete_expired(cutoff, SWEEP_MAX).await {
+                Ok(e) => {
+                    total.jobs += e.jobs;
+                    total.batches += e.batches;
+                    if e.jobs + e.batches == 0 {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    warn!("retention: {e}");
+                    break;
+                }
+            }
+        }
+        if total.jobs + total.batches > 0 {
+            info!(
+                jobs = total.jobs,
+                batches = total.batches,
+                retain_s,
+                "retention: deleted what nobody used for retain_finished_s"
+            );
+        }
+        tokio::time::sleep(every).await;
+    }
+}
 
 /// What deleting a job did.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -31,6 +73,21 @@ pub enum BatchDeletion {
         jobs: i64,
     },
 }
+
+/// What one retention sweep ([`Store::delete_expired`]) deleted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Expired {
+    /// Jobs, those of the batches below included.
+    pub jobs: i64,
+    pub batches: i64,
+}
+
+/// A job nobody has used since `?1` (Unix ms): finished before it, and no decision stored since
+/// (a plan a cell still executes stays, however old; an execution is only ever updated with a
+/// decision).
+const UNUSED: &str = "(j.status IN ('succeeded', 'failed', 'cancelled') \
+     AND COALESCE(j.finished_at, j.updated_at) < ?1 \
+     AND NOT EXISTS (SELECT 1 FROM decisions d WHERE d.job_id = j.id AND d.created_at >= ?1))";
 
 /// What deleting a mold did.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -129,6 +186,45 @@ impl Store {
             .rows_affected() as i64;
         tx.commit().await?;
         Ok(Some(decisions))
+    }
+
+    /// Automatic retention: deletes up to `max` jobs that nobody has used since `cutoff_ms`
+    /// (Unix ms; see [`UNUSED`]) that belong to no batch, and up to `max` batches created
+    /// before it whose jobs are all such (with them; an emptied batch goes too), each as
+    /// [`Store::delete_job`] does, in one transaction. Uploaded molds are kept.
+    pub async fn delete_expired(&self, cutoff_ms: i64, max: i64) -> Result<Expired, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let jobs: Vec<String> = sqlx::query_scalar(&format!(
+            "SELECT j.id FROM jobs j WHERE j.batch_id IS NULL AND {UNUSED} \
+             ORDER BY j.finished_at LIMIT ?2"
+        ))
+        .bind(cutoff_ms)
+        .bind(max)
+        .fetch_all(&mut *tx)
+        .await?;
+        let batches: Vec<String> = sqlx::query_scalar(&format!(
+            "SELECT b.id FROM batches b WHERE b.created_at < ?1 \
+             AND NOT EXISTS (SELECT 1 FROM jobs j WHERE j.batch_id = b.id AND NOT {UNUSED}) \
+             ORDER BY b.created_at LIMIT ?2"
+        ))
+        .bind(cutoff_ms)
+        .bind(max)
+        .fetch_all(&mut *tx)
+        .await?;
+        let mut done = Expired::default();
+        for id in &jobs {
+            done.jobs += delete_jobs(&mut tx, "id", id).await?.0;
+        }
+        for id in &batches {
+            done.jobs += delete_jobs(&mut tx, "batch_id", id).await?.0;
+            done.batches += sqlx::query("DELETE FROM batches WHERE id = ?")
+                .bind(id)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected() as i64;
+        }
+        tx.commit().await?;
+        Ok(done)
     }
 
     /// Deletes an uploaded mold that no stored job names (`"mold": {"id": …}`).

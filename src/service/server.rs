@@ -92,6 +92,11 @@ pub async fn run(
         .map(|i| tokio::spawn(worker::run(Arc::clone(&app), i)))
         .collect();
 
+    // Automatic retention (off unless `retain_finished_s` is set).
+    let retention = config
+        .retain_finished_s
+        .map(|s| tokio::spawn(super::retention::expire_unused(store.clone(), s)));
+
     // REST.
     let router = rest::router(Arc::clone(&app));
     let mut rest_stop = stop_rx.clone();
@@ -187,6 +192,10 @@ pub async fn run(
         {
             warn!("a worker did not stop within 30 s; its lease will expire");
         }
+    }
+    if let Some(r) = retention {
+        // A sweep is one transaction: aborted, it rolls back.
+        r.abort();
     }
     let _ = stop_tx.send(true);
     for (name, t) in [("REST", rest_task), ("gRPC", grpc_task)] {
