@@ -1,6 +1,6 @@
 //! Prometheus metrics (`GET /metrics`): queue depth and jobs by state (read from the store at
 //! scrape time), plan and state-solve durations, jobs submitted and finished, monitoring
-//! decisions and their latency, HTTP requests.
+//! decisions and their latency, HTTP requests, what automatic retention deleted.
 
 use std::sync::OnceLock;
 
@@ -90,6 +90,13 @@ impl Metrics {
     pub fn monitor_decision(&self, case: &'static str, seconds: f64) {
         metrics::counter!("layup_monitor_decisions_total", "case" => case).increment(1);
         metrics::histogram!("layup_monitor_decision_seconds", "case" => case).record(seconds);
+    }
+
+    /// Automatic retention deleted `jobs` jobs and `batches` batches.
+    pub fn retention_deleted(&self, jobs: i64, batches: i64) {
+        metrics::counter!("layup_retention_deleted_total", "kind" => "job").increment(jobs as u64);
+        metrics::counter!("layup_retention_deleted_total", "kind" => "batch")
+            .increment(batches as u64);
     }
 
     pub fn http_request(&self, method: &str, status: u16, seconds: f64) {

@@ -1,4 +1,5 @@
-//! Deleting what the service stores, on request: a finished job with its plan, monitoring
+//! Deleting what the service stores, on request (and, with `retain_finished_s`, what nobody
+//! has used for that long: [`expire_unused`]): a finished job with its plan, monitoring
 //! history and executions; a batch whose jobs have all finished, with them; one execution of a plan (its stored session and its decisions); an
 //! uploaded mold no job refers to. Each deletion is one transaction; what is still needed (a
 //! job queued or running, a mold a job names) is refused, not deleted.
@@ -36,6 +37,7 @@ pub async fn expire_unused(store: Store, retain_s: f64) {
             }
         }
         if total.jobs + total.batches > 0 {
+            super::metrics::Metrics::get().retention_deleted(total.jobs, total.batches);
             info!(
                 jobs = total.jobs,
                 batches = total.batches,
