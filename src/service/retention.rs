@@ -149,11 +149,7 @@ impl Store {
             tx.rollback().await?;
             return Ok(BatchDeletion::Active { jobs: active });
         }
-        let (jobs, decisions, executions) = delete_jobs(&mut tx, "batch_id", id).await?;
-        sqlx::query("DELETE FROM batches WHERE id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
+        let (jobs, decisions, executions) = delete_batch_in(&mut tx, id).await?;
         tx.commit().await?;
         Ok(BatchDeletion::Deleted {
             jobs,
@@ -218,12 +214,8 @@ impl Store {
             done.jobs += delete_jobs(&mut tx, "id", id).await?.0;
         }
         for id in &batches {
-            done.jobs += delete_jobs(&mut tx, "batch_id", id).await?.0;
-            done.batches += sqlx::query("DELETE FROM batches WHERE id = ?")
-                .bind(id)
-                .execute(&mut *tx)
-                .await?
-                .rows_affected() as i64;
+            done.jobs += delete_batch_in(&mut tx, id).await?.0;
+            done.batches += 1;
         }
         tx.commit().await?;
         Ok(done)
@@ -264,6 +256,20 @@ impl Store {
         tx.commit().await?;
         Ok(MoldDeletion::Deleted)
     }
+}
+
+/// Deletes batch `id` with its jobs (as [`delete_jobs`]); returns how many jobs, decisions and
+/// executions went.
+async fn delete_batch_in(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    id: &str,
+) -> Result<(i64, i64, i64), StoreError> {
+    let deleted = delete_jobs(tx, "batch_id", id).await?;
+    sqlx::query("DELETE FROM batches WHERE id = ?")
+        .bind(id)
+        .execute(&mut **tx)
+        .await?;
+    Ok(deleted)
 }
 
 /// Deletes the jobs whose `column` (`id` or `batch_id`) is `value` with their plans, decisions
