@@ -926,3 +926,87 @@ fn a_plan_starts_on_the_branch_its_carried_moves_keep() {
     assert_eq!(p.counts.moves_blocked, 0);
     carried_moves_keep_the_arm_configuration(&job, &p);
 }
+
+/// The material-branch check is on by default at the monitor's halt limit: every stage of the
+/// small job's plan carries it, its sheet keeps its equilibrium (a flat table: no second one
+/// near), the forces respond to a 15 % error, and since every state holds, the plan is the one
+/// the search gives without the check (`search.material_branch = 0`: no stage carries it).
+#[test]
+fn every_stage_of_a_plan_keeps_its_equilibrium_with_the_material_off_by_the_halt_limit() {
+    let job = small_job(false);
+    let halt = job.monitor.material_halt_rel;
+    let p = planned(&job);
+    assert!(p.off_branch_stages.is_empty());
+    for s in &p.stages {
+        let b = s.material_branch.as_ref().expect("checked");
+        assert_eq!(b.material_rel, halt);
+        assert!(b.holds, "stage {}: {}", s.stage, b.detail);
+        for change in [b.softer_force_change_n, b.stiffer_force_change_n] {
+            let c = change.expect("settled");
+            assert!(
+                c > 1e-4,
+                "stage {}: a 15 % heavier sheet pulls more: {b:?}",
+                s.stage
+            );
+        }
+        assert!(b.force_second_difference_n.unwrap() <= b.force_limit_n);
+        assert!(b.shape_second_difference_m.unwrap() <= b.shape_limit_m);
+    }
+    for c in &p.counts.per_stage {
+        assert!(c.branch_checked >= 1, "stage {}", c.stage);
+        assert!(!c.rejected_by.contains_key("material_branch"), "{c:?}");
+    }
+    let mut off = job.clone();
+    off.search.material_branch_rel = Some(0.0);
+    let q = planned(&off);
+    assert!(q.stages.iter().all(|s| s.material_branch.is_none()));
+    assert_eq!(q.total_time_s, p.total_time_s);
+    for (a, b) in p.stages.iter().zip(&q.stages) {
+        for (ga, gb) in a.grasps.iter().zip(&b.grasps) {
+            assert_eq!(ga.position, gb.position, "stage {}", a.stage);
+        }
+    }
+    let mut ten = job.clone();
+    ten.search.material_branch_rel = Some(0.1);
+    let r = planned(&ten);
+    assert!(
+        r.stages
+            .iter()
+            .all(|s| s.material_branch.as_ref().unwrap().material_rel == 0.1)
+    );
+}
+
+/// When every state fails the check (here: a monitor that tolerates no force or shape change
+/// at all, so any response's curvature is too much), the search still returns the cheapest plan
+/// through the states that fail only it — the optimum without the check, since every cheaper
+/// path fails the same way — and says so: `off_branch_stages` lists every stage, `optimal` is
+/// false, and the counts name the check as the reason.
+#[test]
+fn a_plan_only_through_states_off_their_branch_is_returned_flagged() {
+    let mut job = small_job(false);
+    let optimum = {
+        let mut off = job.clone();
+        off.search.material_branch_rel = Some(0.0);
+        planned(&off)
+    };
+    job.monitor.force_tolerance_rel = 1e-12;
+    job.monitor.force_floor_n = 1e-12;
+    job.monitor.deviation_tolerance_m = 1e-15;
+    let p = planned(&job);
+    assert!(!p.optimal);
+    assert_eq!(p.off_branch_stages, (0..p.stages.len()).collect::<Vec<_>>());
+    assert!((p.total_time_s - optimum.total_time_s).abs() < 1e-12);
+    for s in &p.stages {
+        let b = s.material_branch.as_ref().unwrap();
+        assert!(!b.holds);
+        assert!(
+            b.detail.contains("another equilibrium is near"),
+            "{}",
+            b.detail
+        );
+    }
+    for c in &p.counts.per_stage {
+        assert_eq!(c.feasible, 0, "{c:?}");
+        assert!(c.rejected_by["material_branch"] >= 1, "{c:?}");
+    }
+}

@@ -263,6 +263,11 @@ pub struct SearchDoc {
     /// stage has none yet, fails with `time_limit` and what the search learned.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_limit: Option<f64>,
+    /// The material-branch check: every state of the plan must keep its equilibrium with the
+    /// bending rigidity and areal density off by this relative error both ways, in [0, 0.5]
+    /// (default: `monitor.material_halt_rel`, 0.15; 0: no check).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub material_branch: Option<f64>,
     /// Drop the bounding heuristic (all boundary edges, no symmetry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exhaustive: Option<bool>,
@@ -675,6 +680,7 @@ pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
         }
         p.lift_fractions = Some(l.clone());
     }
+    p.material_branch_rel = positive("material_branch", doc.material_branch, 0.0, 0.5)?;
     p.exhaustive = doc.exhaustive.unwrap_or(false);
     Ok(p)
 }

@@ -12,7 +12,7 @@ use super::correction_move::{Side, check_correction_move, check_onward_move};
 use super::decision::{
     Band, Case, Intervention, MonitorParams, Observed, QuantityError, Reference, Resim, decide,
 };
-use super::held::{Held, jaws, settle_held};
+use super::held::{Held, jaws, settle_held, with_material_error};
 use super::material_fit::{MaterialFit, ProbeSide, fit_material};
 use super::measure::{CLOUD_MEASURED, free_mask, judge_shape};
 use super::mold_band::MoldBandCache;
@@ -291,7 +291,7 @@ impl MonitorSession {
     /// The job with its material off by a relative error (bending rigidity × (1 + bending),
     /// areal density × (1 + density)); same mesh.
     pub fn perturbed(&self, bending: f64, density: f64) -> Option<Job> {
-        perturbed_from(&self.job, bending, density)
+        with_material_error(&self.job, bending, density)
     }
 
     /// The material the session believes a stage's sheet has: the model's, or the estimate a
@@ -482,29 +482,6 @@ impl MonitorSession {
                 judged.detail.as_deref().unwrap_or("constraint 8 fails")
             )
         })
-    }
-}
-
-/// `job` with its material off by a relative error (same mesh).
-pub(super) fn perturbed_from(job: &Job, bending: f64, density: f64) -> Option<Job> {
-    {
-        let m = job.part.model.material();
-        let material = crate::shell::Material::new(
-            m.areal_density_kg_m2() * (1.0 + density),
-            m.thickness_m(),
-            m.membrane().clone(),
-            m.bending_rigidity_nm() * (1.0 + bending),
-        )
-        .ok()?;
-        let model = crate::shell::ShellModel::with_bending(
-            job.part.model.mesh().clone(),
-            material,
-            job.part.model.bending_model(),
-        )
-        .ok()?;
-        let mut job = job.clone();
-        job.part.model = model;
-        Some(job)
     }
 }
 
@@ -839,7 +816,7 @@ fn pulled_apart(grasps: &[Grasp], forces: &[Vector3<f64>], by_m: f64) -> Vec<Gra
 
 /// `model` off by the signed relative error `err` (+: softer and heavier).
 fn along_belief(model: &Job, err: f64) -> Option<Job> {
-    perturbed_from(model, -err, err)
+    with_material_error(model, -err, err)
 }
 
 /// First probe of the force-restoring secant, m.
@@ -946,8 +923,10 @@ impl MonitorSession {
                 } else {
                     None
                 };
-                let soft = perturbed_from(&model, -PROBE, PROBE).and_then(|j| forces(&j, grasps));
-                let stiff = perturbed_from(&model, PROBE, -PROBE).and_then(|j| forces(&j, grasps));
+                let soft =
+                    with_material_error(&model, -PROBE, PROBE).and_then(|j| forces(&j, grasps));
+                let stiff =
+                    with_material_error(&model, PROBE, -PROBE).and_then(|j| forces(&j, grasps));
                 if soft.is_none() && stiff.is_none() {
                     return None;
                 }
@@ -1096,7 +1075,7 @@ impl MonitorSession {
         // steps on the re-simulated response, measured as the share of the observed force
         // change it explains (1 = all of it).
         let sign = err.signum();
-        let along = |m: f64| perturbed_from(&model, -sign * m, sign * m);
+        let along = |m: f64| with_material_error(&model, -sign * m, sign * m);
         let dd: f64 = delta.iter().map(|e| e.norm_squared()).sum();
         let share = |f: &[Vector3<f64>]| -> f64 {
             measured

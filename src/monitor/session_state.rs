@@ -13,7 +13,8 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::decision::Reference;
-use super::session::{MonitorSession, perturbed_from};
+use super::held::with_material_error;
+use super::session::MonitorSession;
 use crate::constraints::{ConstraintKind, ConstraintReport, ConstraintValue};
 use crate::part::Grasp;
 use crate::robot::Pose;
@@ -303,7 +304,7 @@ impl MonitorSession {
                     Some((_, _, j)) => Arc::clone(j),
                     None => {
                         let m = self.job().part.model.material();
-                        let j = perturbed_from(
+                        let j = with_material_error(
                             self.job(),
                             b.bending_rigidity_nm / m.bending_rigidity_nm() - 1.0,
                             b.areal_density_kg_m2 / m.areal_density_kg_m2() - 1.0,

@@ -4,6 +4,7 @@
 //! factorisation.
 
 use super::arm_choice::choose_arms;
+use super::branch::MaterialBranch;
 use super::{Candidate, SearchParams};
 use crate::constraints::{
     ARM_HORIZON_M, ArmClearance, ConstraintKind, ConstraintReport, Limits, SolvedState,
@@ -48,11 +49,23 @@ pub struct EvaluatedState {
     pub newton_iterations: usize,
     /// Vertices tacked on the mold beyond the draped zones.
     pub tacked: usize,
+    /// The material-branch check (`branch.rs`), once a candidate plan has asked for it.
+    pub branch: Option<MaterialBranch>,
 }
 
 impl EvaluatedState {
     pub fn feasible(&self) -> bool {
+        self.feasible_unless_branch() && self.branch.as_ref().is_none_or(|b| b.holds)
+    }
+
+    /// Solved and every constraint holds, whatever the material-branch check found.
+    pub fn feasible_unless_branch(&self) -> bool {
         self.outcome == StateOutcome::Evaluated && self.report.feasible()
+    }
+
+    /// Failed the material-branch check (and nothing else).
+    pub fn off_branch(&self) -> bool {
+        self.feasible_unless_branch() && self.branch.as_ref().is_some_and(|b| !b.holds)
     }
 
     /// Still a possible node of the plan (feasible, or not solved yet).
@@ -84,6 +97,7 @@ pub(crate) fn cheap_check(
         fem_solves: 0,
         newton_iterations: 0,
         tacked: 0,
+        branch: None,
     };
     let grasps = &state.candidate.grasps;
     let reach = reachability(robots, grasps, limits, &params.ik, None);

@@ -4,6 +4,7 @@
 
 mod ahead;
 mod arm_choice;
+mod branch;
 mod candidates;
 mod evaluate_stage;
 mod graph;
@@ -14,6 +15,7 @@ mod search;
 mod transition;
 
 pub use arm_choice::choose_arms;
+pub use branch::{BranchLimits, MaterialBranch, Response, judge};
 pub use candidates::ply_size_m;
 pub use candidates::{Candidate, StageFrame, impedance_point, stage_candidates};
 pub use evaluate_stage::{EvaluatedState, StateOutcome};

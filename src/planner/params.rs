@@ -48,6 +48,12 @@ pub struct SearchParams {
     /// none yet, what it learned. Checked between states and at every Newton iteration. Default
     /// none (the search runs until it has the optimum or has shown that no plan exists).
     pub time_limit_s: Option<f64>,
+    /// The material-branch check (`branch.rs`): every state of the plan must keep its
+    /// equilibrium with the bending rigidity and areal density off by this relative error both
+    /// ways (softer and heavier, stiffer and lighter). None (default): the monitor's halt limit
+    /// `monitor.material_halt_rel` (0.15), so a material error the monitor corrects instead of
+    /// halting does not move the sheet into another equilibrium; 0: no check.
+    pub material_branch_rel: Option<f64>,
     /// Drop the bounding heuristic: every outline edge, every pair of grasp points, no symmetry.
     pub exhaustive: bool,
     pub ik: IkParams,
@@ -68,6 +74,7 @@ impl Default for SearchParams {
             max_newton_iterations: 250,
             warm_start_within_m: 0.02,
             time_limit_s: None,
+            material_branch_rel: None,
             exhaustive: false,
             ik: IkParams::default(),
         }

@@ -84,6 +84,11 @@ pub struct PlanStage {
     pub vertices: Vec<[f64; 3]>,
     /// Vertices tacked onto the mold next to the drape line in the prediction.
     pub tacked_vertices: usize,
+    /// The material-branch check of this state (`search.material_branch`): whether the sheet
+    /// keeps this equilibrium with its material off both ways, and by how much its forces and
+    /// shape respond. Absent when the check is off or the search ran out of time first.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub material_branch: Option<super::branch::MaterialBranch>,
 }
 
 /// Per-stage search counts.
@@ -98,8 +103,10 @@ pub struct StageCounts {
     /// FEM solves (including tack re-solves).
     pub fem_solves: usize,
     pub not_converged: usize,
-    /// Solved states found feasible.
+    /// Solved states found feasible (constraints and, where checked, the material branch).
     pub feasible: usize,
+    /// Solved states given the material-branch check (those on a candidate plan).
+    pub branch_checked: usize,
     pub newton_iterations: usize,
     /// How many states each constraint rejected (a state can fail several).
     pub rejected_by: BTreeMap<String, usize>,
@@ -160,8 +167,13 @@ pub struct Plan {
     pub fraction: f64,
     /// True when no cheaper feasible plan exists among the candidate states; false when the
     /// job's time budget ran out first and this is the cheapest path through the states shown
-    /// feasible by then.
+    /// feasible by then, or when the plan had to take states that fail the material-branch
+    /// check (`off_branch_stages`).
     pub optimal: bool,
+    /// Stages whose state failed the material-branch check (`stages[i].material_branch`): the
+    /// plan goes through them only because no plan exists without them (then `optimal` is
+    /// false). Empty when every stage passed or the check is off.
+    pub off_branch_stages: Vec<usize>,
 }
 
 /// The closest-to-feasible state of a blocking stage.

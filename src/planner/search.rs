@@ -8,9 +8,12 @@
 //! node and edge of the final path is verified and every cheaper path ran through a state shown
 //! infeasible or a move shown impossible, so the result is the optimum over all feasible states
 //! and makeable moves — what evaluating everything first would give (a move is judged from the
-//! arm configuration the path brings to it) — at a fraction of the FEM solves. Threads a batch
-//! leaves idle solve states the search will likely ask for next into a cache (`ahead.rs`): that
-//! changes the wall time only.
+//! arm configuration the path brings to it) — at a fraction of the FEM solves. Before its moves
+//! are walked, each state of a path whose states are all feasible gets the material-branch check
+//! (`branch.rs`); a state that fails it is dropped like an infeasible one. Only when no plan
+//! exists without such states is the cheapest plan through them returned, with the check's
+//! findings in its stages. Threads a batch leaves idle solve states the search will likely ask
+//! for next into a cache (`ahead.rs`): that changes the wall time only.
 
 use std::collections::{BTreeMap, HashSet};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -20,6 +23,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 
 use super::ahead::{Pool, ShutdownOnDrop, Task};
+use super::branch::{BranchJobs, check as check_branch};
 use super::candidates::{StageFrame, stage_candidates};
 use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
@@ -275,6 +279,12 @@ pub fn plan(
     let out_of_time = || deadline.is_some_and(|d| Instant::now() >= d);
     let warm_within = params.warm_start_within_m;
     let n = part.zone_count();
+    let branch_jobs = BranchJobs::new(
+        job,
+        params
+            .material_branch_rel
+            .unwrap_or(job.monitor.material_halt_rel),
+    );
 
     // Candidates and cheap checks of every stage, at the first chord ratio; a stage is widened to
     // the next ratio only when it runs out of open states.
@@ -364,22 +374,30 @@ pub fn plan(
             }
             let t0 = Instant::now();
             let mut st = task.state.clone();
-            solve_state(
-                part,
-                &job.robots,
-                &job.limits,
-                &job.gravity,
-                &mut st,
-                ws,
-                task.warm.as_deref(),
-                params,
-            );
+            // A solved state is handed back for its material-branch check.
+            let checking = st.outcome == StateOutcome::Evaluated;
+            match (&branch_jobs, checking) {
+                (Some(b), true) => {
+                    st.branch = Some(check_branch(b, &st, &ws.interrupts, ws.deadline));
+                }
+                (None, true) => {}
+                (_, false) => solve_state(
+                    part,
+                    &job.robots,
+                    &job.limits,
+                    &job.gravity,
+                    &mut st,
+                    ws,
+                    task.warm.as_deref(),
+                    params,
+                ),
+            }
             let cut = ahead.is_some_and(|f| f.load(Ordering::SeqCst));
             if cut || cancel.load(Ordering::Relaxed) || out_of_time() {
                 return None;
             }
             let seconds = t0.elapsed().as_secs_f64();
-            if ahead.is_none() {
+            if ahead.is_none() && !checking {
                 report(task.key.0, seconds);
             }
             Some((st, seconds))
@@ -507,7 +525,22 @@ pub fn plan(
                 .map(|(l, &i)| (l, i))
                 .collect();
             if pending.is_empty() {
-                // Every state feasible: the moves between them.
+                // Every state feasible: their material-branch checks (a state that fails is no
+                // longer open: the path is recomputed), then the moves between them. A check is
+                // solved with its state's own shape as the warm start, so never taken from the
+                // ahead cache.
+                let unchecked: Vec<(usize, usize)> = path
+                    .iter()
+                    .enumerate()
+                    .filter(|&(l, &i)| branch_jobs.is_some() && states[l][i].branch.is_none())
+                    .map(|(l, &i)| (l, i))
+                    .collect();
+                if !unchecked.is_empty() {
+                    if out_of_time() || !solve_batch(&mut states, unchecked, Vec::new())? {
+                        break Ended::OutOfTime;
+                    }
+                    continue;
+                }
                 match walk(job, &states, &path, perimeter, &mut move_cache) {
                     Ok(w) => break Ended::Path(path, w),
                     Err((l, why)) => {
@@ -625,6 +658,25 @@ pub fn plan(
                 }
             }
             Ended::NoPath => {
+                // No plan through states that pass the material-branch check: the cheapest one
+                // through those that failed only it, if there is one (its stages say so).
+                let relaxed: Vec<Vec<bool>> = states
+                    .iter()
+                    .map(|l| l.iter().map(|s| s.feasible_unless_branch()).collect())
+                    .collect();
+                if states.iter().flatten().any(EvaluatedState::off_branch) {
+                    loop {
+                        let cost =
+                            |l: usize, i: usize, j: usize| cost_open(&nodes, &blocked, l, i, j);
+                        let Some(path) = cheapest_feasible_path(&relaxed, &cost) else {
+                            break;
+                        };
+                        match walk(job, &states, &path, perimeter, &mut move_cache) {
+                            Ok(w) => return Ok((path, w, false)),
+                            Err((l, why)) => block(&mut blocked, &mut blocked_moves, &path, l, why),
+                        }
+                    }
+                }
                 // Some stage ran out of states at every rung. Find every stage that has no feasible
                 // state: solve the remaining states of the stages not yet shown feasible (widened as
                 // far as needed), nearest-first, until one holds.
@@ -716,11 +768,18 @@ pub fn plan(
                     .map(|p| p.iter().map(v3).collect())
                     .unwrap_or_default(),
                 tacked_vertices: s.tacked,
+                material_branch: s.branch.clone(),
             }
         })
         .collect::<Vec<PlanStage>>();
     let stages = continuous_joints(stages, &job.robots);
+    let off_branch_stages = stages
+        .iter()
+        .filter(|s| s.material_branch.as_ref().is_some_and(|b| !b.holds))
+        .map(|s| s.stage)
+        .collect();
     Ok(Plan {
+        off_branch_stages,
         name: job.name.clone(),
         stages,
         total_time_s: total_time,
@@ -735,6 +794,10 @@ pub fn plan(
         optimal,
     })
 }
+
+/// The name a failed material-branch check is counted and explained under (`rejected_by`,
+/// `reasons`).
+const MATERIAL_BRANCH: &str = "material_branch";
 
 /// Records that the move from stage `l` to `l + 1` along `path` cannot be made (`why`): its
 /// edge is blocked, and counted with the first reason per starting stage.
@@ -862,6 +925,10 @@ fn reasons(layer: &[EvaluatedState]) -> BTreeMap<String, String> {
                         out.entry(k.name().to_string()).or_insert_with(|| d.clone());
                     }
                 }
+                if let Some(b) = s.branch.as_ref().filter(|b| !b.holds) {
+                    out.entry(MATERIAL_BRANCH.to_string())
+                        .or_insert_with(|| b.detail.clone());
+                }
             }
         }
     }
@@ -915,11 +982,17 @@ fn count(
                 }
                 StateOutcome::Evaluated => {
                     sc.solved += 1;
-                    if s.report.feasible() {
+                    if s.feasible() {
                         sc.feasible += 1;
                     }
                     for k in s.report.violated() {
                         *rejected.entry(k.name().into()).or_default() += 1;
+                    }
+                    if s.branch.as_ref().is_some_and(|b| !b.holds) {
+                        *rejected.entry(MATERIAL_BRANCH.into()).or_default() += 1;
+                    }
+                    if s.branch.is_some() {
+                        sc.branch_checked += 1;
                     }
                 }
             }
