@@ -63,6 +63,10 @@ fn job_of(name: &str) -> serde_json::Value {
 }
 
 fn build(job: &serde_json::Value) -> Result<(), layup::input::InputError> {
+    built(job).map(|_| ())
+}
+
+fn built(job: &serde_json::Value) -> Result<layup::input::Job, layup::input::InputError> {
     let name = job["mold"]["file"]
         .as_str()
         .unwrap()
@@ -74,7 +78,7 @@ fn build(job: &serde_json::Value) -> Result<(), layup::input::InputError> {
     ))
     .unwrap();
     let mold = mold_from_bytes(&stl, "part_b.stl", None, None, &Default::default()).unwrap();
-    JobDoc::from_json(&job.to_string())?.build(mold).map(|_| ())
+    JobDoc::from_json(&job.to_string())?.build(mold)
 }
 
 #[test]
@@ -295,6 +299,7 @@ fn json_schema_describes_the_job_format() {
                 ("search", "exhaustive") => serde_json::json!(false),
                 ("search", "bending") => serde_json::json!("hhj"),
                 ("search", "fraction") => serde_json::json!(0.05),
+                ("search", "material_branch") => serde_json::json!(0.1),
                 ("monitor", "gain_scales") => serde_json::json!([1.0]),
                 ("monitor", "min_coverage") => serde_json::json!(0.5),
                 ("monitor", "halt_factor") => serde_json::json!(2.0),
@@ -307,6 +312,25 @@ fn json_schema_describes_the_job_format() {
             assert!(r.is_ok(), "{section}.{k}: {:?}", r.err());
         }
     }
+}
+
+#[test]
+fn search_material_branch_is_checked_and_defaults_to_the_monitors_halt_limit() {
+    for bad in [serde_json::json!(-0.01), serde_json::json!(0.6)] {
+        let mut j = base_job();
+        j["search"]["material_branch"] = bad.clone();
+        let e = build(&j).unwrap_err();
+        assert_eq!(e.field, "search.material_branch", "{bad}: {e}");
+        assert!(e.reason.contains("[0, 0.5]"), "{e}");
+    }
+    let mut j = base_job();
+    j["search"]["material_branch"] = serde_json::json!("much");
+    assert!(build(&j).is_err());
+    let j = base_job();
+    assert_eq!(built(&j).unwrap().search.material_branch_rel, None);
+    let mut j = base_job();
+    j["search"]["material_branch"] = serde_json::json!(0);
+    assert_eq!(built(&j).unwrap().search.material_branch_rel, Some(0.0));
 }
 
 #[test]

@@ -823,8 +823,11 @@ fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
                         "m = {m}"
                     );
                 } else {
+                    // Cut short before every state was solved, or before the material-branch
+                    // checks of the final path ran (those stages carry none).
                     assert!(
-                        p.counts.states_solved < optimum.counts.states_solved,
+                        p.counts.states_solved < optimum.counts.states_solved
+                            || p.stages.iter().any(|s| s.material_branch.is_none()),
                         "m = {m}"
                     );
                 }

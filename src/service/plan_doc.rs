@@ -58,6 +58,22 @@ pub struct StageDoc {
     pub elastic_energy_j: f64,
     pub vertices: Vec<[f64; 3]>,
     pub tacked_vertices: usize,
+    /// Absent in plans stored before the material-branch check, or made with it off.
+    #[serde(default)]
+    pub material_branch: Option<MaterialBranchDoc>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct MaterialBranchDoc {
+    pub material_rel: f64,
+    pub holds: bool,
+    pub softer_force_change_n: Option<f64>,
+    pub stiffer_force_change_n: Option<f64>,
+    pub force_second_difference_n: Option<f64>,
+    pub force_limit_n: f64,
+    pub shape_second_difference_m: Option<f64>,
+    pub shape_limit_m: f64,
+    pub detail: String,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -95,6 +111,9 @@ pub struct PlanDoc {
     /// the budget existed were all complete searches).
     #[serde(default = "complete")]
     pub optimal: bool,
+    /// Absent in plans stored before the material-branch check.
+    #[serde(default)]
+    pub off_branch_stages: Vec<usize>,
 }
 
 fn complete() -> bool {
@@ -186,6 +205,20 @@ impl StageDoc {
             transition_time_s: self.transition_time_s,
             elastic_energy_j: self.elastic_energy_j,
             tacked_vertices: self.tacked_vertices as u32,
+            material_branch: self
+                .material_branch
+                .as_ref()
+                .map(|b| proto::MaterialBranch {
+                    material_rel: b.material_rel,
+                    holds: b.holds,
+                    softer_force_change_n: b.softer_force_change_n,
+                    stiffer_force_change_n: b.stiffer_force_change_n,
+                    force_second_difference_n: b.force_second_difference_n,
+                    force_limit_n: b.force_limit_n,
+                    shape_second_difference_m: b.shape_second_difference_m,
+                    shape_limit_m: b.shape_limit_m,
+                    detail: b.detail.clone(),
+                }),
         }
     }
 
@@ -228,6 +261,7 @@ impl PlanDoc {
             exhaustive: self.exhaustive,
             fraction: self.fraction,
             optimal: self.optimal,
+            off_branch_stages: self.off_branch_stages.iter().map(|&s| s as u32).collect(),
         }
     }
 }

@@ -65,8 +65,16 @@ def main(binary):
         assert plan.total_time_s == rest["total_time_s"], "total_time_s"
         assert plan.counts.moves_checked == rest["counts"]["moves_checked"] >= 2, "moves_checked"
         assert not plan.stages[0].grasps[0].move_kind and plan.stages[1].grasps[0].move_kind
+        assert list(plan.off_branch_stages) == rest["off_branch_stages"] == [], "off_branch_stages"
         for g, r in zip(plan.stages, rest["stages"]):
             assert g.transition_time_s == r["transition_time_s"]
+            # The material-branch check (on by default): the table job's stages all hold.
+            assert g.HasField("material_branch"), "material_branch missing"
+            mb, rmb = g.material_branch, r["material_branch"]
+            assert mb.holds and rmb["holds"], rmb
+            assert mb.material_rel == rmb["material_rel"] == 0.15, "material_rel"
+            assert mb.softer_force_change_n == rmb["softer_force_change_n"] > 0
+            assert mb.force_limit_n == rmb["force_limit_n"] and mb.detail == rmb["detail"]
             for gg, rg in zip(g.grasps, r["grasps"]):
                 assert list(gg.joints_rad) == rg["joints"], "joints"
                 # The arms' clearances (proto3 optional doubles: present when the plan has them).
