@@ -692,6 +692,9 @@ fn the_dome_flank_example_plans_with_the_grippers_on_its_far_end_coming_down_wit
 fn the_ramp_tool_example_plans_with_the_grippers_on_its_far_end_closing_in_on_the_front() {
     let job = example_job("part_a", |doc| {
         doc["ply"]["edge_length"] = serde_json::json!(0.035);
+        // The grasps' geometry without the material-branch check: with it this plan takes ~4×
+        // as long in a debug build (BENCHMARKS.md, session 34); the check has its own tests.
+        doc["search"]["material_branch"] = serde_json::json!(0);
     });
     let p = planned(&job);
     assert_eq!(p.stages.len(), 9);
@@ -784,6 +787,9 @@ fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
     job.limits.max_draping_distance_m = 0.1;
     job.limits.max_droop_m = 1.0;
     job.search.time_limit_s = None;
+    // Without the material-branch check: the sleep below counts solved states, and the checks
+    // of the final path (which report no progress) would always come after the last of them.
+    job.search.material_branch_rel = Some(0.0);
     // One thread: the sleep below holds up the whole search, so at most m states are solved.
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -823,11 +829,8 @@ fn a_planning_time_budget_bounds_the_search_and_reports_what_it_knows() {
                         "m = {m}"
                     );
                 } else {
-                    // Cut short before every state was solved, or before the material-branch
-                    // checks of the final path ran (those stages carry none).
                     assert!(
-                        p.counts.states_solved < optimum.counts.states_solved
-                            || p.stages.iter().any(|s| s.material_branch.is_none()),
+                        p.counts.states_solved < optimum.counts.states_solved,
                         "m = {m}"
                     );
                 }
