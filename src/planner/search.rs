@@ -641,6 +641,19 @@ pub fn plan(
                     // the states shown feasible whose moves can be made, a valid plan that is not
                     // proven optimal.
                     let Some(path) = cheapest_feasible_path(&feasible, &cost) else {
+                        // None through states that pass the material-branch check: one through
+                        // those that failed only it, flagged, rather than no plan.
+                        if let Some(found) = through_off_branch(
+                            job,
+                            &states,
+                            perimeter,
+                            &mut blocked,
+                            &mut blocked_moves,
+                            &mut move_cache,
+                            &|b, l, i, j| cost_open(&nodes, b, l, i, j),
+                        ) {
+                            break Ok(found);
+                        }
                         break Err(PlanError::TimeLimit(Box::new(no_plan_report(
                             job,
                             &states,
@@ -660,22 +673,16 @@ pub fn plan(
             Ended::NoPath => {
                 // No plan through states that pass the material-branch check: the cheapest one
                 // through those that failed only it, if there is one (its stages say so).
-                let relaxed: Vec<Vec<bool>> = states
-                    .iter()
-                    .map(|l| l.iter().map(|s| s.feasible_unless_branch()).collect())
-                    .collect();
-                if states.iter().flatten().any(EvaluatedState::off_branch) {
-                    loop {
-                        let cost =
-                            |l: usize, i: usize, j: usize| cost_open(&nodes, &blocked, l, i, j);
-                        let Some(path) = cheapest_feasible_path(&relaxed, &cost) else {
-                            break;
-                        };
-                        match walk(job, &states, &path, perimeter, &mut move_cache) {
-                            Ok(w) => return Ok((path, w, false)),
-                            Err((l, why)) => block(&mut blocked, &mut blocked_moves, &path, l, why),
-                        }
-                    }
+                if let Some(found) = through_off_branch(
+                    job,
+                    &states,
+                    perimeter,
+                    &mut blocked,
+                    &mut blocked_moves,
+                    &mut move_cache,
+                    &|b, l, i, j| cost_open(&nodes, b, l, i, j),
+                ) {
+                    return Ok(found);
                 }
                 // Some stage ran out of states at every rung. Find every stage that has no feasible
                 // state: solve the remaining states of the stages not yet shown feasible (widened as
@@ -795,6 +802,39 @@ pub fn plan(
     })
 }
 
+/// The cheapest path through the states that are feasible or fail only the material-branch
+/// check, whose moves can be made (an edge found impossible is blocked on the way), with its
+/// walk; None when no state failed the check or there is no such path. Not proven optimal.
+#[allow(clippy::too_many_arguments)]
+fn through_off_branch(
+    job: &Job,
+    states: &[Vec<EvaluatedState>],
+    perimeter: f64,
+    blocked: &mut HashSet<(usize, usize, usize)>,
+    blocked_moves: &mut BTreeMap<usize, (usize, String)>,
+    move_cache: &mut MoveCache,
+    cost: &dyn Fn(&HashSet<(usize, usize, usize)>, usize, usize, usize) -> f64,
+) -> Option<(Vec<usize>, Vec<Walked>, bool)> {
+    if !states.iter().flatten().any(EvaluatedState::off_branch) {
+        return None;
+    }
+    let relaxed: Vec<Vec<bool>> = states
+        .iter()
+        .map(|l| {
+            l.iter()
+                .map(EvaluatedState::feasible_unless_branch)
+                .collect()
+        })
+        .collect();
+    loop {
+        let path = cheapest_feasible_path(&relaxed, &|l, i, j| cost(blocked, l, i, j))?;
+        match walk(job, states, &path, perimeter, move_cache) {
+            Ok(w) => return Some((path, w, false)),
+            Err((l, why)) => block(blocked, blocked_moves, &path, l, why),
+        }
+    }
+}
+
 /// The name a failed material-branch check is counted and explained under (`rejected_by`,
 /// `reasons`).
 const MATERIAL_BRANCH: &str = "material_branch";
@@ -882,6 +922,7 @@ fn no_plan_report(
                         .violated()
                         .iter()
                         .map(|k| k.name().to_string())
+                        .chain(s.off_branch().then(|| MATERIAL_BRANCH.to_string()))
                         .collect(),
                     constraints: s.report.clone(),
                 });
