@@ -802,6 +802,9 @@ pub fn plan(
     })
 }
 
+/// Edges (stage, from, to) whose move cannot be made.
+type Blocked = HashSet<(usize, usize, usize)>;
+
 /// The cheapest path through the states that are feasible or fail only the material-branch
 /// check, whose moves can be made (an edge found impossible is blocked on the way), with its
 /// walk; None when no state failed the check or there is no such path. Not proven optimal.
@@ -810,10 +813,10 @@ fn through_off_branch(
     job: &Job,
     states: &[Vec<EvaluatedState>],
     perimeter: f64,
-    blocked: &mut HashSet<(usize, usize, usize)>,
+    blocked: &mut Blocked,
     blocked_moves: &mut BTreeMap<usize, (usize, String)>,
     move_cache: &mut MoveCache,
-    cost: &dyn Fn(&HashSet<(usize, usize, usize)>, usize, usize, usize) -> f64,
+    cost: &dyn Fn(&Blocked, usize, usize, usize) -> f64,
 ) -> Option<(Vec<usize>, Vec<Walked>, bool)> {
     if !states.iter().flatten().any(EvaluatedState::off_branch) {
         return None;
