@@ -20,7 +20,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::EvaluatedState;
 use crate::geometry::Point3;
@@ -29,8 +29,9 @@ use crate::monitor::MonitorParams;
 use crate::monitor::held::{settle_held_in, with_material_error};
 use crate::shell::Workspace;
 
-/// What the check found for one state (the plan's `stages[i].material_branch`).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// What the check found for one state (the plan's `stages[i].material_branch`; read back from
+/// stored plans by the service).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MaterialBranch {
     /// The relative material error checked, both ways.
     pub material_rel: f64,

@@ -60,20 +60,7 @@ pub struct StageDoc {
     pub tacked_vertices: usize,
     /// Absent in plans stored before the material-branch check, or made with it off.
     #[serde(default)]
-    pub material_branch: Option<MaterialBranchDoc>,
-}
-
-#[derive(Clone, Debug, Deserialize)]
-pub struct MaterialBranchDoc {
-    pub material_rel: f64,
-    pub holds: bool,
-    pub softer_force_change_n: Option<f64>,
-    pub stiffer_force_change_n: Option<f64>,
-    pub force_second_difference_n: Option<f64>,
-    pub force_limit_n: f64,
-    pub shape_second_difference_m: Option<f64>,
-    pub shape_limit_m: f64,
-    pub detail: String,
+    pub material_branch: Option<crate::planner::MaterialBranch>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
