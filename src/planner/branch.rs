@@ -128,8 +128,20 @@ pub fn judge(
     {
         let d = (fs + ft - f0 * 2.0).norm();
         let lim = limit_of(f0);
-        if d / lim > worst.0 {
-            worst = (d / lim, d, lim, k);
+        // A force that is not a number is no linear response (it fails, named as the worst).
+        if !d.is_finite() {
+            worst = (f64::INFINITY, d, lim, k);
+            break;
+        }
+        let ratio = if lim > 0.0 {
+            d / lim
+        } else if d > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        };
+        if ratio > worst.0 {
+            worst = (ratio, d, lim, k);
         }
     }
     let mut second: Vec<f64> = nominal
@@ -148,7 +160,7 @@ pub fn judge(
     };
     out.shape_second_difference_m = Some(shape);
     let force_holds = worst.0 <= 1.0;
-    if worst.0.is_finite() {
+    if worst.0 > f64::NEG_INFINITY {
         out.force_second_difference_n = Some(worst.1);
         out.force_limit_n = worst.2;
     }
@@ -157,6 +169,11 @@ pub fn judge(
     out.detail = if out.holds {
         format!(
             "keeps its equilibrium with the material {pct:.0} % softer and heavier or stiffer and lighter"
+        )
+    } else if !force_holds && !worst.1.is_finite() {
+        format!(
+            "with the material {pct:.0} % off, gripper {k}'s force is not a number: the re-solves give no response to judge",
+            k = worst.3
         )
     } else if !force_holds {
         format!(
@@ -358,6 +375,41 @@ mod tests {
             !b.holds && b.detail.contains("stiffer and lighter"),
             "{}",
             b.detail
+        );
+    }
+
+    #[test]
+    fn a_force_that_is_not_a_number_fails_and_so_does_any_change_against_a_zero_limit() {
+        let n = nominal();
+        let mut s = moved(1.0, 0.0);
+        s.forces[1] = v(f64::NAN, 0.0, 0.0);
+        let b = judge(0.15, &n, Some(&s), Some(&moved(-1.0, 0.0)), LIMITS);
+        assert!(!b.holds, "{b:?}");
+        assert!(b.detail.contains("gripper 1") && b.detail.contains("not a number"));
+        // With no force floor and no tolerance, any second difference exceeds its limit of 0 N.
+        let zero = BranchLimits {
+            force_tolerance_rel: 0.0,
+            force_floor_n: 0.0,
+            shape_tolerance_m: 0.02,
+        };
+        let b = judge(
+            0.15,
+            &n,
+            Some(&moved(1.0, 0.1)),
+            Some(&moved(-1.0, 0.1)),
+            zero,
+        );
+        assert!(!b.holds, "{b:?}");
+        let b = judge(
+            0.15,
+            &n,
+            Some(&moved(1.0, 0.0)),
+            Some(&moved(-1.0, 0.0)),
+            zero,
+        );
+        assert!(
+            b.holds,
+            "an exactly linear response meets even a zero limit: {b:?}"
         );
     }
 }
