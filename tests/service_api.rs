@@ -484,6 +484,11 @@ async fn tokens_and_roles_on_rest_and_grpc() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::PermissionDenied);
+    let e = g
+        .delete_job(with(reader, proto::DeleteJobRequest { job_id: id.clone() }))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::PermissionDenied, "a reader does not delete");
     let obs = tokio_stream::iter(vec![proto::Observation {
         job_id: id.clone(),
         ..Default::default()

@@ -145,6 +145,18 @@ async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
     let slow = slow["id"].as_str().unwrap().to_string();
     let (code, e) = delete(&s, &format!("/v1/jobs/{slow}")).await;
     assert_eq!((code, &e["error"]), (409, &json!("job_active")), "{e}");
+    let refused = g
+        .delete_job(proto::DeleteJobRequest {
+            job_id: slow.clone(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(
+        refused.code(),
+        tonic::Code::FailedPrecondition,
+        "{refused:?}"
+    );
+    assert!(refused.message().contains("CancelJob"), "{refused:?}");
     client()
         .post(s.url(&format!("/v1/jobs/{slow}/cancel")))
         .send()
@@ -193,11 +205,34 @@ async fn finished_jobs_executions_and_unused_molds_can_be_deleted() {
     drop(feed);
     let (code, _) = get_json(&s, &format!("/v1/jobs/{a}/plan")).await;
     assert_eq!(code, 200);
-    let (code, v) = delete(&s, &format!("/v1/jobs/{slow}")).await;
+    // A cancelled job, over gRPC: gone for both front ends; deleted once.
+    let gone = g
+        .delete_job(proto::DeleteJobRequest {
+            job_id: slow.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(
-        (code, &v["deleted"]),
-        (200, &json!("job")),
-        "a cancelled job: {v}"
+        (gone.job_id.as_str(), gone.decisions, gone.executions),
+        (slow.as_str(), 0, 0)
+    );
+    let (code, _) = get_json(&s, &format!("/v1/jobs/{slow}")).await;
+    assert_eq!(code, 404, "a cancelled job deleted over gRPC");
+    for id in [slow.clone(), "no-such-job".into()] {
+        let e = g
+            .delete_job(proto::DeleteJobRequest { job_id: id })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::NotFound, "{e:?}");
+    }
+    let e = g
+        .delete_job(proto::DeleteJobRequest::default())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        (e.code(), e.message()),
+        (tonic::Code::InvalidArgument, "job_id: required")
     );
     let (_, list) = get_json(&s, "/v1/jobs").await;
     let ids: Vec<&str> = list["jobs"]

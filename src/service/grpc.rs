@@ -1,4 +1,4 @@
-//! gRPC (tonic) `layup.v1.Planner`: submit/get/cancel jobs, fetch the plan, stream its stages,
+//! gRPC (tonic) `layup.v1.Planner`: submit/get/cancel/delete jobs, fetch the plan, stream its stages,
 //! watch a job's progress, and the bidirectional `Monitor` stream. Thin: auth, convert, call the
 //! same operations as REST (`service::jobs`).
 
@@ -156,6 +156,21 @@ impl Planner for PlannerService {
         need_id(&id)?;
         let v = jobs::cancel(&self.app, &id).await.map_err(st)?;
         Ok(Response::new(job_message(&v)))
+    }
+
+    async fn delete_job(
+        &self,
+        req: Request<proto::DeleteJobRequest>,
+    ) -> Result<Response<proto::DeleteJobResponse>, Status> {
+        self.authorize(&req, Access::Role(Role::Submit))?;
+        let id = req.into_inner().job_id;
+        need_id(&id)?;
+        let d = jobs::delete(&self.app, &id).await.map_err(st)?;
+        Ok(Response::new(proto::DeleteJobResponse {
+            job_id: id,
+            decisions: d.decisions.max(0) as u64,
+            executions: d.executions.max(0) as u64,
+        }))
     }
 
     async fn get_plan(

@@ -1,11 +1,12 @@
 //! Job operations shared by REST and gRPC: submit (validated, durable before it answers), get,
-//! cancel, and the plan of a finished job. Both front ends call these, so they agree.
+//! cancel, delete, and the plan of a finished job. Both front ends call these, so they agree.
 
 use axum::http::StatusCode;
 
 use super::api_error::ApiError;
 use super::app::App;
 use super::job_input::prepare;
+use super::retention::JobDeletion;
 use super::store::{NewJob, now_ms};
 use super::views::JobView;
 
@@ -119,6 +120,39 @@ pub async fn cancel(app: &App, id: &str) -> Result<JobView, ApiError> {
     app.cancel_live(id);
     app.changed(id);
     get(app, id).await
+}
+
+/// What deleting a job removed with it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Deleted {
+    pub decisions: i64,
+    pub executions: i64,
+}
+
+/// Deletes a finished job (succeeded, failed or cancelled) with its plan, decisions and
+/// executions: 404 when there is no such job, 409 while it is queued or running.
+pub async fn delete(app: &App, id: &str) -> Result<Deleted, ApiError> {
+    match app.store.delete_job(id).await? {
+        JobDeletion::Deleted {
+            decisions,
+            executions,
+        } => {
+            tracing::info!(job = %id, decisions, executions, "job deleted");
+            Ok(Deleted {
+                decisions,
+                executions,
+            })
+        }
+        JobDeletion::NotFound => Err(ApiError::not_found("job", id)),
+        JobDeletion::Active { status } => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "job_active",
+            format!(
+                "job `{id}` is {status}: cancel it (POST /v1/jobs/{id}/cancel, or gRPC CancelJob) \
+                 before deleting it"
+            ),
+        )),
+    }
 }
 
 /// PLAN.json of a job: 404 when there is no such job, 409 while it is not (or did not) succeed.

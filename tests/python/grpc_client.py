@@ -1,6 +1,6 @@
 """A Python gRPC client that knows nothing of the .proto: it discovers layup.v1.Planner by
 reflection, checks health, submits the example table job over REST, watches it over gRPC until it
-ends, and compares GetPlan with the REST plan.
+ends, compares GetPlan with the REST plan, and deletes the job.
 
     python tests/python/grpc_client.py PATH/TO/layup      (needs grpcio, grpcio-reflection)
 
@@ -10,6 +10,7 @@ Run by .ci/run in a virtualenv; exits non-zero on any mismatch.
 import json
 import os
 import sys
+import urllib.error
 import urllib.request
 
 import grpc
@@ -98,7 +99,22 @@ def main(binary):
             raise AssertionError("GetJob of an unknown id succeeded")
         except grpc.RpcError as e:
             assert e.code() == grpc.StatusCode.NOT_FOUND, e.code()
-        print(f"python gRPC client: reflection, health, WatchJob, GetPlan = REST ({len(plan.stages)} stages): ok")
+
+        # DeleteJob: the finished job goes for both front ends; a second delete is NOT_FOUND.
+        req, delete_job = stub(planner, "DeleteJob")
+        gone = delete_job(req(job_id=job_id), timeout=30)
+        assert gone.job_id == job_id and gone.decisions == 0 and gone.executions == 0, gone
+        try:
+            urllib.request.urlopen(f"{http}/v1/jobs/{job_id}", timeout=30)
+            raise AssertionError("the job deleted over gRPC is still served over REST")
+        except urllib.error.HTTPError as e:
+            assert e.code == 404, e.code
+        try:
+            delete_job(req(job_id=job_id), timeout=10)
+            raise AssertionError("DeleteJob of a deleted job succeeded")
+        except grpc.RpcError as e:
+            assert e.code() == grpc.StatusCode.NOT_FOUND, e.code()
+        print(f"python gRPC client: reflection, health, WatchJob, GetPlan = REST ({len(plan.stages)} stages), DeleteJob: ok")
     finally:
         server.kill()
         server.wait()

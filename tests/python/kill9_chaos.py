@@ -47,6 +47,9 @@ def wait_up(p):
     raise SystemExit("server not ready")
 table = json.load(open(os.path.join(REPO, "examples/table_job.json")))
 parta = json.load(open(os.path.join(REPO, "examples/parts/part_a.json")))
+# Part A without the material-branch check (3x its planning time): what is checked here is the
+# queue and the store under kill -9, and the drain stays within minutes; table jobs keep it on.
+parta.setdefault("search", {})["material_branch"] = 0
 parts = {"table": table, "part_a": parta}
 submitted = {}   # key -> (id, kind)
 try:
@@ -74,8 +77,10 @@ while time.time() < deadline:
             submitted[key] = (js["id"], kind)
         else:
             raise SystemExit(f"submit {st} {js}")
-    if submitted and random.random() < 0.3:
-        key = random.choice(list(submitted)); body = json.loads(json.dumps(parts[submitted[key][1]])); body["name"] = key
+    # (A deleted job's key is free again: re-submitting it makes a new job, so those are skipped.)
+    live = [k for k in submitted if k not in deleted]
+    if live and random.random() < 0.3:
+        key = random.choice(live); body = json.loads(json.dumps(parts[submitted[key][1]])); body["name"] = key
         try:
             st, js = req("POST", "/v1/jobs", body, {"Idempotency-Key": key})
             assert st in (200, 202) and js["id"] == submitted[key][0], (st, js, submitted[key])

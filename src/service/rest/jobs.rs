@@ -17,7 +17,6 @@ use crate::service::app::App;
 use crate::service::auth::{Access, Role};
 use crate::service::jobs::{self, SubmitOptions};
 use crate::service::plan_doc::PlanDoc;
-use crate::service::retention::JobDeletion;
 use crate::service::store::{JobFilter, STATUSES, now_ms};
 use crate::service::views::{DeletedView, JobView};
 
@@ -299,30 +298,15 @@ pub async fn delete_job(
     Path(id): Path<String>,
 ) -> Result<Json<DeletedView>, ApiError> {
     authorize(&app, &headers, Access::Role(Role::Submit))?;
-    match app.store.delete_job(&id).await? {
-        JobDeletion::Deleted {
-            decisions,
-            executions,
-        } => {
-            tracing::info!(job = %id, decisions, executions, "job deleted");
-            Ok(Json(DeletedView {
-                deleted: "job",
-                id,
-                job_id: None,
-                jobs: None,
-                decisions: Some(decisions),
-                executions: Some(executions),
-            }))
-        }
-        JobDeletion::NotFound => Err(ApiError::not_found("job", &id)),
-        JobDeletion::Active { status } => Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "job_active",
-            format!(
-                "job `{id}` is {status}: cancel it (POST /v1/jobs/{id}/cancel) before deleting it"
-            ),
-        )),
-    }
+    let d = jobs::delete(&app, &id).await?;
+    Ok(Json(DeletedView {
+        deleted: "job",
+        id,
+        job_id: None,
+        jobs: None,
+        decisions: Some(d.decisions),
+        executions: Some(d.executions),
+    }))
 }
 
 /// The plan (PLAN.json, as `layup plan --out` writes it).
