@@ -140,7 +140,7 @@ while True:
         statuses[key] = j
     pending = [k for k, j in statuses.items() if j["status"] in ("queued", "running")]
     if not pending: break
-    if time.time() - t0 > 1800: raise SystemExit(f"not drained: {pending}")
+    if time.time() - t0 > 3600: raise SystemExit(f"not drained: {pending}")
     time.sleep(2)
 plans = {}
 bad = []

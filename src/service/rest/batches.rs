@@ -132,7 +132,7 @@ async fn view(app: &App, id: &str) -> Result<BatchView, ApiError> {
 /// error's `field` starts with `jobs[i]`) and nothing is stored. With an `Idempotency-Key`
 /// already used for the same request, the batch stored then comes back (200).
 #[utoipa::path(
-    post, path = "/v1/batches", tag = "batches",
+    post, path = "/v1/batches", operation_id = "submit_batch", tag = "batches",
     params(("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 200, description = "Re-submits with the same key return the same batch (1 to 200 visible ASCII characters)")),
     request_body = BatchRequest,
     responses(
@@ -208,7 +208,7 @@ pub async fn submit(
 
 /// A batch: counts by status and its jobs.
 #[utoipa::path(
-    get, path = "/v1/batches/{id}", tag = "batches",
+    get, path = "/v1/batches/{id}", operation_id = "get_batch", tag = "batches",
     params(("id" = String, Path, description = "Batch id")),
     responses((status = 200, body = BatchView), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
     security(("bearer" = []))
@@ -224,7 +224,7 @@ pub async fn get_batch(
 
 /// List batches, newest first, with keyset pagination (each with its job counts).
 #[utoipa::path(
-    get, path = "/v1/batches", tag = "batches", params(BatchListQuery),
+    get, path = "/v1/batches", operation_id = "list_batches", tag = "batches", params(BatchListQuery),
     responses((status = 200, body = BatchPage), (status = 400, body = ErrorBody),
               (status = 401, body = ErrorBody)),
     security(("bearer" = []))
@@ -256,7 +256,7 @@ pub async fn list(
 /// Cancel every unfinished job of a batch: queued ones at once, running ones at their
 /// planner's next checkpoint. Finished jobs keep their results.
 #[utoipa::path(
-    post, path = "/v1/batches/{id}/cancel", tag = "batches",
+    post, path = "/v1/batches/{id}/cancel", operation_id = "cancel_batch", tag = "batches",
     params(("id" = String, Path, description = "Batch id")),
     responses((status = 202, description = "Cancelled or cancellation requested", body = BatchView),
               (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
@@ -283,7 +283,7 @@ pub async fn cancel(
 /// Delete a batch whose jobs have all finished, with its jobs (their plans, decisions and
 /// executions). A batch with jobs queued or running is refused: cancel it first.
 #[utoipa::path(
-    delete, path = "/v1/batches/{id}", tag = "batches",
+    delete, path = "/v1/batches/{id}", operation_id = "delete_batch", tag = "batches",
     params(("id" = String, Path, description = "Batch id")),
     responses((status = 200, description = "Deleted", body = DeletedView),
               (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),

@@ -90,7 +90,7 @@ pub(super) fn idempotency_key(h: &HeaderMap) -> Result<Option<String>, ApiError>
 /// The job is validated (mesh, draping, zones) and stored durably before the answer. With an
 /// `Idempotency-Key` already used for the same body, the existing job comes back (200).
 #[utoipa::path(
-    post, path = "/v1/jobs", tag = "jobs",
+    post, path = "/v1/jobs", operation_id = "submit_job", tag = "jobs",
     params(SubmitQuery, ("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 200, description = "Re-submits with the same key return the same job (1 to 200 visible ASCII characters)")),
     request_body(content = Object, content_type = "application/json", description = "A JOB document (schemas/job.schema.json; components.schemas.Job)"),
     responses(
@@ -189,7 +189,7 @@ pub(super) fn next_cursor(rows: usize, limit: i64, last: Option<(i64, &str)>) ->
 
 /// List jobs, newest first, with filters and keyset pagination.
 #[utoipa::path(
-    get, path = "/v1/jobs", tag = "jobs", params(ListQuery),
+    get, path = "/v1/jobs", operation_id = "list_jobs", tag = "jobs", params(ListQuery),
     responses(
         (status = 200, body = JobPage),
         (status = 400, body = ErrorBody),
@@ -243,7 +243,7 @@ pub async fn list(
 
 /// A job: status, progress per stage, timings, attempts, error.
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}", tag = "jobs",
+    get, path = "/v1/jobs/{id}", operation_id = "get_job", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses((status = 200, body = JobView), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
     security(("bearer" = []))
@@ -260,7 +260,7 @@ pub async fn get_job(
 /// Cancel a job: a queued job at once, a running one at its planner's next checkpoint (well
 /// under a second).
 #[utoipa::path(
-    post, path = "/v1/jobs/{id}/cancel", tag = "jobs",
+    post, path = "/v1/jobs/{id}/cancel", operation_id = "cancel_job", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 202, description = "Cancelled or cancellation requested", body = JobView),
@@ -282,7 +282,7 @@ pub async fn cancel(
 /// Delete a finished job (succeeded, failed or cancelled) with its plan, monitoring decisions
 /// and executions. A queued or running job is refused: cancel it first.
 #[utoipa::path(
-    delete, path = "/v1/jobs/{id}", tag = "jobs",
+    delete, path = "/v1/jobs/{id}", operation_id = "delete_job", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "Deleted", body = DeletedView),
@@ -311,7 +311,7 @@ pub async fn delete_job(
 
 /// The plan (PLAN.json, as `layup plan --out` writes it).
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}/plan", tag = "jobs",
+    get, path = "/v1/jobs/{id}/plan", operation_id = "get_plan", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "PLAN.json", body = Object),
@@ -349,7 +349,7 @@ fn stage_doc(text: &str, stage: &str) -> Result<(PlanDoc, usize), ApiError> {
 /// One stage's archived data: grasps, constraint values, the predicted sheet (vertex positions,
 /// m) with the mesh triangles and rest positions.
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}/stages/{stage}", tag = "jobs",
+    get, path = "/v1/jobs/{id}/stages/{stage}", operation_id = "get_stage", tag = "jobs",
     params(("id" = String, Path, description = "Job id"), ("stage" = usize, Path, description = "0-based stage")),
     responses(
         (status = 200, body = Object),
@@ -379,7 +379,7 @@ pub async fn stage(
 
 /// A stage's predicted sheet as Wavefront OBJ (m).
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}/stages/{stage}/sheet.obj", tag = "jobs",
+    get, path = "/v1/jobs/{id}/stages/{stage}/sheet.obj", operation_id = "get_stage_sheet_obj", tag = "jobs",
     params(("id" = String, Path, description = "Job id"), ("stage" = usize, Path, description = "0-based stage")),
     responses(
         (status = 200, description = "OBJ text", content_type = "model/obj", body = String),

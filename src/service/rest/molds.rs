@@ -45,7 +45,7 @@ pub struct MoldList {
 
 /// Upload a mold mesh (raw STL, OBJ or PLY body).
 #[utoipa::path(
-    post, path = "/v1/molds", tag = "molds", params(UploadQuery),
+    post, path = "/v1/molds", operation_id = "upload_mold", tag = "molds", params(UploadQuery),
     request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "The mesh file"),
     responses(
         (status = 201, body = MoldRow),
@@ -111,7 +111,7 @@ pub async fn upload(
 
 /// The uploaded molds, newest first (at most 1000).
 #[utoipa::path(
-    get, path = "/v1/molds", tag = "molds",
+    get, path = "/v1/molds", operation_id = "list_molds", tag = "molds",
     responses((status = 200, body = MoldList), (status = 401, body = ErrorBody)),
     security(("bearer" = []))
 )]
@@ -127,7 +127,7 @@ pub async fn list(
 
 /// One uploaded mold (without its bytes).
 #[utoipa::path(
-    get, path = "/v1/molds/{id}", tag = "molds",
+    get, path = "/v1/molds/{id}", operation_id = "get_mold", tag = "molds",
     params(("id" = String, Path, description = "Mold id")),
     responses((status = 200, body = MoldRow), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
     security(("bearer" = []))
@@ -148,7 +148,7 @@ pub async fn get_mold(
 /// Delete an uploaded mold. Refused while a stored job names it (the planner and the monitor
 /// load it from here): delete those jobs first.
 #[utoipa::path(
-    delete, path = "/v1/molds/{id}", tag = "molds",
+    delete, path = "/v1/molds/{id}", operation_id = "delete_mold", tag = "molds",
     params(("id" = String, Path, description = "Mold id")),
     responses(
         (status = 200, description = "Deleted", body = DeletedView),

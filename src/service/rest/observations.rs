@@ -142,7 +142,7 @@ async fn decide_one(
 
 /// Judge a recorded observation of a stage against the plan.
 #[utoipa::path(
-    post, path = "/v1/jobs/{id}/observations", tag = "monitoring",
+    post, path = "/v1/jobs/{id}/observations", operation_id = "observe", tag = "monitoring",
     params(("id" = String, Path, description = "Job id (succeeded)")),
     request_body = ObservationBody,
     responses(
@@ -228,7 +228,7 @@ pub struct CloudQuery {
 
 /// Judge a stage from one point-cloud file (PLY or PCD, points in the cell frame, m).
 #[utoipa::path(
-    post, path = "/v1/jobs/{id}/stages/{stage}/cloud", tag = "monitoring",
+    post, path = "/v1/jobs/{id}/stages/{stage}/cloud", operation_id = "observe_cloud_file", tag = "monitoring",
     params(("id" = String, Path, description = "Job id (succeeded)"),
            ("stage" = u32, Path, description = "0-based stage"), CloudQuery),
     request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "PLY or PCD file"),
@@ -313,7 +313,7 @@ pub struct DecisionList {
 
 /// Every monitoring decision of a job (gRPC Monitor and REST), oldest first.
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}/decisions", tag = "monitoring",
+    get, path = "/v1/jobs/{id}/decisions", operation_id = "list_decisions", tag = "monitoring",
     params(("id" = String, Path, description = "Job id"), DecisionQuery),
     responses((status = 200, body = DecisionList), (status = 400, body = ErrorBody),
               (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
@@ -428,7 +428,7 @@ pub struct ExecutionQuery {
 
 /// The executions of a job's plan that observations named, oldest first (at most 1000).
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}/executions", tag = "monitoring",
+    get, path = "/v1/jobs/{id}/executions", operation_id = "list_executions", tag = "monitoring",
     params(("id" = String, Path, description = "Job id")),
     responses((status = 200, body = ExecutionList), (status = 400, body = ErrorBody),
               (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)),
@@ -452,7 +452,7 @@ pub async fn executions(
 
 /// One execution of a job's plan: what its monitoring session has learnt.
 #[utoipa::path(
-    get, path = "/v1/jobs/{id}/executions/{execution_id}", tag = "monitoring",
+    get, path = "/v1/jobs/{id}/executions/{execution_id}", operation_id = "get_execution", tag = "monitoring",
     params(("id" = String, Path, description = "Job id"),
            ("execution_id" = String, Path, description = "Execution id"), ExecutionQuery),
     responses((status = 200, body = ExecutionView), (status = 400, body = ErrorBody),
@@ -480,7 +480,7 @@ pub async fn execution(
 /// observation naming it afterwards starts from the plan again (a stream still open on it
 /// takes that up with its next observation).
 #[utoipa::path(
-    delete, path = "/v1/jobs/{id}/executions/{execution_id}", tag = "monitoring",
+    delete, path = "/v1/jobs/{id}/executions/{execution_id}", operation_id = "delete_execution", tag = "monitoring",
     params(("id" = String, Path, description = "Job id"),
            ("execution_id" = String, Path, description = "Execution id")),
     responses((status = 200, description = "Deleted", body = DeletedView),

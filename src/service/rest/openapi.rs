@@ -101,7 +101,66 @@ pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
     if let Some(c) = doc.pointer_mut("/components/schemas/BatchRequest/properties/jobs/items") {
         *c = serde_json::json!({"$ref": "#/components/schemas/Job"});
     }
+    add_links(&mut doc);
     doc
+}
+
+/// What a created resource's id (`$response.body#/id`) leads to: per creating operation (path,
+/// method, its success statuses) the operations that take that id as their `id` path parameter.
+/// Clients and stateful API checkers follow these from a submit to the job's status, plan and
+/// monitoring, or from an upload to the mold.
+const LINKS: &[(&str, &str, &[&str], &[&str])] = &[
+    (
+        "/v1/jobs",
+        "post",
+        &["200", "202"],
+        &[
+            "get_job",
+            "cancel_job",
+            "delete_job",
+            "get_plan",
+            "get_stage",
+            "get_stage_sheet_obj",
+            "observe",
+            "observe_cloud_file",
+            "list_decisions",
+            "list_executions",
+        ],
+    ),
+    (
+        "/v1/batches",
+        "post",
+        &["200", "202"],
+        &["get_batch", "cancel_batch", "delete_batch"],
+    ),
+    ("/v1/molds", "post", &["201"], &["get_mold", "delete_mold"]),
+];
+
+fn add_links(doc: &mut serde_json::Value) {
+    for &(path, method, statuses, targets) in LINKS {
+        for status in statuses {
+            let pointer = format!(
+                "/paths/{}/{method}/responses/{status}",
+                path.replace('/', "~1")
+            );
+            let Some(r) = doc.pointer_mut(&pointer).and_then(|r| r.as_object_mut()) else {
+                continue;
+            };
+            let links: serde_json::Map<String, serde_json::Value> = targets
+                .iter()
+                .map(|&op| {
+                    (
+                        op.to_string(),
+                        serde_json::json!({
+                            "operationId": op,
+                            "parameters": {"id": "$response.body#/id"},
+                        }),
+                    )
+                })
+                .collect();
+            r.insert("links".into(), serde_json::Value::Object(links));
+        }
+    }
 }
 
 /// `GET /openapi.json` and the Swagger UI at `/docs`, its assets compiled into the binary (no download at build time).
@@ -129,5 +188,43 @@ mod tests {
         assert_eq!(forms(&document(true, false)), Some(2));
         assert!(document(true, false)["components"]["securitySchemes"].is_object());
         assert!(document(false, true)["components"]["securitySchemes"].is_null());
+    }
+
+    /// Operation ids are unique (OpenAPI requires it; client generators name methods by them),
+    /// and every link names an operation that exists and takes an `id` path parameter.
+    #[test]
+    fn operation_ids_are_unique_and_every_link_leads_to_an_operation_taking_the_id() {
+        let doc = document(false, true);
+        let mut ops = std::collections::BTreeMap::new();
+        for (path, item) in doc["paths"].as_object().unwrap() {
+            for (method, op) in item.as_object().unwrap() {
+                let id = op["operationId"].as_str().unwrap().to_string();
+                let takes_id = op["parameters"]
+                    .as_array()
+                    .is_some_and(|ps| ps.iter().any(|p| p["name"] == "id" && p["in"] == "path"));
+                let before = ops.insert(id.clone(), takes_id);
+                assert!(
+                    before.is_none(),
+                    "operationId `{id}` twice ({method} {path})"
+                );
+            }
+        }
+        assert_eq!(ops.len(), 26);
+        let mut links = 0;
+        for &(path, method, statuses, targets) in LINKS {
+            for status in statuses {
+                let pointer = format!(
+                    "/paths/{}/{method}/responses/{status}/links",
+                    path.replace('/', "~1")
+                );
+                let l = doc.pointer(&pointer).unwrap_or_else(|| panic!("{pointer}"));
+                assert_eq!(l.as_object().unwrap().len(), targets.len());
+                for t in targets {
+                    assert_eq!(ops.get(*t), Some(&true), "link to `{t}`");
+                    links += 1;
+                }
+            }
+        }
+        assert_eq!(links, 2 * 10 + 2 * 3 + 2);
     }
 }
