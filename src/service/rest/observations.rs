@@ -99,6 +99,7 @@ pub struct ObservationBody {
     /// that execution's session, which it then updates (see the gRPC `Observation`). Absent: a
     /// fresh session against the plan alone.
     #[serde(default)]
+    #[schema(max_length = 200, pattern = "^[^\\u0000-\\u001F\\u007F-\\u009F]*$")]
     pub execution_id: Option<String>,
 }
 
@@ -223,6 +224,7 @@ pub struct CloudQuery {
     pub format: String,
     pub sensor_id: Option<String>,
     /// The execution of the plan the cloud belongs to (see `ObservationBody.execution_id`).
+    #[param(max_length = 200, pattern = "^[^\\u0000-\\u001F\\u007F-\\u009F]*$")]
     pub execution_id: Option<String>,
 }
 
