@@ -1159,6 +1159,30 @@ async fn health_reflection_openapi_and_metrics() {
     assert!(m.contains("layup_queue_depth"), "{m}");
     assert!(m.contains("layup_jobs{status=\"queued\"}"), "{m}");
     assert!(m.contains("layup_jobs_submitted_total 1"), "{m}");
+
+    // The documented request examples are accepted as they stand: a job, a batch of it, and
+    // an observation of the job's stage 1.
+    let example = |path: &str| {
+        doc["paths"][path]["post"]["requestBody"]["content"]["application/json"]["example"].clone()
+    };
+    let (code, job) = submit(&s, &example("/v1/jobs"), None).await;
+    assert_eq!(code, 202, "the job example: {job}");
+    let r = client()
+        .post(s.url("/v1/batches"))
+        .json(&example("/v1/batches"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202, "the batch example");
+    let id = job["id"].as_str().unwrap();
+    wait_job(&s, id, Duration::from_secs(300), status_is("succeeded")).await;
+    let r = client()
+        .post(s.url(&format!("/v1/jobs/{id}/observations")))
+        .json(&example("/v1/jobs/{id}/observations"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200, "the observation example");
 }
 
 /// Planning runs on threads at `planner_nice`; the monitor's own pool keeps normal priority.

@@ -101,8 +101,43 @@ pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
     if let Some(c) = doc.pointer_mut("/components/schemas/BatchRequest/properties/jobs/items") {
         *c = serde_json::json!({"$ref": "#/components/schemas/Job"});
     }
+    add_examples(&mut doc);
     add_links(&mut doc);
     doc
+}
+
+/// The example table job (`examples/table_job.json`: an inline 1.2 m × 0.9 m table mold, three
+/// zones, two UR10s), a job every server accepts and plans in seconds.
+const TABLE_JOB: &str = include_str!("../../../examples/table_job.json");
+
+/// Request examples that work as they stand (Swagger UI's "Try it out" starts from them; API
+/// checkers submit them and follow the links to the created job).
+fn add_examples(doc: &mut serde_json::Value) {
+    let job: serde_json::Value = serde_json::from_str(TABLE_JOB).expect("table job is JSON");
+    let examples = [
+        ("/v1/jobs", job.clone()),
+        (
+            "/v1/batches",
+            serde_json::json!({"name": "table family", "jobs": [job]}),
+        ),
+        (
+            "/v1/jobs/{id}/observations",
+            serde_json::json!({
+                "stage": 1,
+                "execution_id": "ply-1",
+                "measured": [{"name": "droop", "value": 0.08}],
+            }),
+        ),
+    ];
+    for (path, example) in examples {
+        let pointer = format!(
+            "/paths/{}/post/requestBody/content/application~1json",
+            path.replace('/', "~1")
+        );
+        if let Some(m) = doc.pointer_mut(&pointer).and_then(|m| m.as_object_mut()) {
+            m.insert("example".into(), example);
+        }
+    }
 }
 
 /// What a created resource's id (`$response.body#/id`) leads to: per creating operation (path,
