@@ -210,6 +210,23 @@ async fn recorded_observations_are_judged_and_stored() {
     )
     .await;
     assert_eq!((code, e["field"].as_str()), (422, Some("stage")), "{e}");
+    // A sequence is stored as a signed 64-bit integer: 2^63 - 1 is echoed (a droop 2.5 cm over
+    // the plan's, so corrected), 2^63 refused.
+    let (code, d) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "sequence": i64::MAX, "measured": [{"name": "droop", "value": 0.1}]}),
+    )
+    .await;
+    assert_eq!((code, d["sequence"].as_i64()), (200, Some(i64::MAX)), "{d}");
+    assert_eq!(d["decision"], "correct", "{d}");
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "sequence": 1u64 << 63, "measured": [{"name": "droop", "value": 0.1}]}),
+    )
+    .await;
+    assert_eq!((code, e["field"].as_str()), (422, Some("sequence")), "{e}");
     // Joint angles for one robot of two, or too few for a UR10.
     let (code, e) = post(
         &s,
@@ -285,16 +302,18 @@ async fn recorded_observations_are_judged_and_stored() {
         .unwrap();
     assert_eq!(r.status().as_u16(), 422);
 
-    // Four decisions were made; all are stored with the job.
+    // Five decisions were made (the refusals are not decisions); all are stored with the job,
+    // the largest sequence as sent.
     let (code, list) = get_json(&s, &format!("/v1/jobs/{id}/decisions")).await;
     assert_eq!(code, 200);
     let ds = list["decisions"].as_array().unwrap();
-    assert_eq!(ds.len(), 4, "{list}");
+    assert_eq!(ds.len(), 5, "{list}");
     assert_eq!(
         ds.iter()
             .map(|d| d["decision"].as_str().unwrap())
             .collect::<Vec<_>>(),
-        ["continue", "continue", "continue", "halt"]
+        ["continue", "continue", "continue", "halt", "correct"]
     );
+    assert_eq!(ds[4]["sequence"].as_i64(), Some(i64::MAX), "{list}");
     assert!(ds.iter().all(|d| d["source"] == "rest"));
 }

@@ -453,7 +453,7 @@ pub async fn rejection(
         job_id,
         execution_id,
         stage: stage as i64,
-        sequence: sequence as i64,
+        sequence: i64::try_from(sequence).unwrap_or(i64::MAX),
         decision: "rejected",
         reason: &reason,
         detail: &detail.to_string(),
@@ -493,6 +493,18 @@ pub async fn judge(
     source: &str,
     started: std::time::Instant,
 ) -> (Option<Execution>, Result<proto::Decision, ApiError>) {
+    // Stored as SQLite's signed 64-bit integer: a larger count would come back negative.
+    if i64::try_from(obs.sequence).is_err() {
+        let e = bad(
+            "sequence".into(),
+            format!(
+                "sequence {} is over {}, the largest stored",
+                obs.sequence,
+                i64::MAX
+            ),
+        );
+        return (Some(execution), Err(e));
+    }
     let Some(eid) = execution.id.clone() else {
         return match judge_once(app, execution, obs, source, started, None).await {
             Judged::Done(e, d) => (e, d),

@@ -79,6 +79,7 @@ pub struct MeasuredBody {
 pub struct ObservationBody {
     #[serde(deserialize_with = "crate::input::integral::integral")]
     pub stage: u32,
+    /// Echoed in the decision (0 … 2⁶³ − 1).
     #[serde(default, deserialize_with = "crate::input::integral::integral")]
     pub sequence: u64,
     #[serde(default)]
