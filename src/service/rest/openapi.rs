@@ -103,8 +103,22 @@ pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
     }
     add_examples(&mut doc);
     add_links(&mut doc);
+    // An observation must hold something to judge (the server refuses one that does not).
+    if let Some(o) = doc
+        .pointer_mut("/components/schemas/ObservationBody")
+        .and_then(|o| o.as_object_mut())
+    {
+        let any: Vec<serde_json::Value> = OBSERVATION_CONTENT
+            .iter()
+            .map(|f| serde_json::json!({"required": [f], "properties": {*f: {"minItems": 1}}}))
+            .collect();
+        o.insert("anyOf".into(), serde_json::Value::Array(any));
+    }
     doc
 }
+
+/// What an observation judges: at least one of these lists is not empty.
+const OBSERVATION_CONTENT: [&str; 3] = ["clouds", "measured", "wrenches"];
 
 /// The example table job (`examples/table_job.json`: an inline 1.2 m × 0.9 m table mold, three
 /// zones, two UR10s), a job every server accepts and plans in seconds.
@@ -261,5 +275,25 @@ mod tests {
             }
         }
         assert_eq!(links, 2 * 10 + 2 * 3 + 2);
+    }
+
+    /// The observation schema asks for something to judge, naming its own array properties.
+    #[test]
+    fn an_observation_must_hold_clouds_measured_values_or_wrenches() {
+        let doc = document(false, true);
+        let o = &doc["components"]["schemas"]["ObservationBody"];
+        let any = o["anyOf"].as_array().unwrap();
+        assert_eq!(any.len(), 3);
+        for (alt, name) in any.iter().zip(OBSERVATION_CONTENT) {
+            assert_eq!(alt["required"][0], name);
+            assert_eq!(alt["properties"][name]["minItems"], 1);
+            assert!(o["properties"][name].is_object(), "{name} is a property");
+            assert!(
+                o["properties"][name]["type"].as_str() == Some("array")
+                    || o["properties"][name]["type"][0] == "array",
+                "{name}: {}",
+                o["properties"][name]
+            );
+        }
     }
 }
