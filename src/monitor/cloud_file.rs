@@ -21,7 +21,11 @@ fn err(format: &'static str, reason: impl Into<String>) -> CloudFileError {
 
 /// Reads a PLY point cloud.
 pub fn read_ply_cloud(bytes: &[u8], max_points: usize) -> Result<Vec<Point3>, CloudFileError> {
-    read_ply_points(bytes, max_points).map_err(|e| err("PLY", e.to_string()))
+    read_ply_points(bytes, max_points).map_err(|e| match e {
+        // The mesh reader's syntax errors already say which format they are about.
+        crate::geometry::MeshFileError::Syntax { format, reason } => err(format, reason),
+        other => err("PLY", other.to_string()),
+    })
 }
 
 /// Reads a PCD point cloud.
@@ -177,6 +181,13 @@ pub fn read_pcd(bytes: &[u8], max_points: usize) -> Result<Vec<Point3>, CloudFil
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_ply_syntax_error_names_its_format_once() {
+        let e = read_ply_cloud(b"ply\nformat ascii 1.0\n", 10).unwrap_err();
+        assert_eq!(e.format, "PLY");
+        assert_eq!(e.to_string(), "PLY: no `end_header` line");
+    }
 
     #[test]
     fn pcd_ascii_and_binary() {
