@@ -121,6 +121,13 @@ fn bad_scenarios_exit_2_naming_the_field() {
         "solver.bending",
     );
     expect_bad("{", "(document)");
+    // A clamp moved beyond any cell (a unit error): refused, not solved.
+    let far = GOOD.replace(
+        "\"translation\": [0, 0, 1]",
+        "\"translation\": [0, 0, 1e300]",
+    );
+    assert_ne!(far, GOOD);
+    expect_bad(&far, "clamps[0].translation[2]");
     let unclamped = GOOD.replace(
         r#"[{"region": [[-0.03, -0.01], [0, -0.01], [0, 0.06], [-0.03, 0.06]],
              "translation": [0, 0, 1], "rotation": [0, 0, 0]}]"#,

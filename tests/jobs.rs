@@ -160,6 +160,29 @@ fn bad_draping_robots_and_limits_are_rejected_naming_the_field() {
     let mut j = base_job();
     j["ply"]["edge_length"] = serde_json::json!(0.0);
     assert_eq!(build(&j).unwrap_err().field, "ply.edge_length");
+
+    // Numbers no cell has (a unit error, or garbage) are refused naming the field, rather than
+    // planned into "no feasible plan" or a misleading geometric complaint.
+    let mut j = base_job();
+    j["robots"][0]["base"]["position"][0] = serde_json::json!(1e300);
+    assert_eq!(build(&j).unwrap_err().field, "robots[0].base.position[0]");
+    let mut j = base_job();
+    j["robots"][1]["base"]["rotation"] = serde_json::json!([0.0, 0.0, 1e300]);
+    assert_eq!(build(&j).unwrap_err().field, "robots[1].base.rotation[2]");
+    let mut j = base_job();
+    j["ply"]["outline"][1][0] = serde_json::json!(1e300);
+    let e = build(&j).unwrap_err();
+    assert!(
+        e.field == "ply.outline" && e.reason.contains("point 1"),
+        "{e}"
+    );
+    let mut j = base_job();
+    j["gravity"] = serde_json::json!([0.0, 0.0, -1e300]);
+    assert_eq!(build(&j).unwrap_err().field, "gravity");
+    // A stiff plate is blamed on its bending rigidity, not on its membrane.
+    let mut j = base_job();
+    j["material"]["bending_rigidity"] = serde_json::json!(1e300);
+    assert_eq!(build(&j).unwrap_err().field, "material.bending_rigidity");
 }
 
 #[test]

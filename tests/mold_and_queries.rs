@@ -209,6 +209,23 @@ fn point_distances_agree_with_brute_force() {
 }
 
 #[test]
+fn a_point_no_distance_can_be_computed_for_is_infinitely_far_not_a_crash() {
+    let q = MoldQuery::new(&bumpy());
+    // Far but representable: the exact distance (the bumps are within 0.05 m of z = 0).
+    let c = q.closest(&p(0.0, 0.0, 1e6));
+    assert!((c.distance_m - 1e6).abs() < 0.1, "{}", c.distance_m);
+    for x in [
+        p(f64::NAN, 0.0, 0.0),
+        p(0.0, 0.0, f64::INFINITY),
+        p(0.0, 0.0, 1e300),
+    ] {
+        let c = q.closest(&x);
+        assert_eq!(c.distance_m, f64::INFINITY, "{x:?}");
+        assert_eq!(c.signed_distance_m, f64::INFINITY, "{x:?}");
+    }
+}
+
+#[test]
 fn triangle_distances_and_intersections_agree_with_brute_force() {
     let mold = bumpy();
     let q = MoldQuery::new(&mold);

@@ -830,6 +830,62 @@ fn forces_off_in_opposite_senses_move_each_gripper_by_its_own_distance() {
 }
 
 #[test]
+fn a_robot_commanded_away_from_the_stage_grasp_halts_before_anything_is_judged() {
+    use layup::monitor::{Case, ObservationInput};
+    let mut s = table_session();
+    let stage = 1;
+    let planned: Vec<_> = s.grasps(stage).iter().map(|g| g.pose).collect();
+    let forces = s.resimulate(stage, s.grasps(stage)).unwrap().forces;
+    let observe = |s: &mut layup::monitor::MonitorSession, poses: Vec<layup::robot::Pose>| {
+        s.observe(&ObservationInput {
+            stage,
+            forces: forces.iter().map(|f| Some(*f)).collect(),
+            commanded: Some(poses),
+            ..ObservationInput::default()
+        })
+        .unwrap()
+        .intervention
+    };
+    // The plan's own poses and forces: continue.
+    assert_eq!(observe(&mut s, planned.clone()).case, Case::Continue);
+    // Robot 1 commanded 0.15 m above its grasp (the default limit is 0.1 m): halt, naming it,
+    // with the offset as the error.
+    let mut up = planned.clone();
+    up[1].translation.z += 0.15;
+    let i = observe(&mut s, up);
+    assert_eq!(i.case, Case::Halt, "{}", i.reason);
+    assert!(!i.uncorrectable);
+    assert!(
+        i.reason.contains("robot 1 was commanded 0.150 m"),
+        "{}",
+        i.reason
+    );
+    assert_eq!(i.errors.len(), 1, "{:?}", i.errors);
+    assert_eq!(i.errors[0].name, "commanded_offset[1]");
+    assert!((i.errors[0].error - 0.15).abs() < 1e-9);
+    // Robot 0 turned by 0.5 rad about its tool axis (limit 0.35 rad): halt.
+    let mut turned = planned.clone();
+    turned[0].rotation *= nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.5);
+    let i = observe(&mut s, turned);
+    assert_eq!(i.case, Case::Halt, "{}", i.reason);
+    assert_eq!(i.errors[0].name, "commanded_rotation[0]");
+    assert!((i.errors[0].error - 0.5).abs() < 1e-9);
+    // A pose no arithmetic compares (NaN) is no grasp of this stage either.
+    let mut nan = planned.clone();
+    nan[0].translation.x = f64::NAN;
+    assert_eq!(observe(&mut s, nan).case, Case::Halt);
+    // 5 cm off is within the limit: judged as usual (here: the plan's forces, continue).
+    let mut near = planned.clone();
+    near[0].translation.y += 0.05;
+    let i = observe(&mut s, near);
+    assert!(
+        !i.errors.iter().any(|e| e.name.starts_with("commanded")),
+        "{}",
+        i.reason
+    );
+}
+
+#[test]
 fn a_stage_the_model_cannot_settle_halts_saying_so() {
     use layup::monitor::{Case, MonitorSession, ObservationInput};
     let stage = 0;
@@ -1063,6 +1119,8 @@ fn the_jobs_monitor_section_sets_tolerances_and_is_checked() {
         ("grasp_position_uncertainty_m", serde_json::json!(0.5)),
         ("robot_mask_link_radius_m", serde_json::json!(-0.01)),
         ("robot_mask_tool_radius_m", serde_json::json!(0.8)),
+        ("max_commanded_offset_m", serde_json::json!(0.0)),
+        ("max_commanded_rotation_rad", serde_json::json!(-0.1)),
     ] {
         v["monitor"] = serde_json::json!({ field: bad });
         let e = JobDoc::from_json(&v.to_string())

@@ -168,7 +168,7 @@ async fn recorded_observations_are_judged_and_stored() {
     .await;
     assert_eq!(
         (code, e["field"].as_str()),
-        (422, Some("clouds[0].xyz_f32")),
+        (422, Some("clouds[0].xyz_f32_base64")),
         "{e}"
     );
     let (code, e) = post(
@@ -287,6 +287,53 @@ async fn recorded_observations_are_judged_and_stored() {
         (422, Some("wrenches[1].robot")),
         "{e}"
     );
+    // A commanded pose no cell has (a unit error, or garbage) is refused naming the field as
+    // the body spells it; one that is a pose but 0.3 m above the stage's grasp halts, the
+    // offset as the error.
+    let poses: Vec<Value> = st["stage"]["grasps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| json!({"position": g["position"], "rotation": g["rotation_vector"]}))
+        .collect();
+    let mut far = poses.clone();
+    far[0]["position"][2] = json!(1e300);
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "wrenches": wrenches, "commanded_poses": far}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("commanded_poses[0].position")),
+        "{e}"
+    );
+    let mut spun = poses.clone();
+    spun[1]["rotation"] = json!([1e300, 0.0, 0.0]);
+    let (code, e) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "wrenches": wrenches, "commanded_poses": spun}),
+    )
+    .await;
+    assert_eq!(
+        (code, e["field"].as_str()),
+        (422, Some("commanded_poses[1].rotation")),
+        "{e}"
+    );
+    let mut up = poses.clone();
+    up[0]["position"][2] = json!(up[0]["position"][2].as_f64().unwrap() + 0.3);
+    let (code, d) = post(
+        &s,
+        &format!("/v1/jobs/{id}/observations"),
+        json!({"stage": 1, "sequence": 7, "wrenches": wrenches, "commanded_poses": up}),
+    )
+    .await;
+    assert_eq!((code, d["decision"].as_str()), (200, Some("halt")), "{d}");
+    let e0 = &d["errors"][0];
+    assert_eq!(e0["name"], "commanded_offset[0]", "{d}");
+    assert!((e0["error"].as_f64().unwrap() - 0.3).abs() < 1e-9, "{d}");
     let (code, _) = post(
         &s,
         "/v1/jobs/no-such-job/observations",
@@ -302,17 +349,19 @@ async fn recorded_observations_are_judged_and_stored() {
         .unwrap();
     assert_eq!(r.status().as_u16(), 422);
 
-    // Five decisions were made (the refusals are not decisions); all are stored with the job,
+    // Six decisions were made (the refusals are not decisions); all are stored with the job,
     // the largest sequence as sent.
     let (code, list) = get_json(&s, &format!("/v1/jobs/{id}/decisions")).await;
     assert_eq!(code, 200);
     let ds = list["decisions"].as_array().unwrap();
-    assert_eq!(ds.len(), 5, "{list}");
+    assert_eq!(ds.len(), 6, "{list}");
     assert_eq!(
         ds.iter()
             .map(|d| d["decision"].as_str().unwrap())
             .collect::<Vec<_>>(),
-        ["continue", "continue", "continue", "halt", "correct"]
+        [
+            "continue", "continue", "continue", "halt", "correct", "halt"
+        ]
     );
     assert_eq!(ds[4]["sequence"].as_i64(), Some(i64::MAX), "{list}");
     assert!(ds.iter().all(|d| d["source"] == "rest"));

@@ -579,6 +579,26 @@ fn warm_start_after_a_clamp_move_matches_a_cold_solve() {
     assert!(diff < 1e-6, "warm and cold differ by {diff} m");
 }
 
+/// A clamp put where floating point cannot compute the sheet's forces (1e300 m: the strains and
+/// energies overflow to infinity and NaN) is a failed solve, never an equilibrium: a NaN force
+/// must not pass for a zero residual.
+#[test]
+fn a_solve_whose_forces_cannot_be_computed_is_not_converged() {
+    let (model, clamped) = clamped_strip_0_2m();
+    let g = Vector3::new(0.0, 0.0, -G);
+    for z in [1e300, 1e200] {
+        let set = FixedSet::rigid(
+            model.mesh(),
+            clamped.clone(),
+            &Rotation3::identity(),
+            &Vector3::new(0.0, 0.0, z),
+        );
+        let r = solve(&model, &[set], &g, None, &NewtonParams::default());
+        assert!(!r.converged(), "z = {z}: {:?}", r.status);
+        assert_ne!(r.status, SolveStatus::Converged);
+    }
+}
+
 /// A solve whose interrupt flag is set (a cancelled job) or whose deadline has passed stops at
 /// once: not reported as an equilibrium, and without the cold restart and the load stepping that
 /// follow a warm start that failed (each would begin with a factorisation of its own).

@@ -8,8 +8,8 @@ use super::Failure;
 use crate::geometry::obj::to_obj;
 use crate::input::Scenario;
 use crate::shell::{
-    ROUND_OFF_LOAD_SHARE, ShellModel, SolveStatus, coordinate_reach_m, forced_stretch, solve,
-    unresolvable_round_off,
+    ROUND_OFF_LOAD_SHARE, ShellModel, SolveStatus, coordinate_reach_m, forced_stretch,
+    round_off_from_bending, solve, unresolvable_round_off,
 };
 
 /// Forced strains below this (−) are not worth naming (round-off of rigid clamps).
@@ -107,12 +107,19 @@ fn unconverged_hints(model: &ShellModel, sc: &Scenario) -> String {
     }
     let reach_m = coordinate_reach_m(model, &sc.clamps);
     if let Some((floor_n, weight_n)) = unresolvable_round_off(model, reach_m, &sc.gravity) {
-        hint += &format!(
-            "; the round-off of the forces in double precision (about {floor_n:.3e} N, from an in-plane stiffness of {:.3e} N/m, the largest plane-stress modulus times the thickness, over coordinates of up to {:.3e} m) is above {} of the sheet's weight ({weight_n:.3e} N): a membrane this stiff for its load cannot be balanced to that accuracy (check material.membrane and material.thickness, or hold the sheet nearer the origin)",
-            sc.material.membrane_scale_n_m(),
-            reach_m,
-            ROUND_OFF_LOAD_SHARE
-        );
+        if round_off_from_bending(model) {
+            hint += &format!(
+                "; the round-off of the forces in double precision (about {floor_n:.3e} N, from a bending rigidity of {:.3e} N·m on this mesh over coordinates of up to {reach_m:.3e} m) is above {ROUND_OFF_LOAD_SHARE} of the sheet's weight ({weight_n:.3e} N): a plate this stiff for its load and mesh cannot be balanced to that accuracy (check material.bending_rigidity, in N·m)",
+                sc.material.bending_rigidity_nm(),
+            );
+        } else {
+            hint += &format!(
+                "; the round-off of the forces in double precision (about {floor_n:.3e} N, from an in-plane stiffness of {:.3e} N/m, the largest plane-stress modulus times the thickness, over coordinates of up to {:.3e} m) is above {} of the sheet's weight ({weight_n:.3e} N): a membrane this stiff for its load cannot be balanced to that accuracy (check material.membrane and material.thickness, or hold the sheet nearer the origin)",
+                sc.material.membrane_scale_n_m(),
+                reach_m,
+                ROUND_OFF_LOAD_SHARE
+            );
+        }
     }
     let edge_m = model.mesh().mean_edge_length();
     let bending_m = sc.material.bending_length_m(sc.gravity.norm());

@@ -113,11 +113,22 @@ impl MoldQuery {
         &self.mesh
     }
 
-    /// The closest mold point to `p`.
+    /// The closest mold point to `p`. A point no distance can be computed for (not finite, or
+    /// so far out that its squared distance overflows) is reported infinitely far on the side
+    /// the normals face, at itself (callers validate their inputs; this keeps a bad one from
+    /// ending the process).
     pub fn closest(&self, p: &Point3) -> Closest {
-        let (tri, proj, loc) = CompositeShapeRef(&self.mesh)
+        let Some((tri, proj, loc)) = CompositeShapeRef(&self.mesh)
             .project_local_point_and_get_location(pv(p), f64::MAX, false)
-            .expect("a mold has triangles and the point is finite");
+        else {
+            return Closest {
+                point: *p,
+                distance_m: f64::INFINITY,
+                signed_distance_m: f64::INFINITY,
+                triangle: 0,
+                normal: self.face_normals.first().copied().unwrap_or(Point3::z()),
+            };
+        };
         let q = nv(proj.point);
         let t = self.mesh.indices()[tri as usize];
         let normal = match loc {

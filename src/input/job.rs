@@ -7,7 +7,9 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{InputError, parse_json};
 pub use super::scenario::PlyDoc;
-use super::scenario::{MaterialDoc, finite, polygon};
+use super::scenario::{
+    MAX_ROTATION_RAD, MAX_TRANSLATION_M, MaterialDoc, finite, gravity_vector, polygon,
+};
 use crate::constraints::Limits;
 use crate::geometry::{
     DrapeError, DrapingSource, FishnetParams, LengthUnit, MeshError, MeshFormat, Mold, MoldLimits,
@@ -17,7 +19,9 @@ use crate::monitor::MonitorParams;
 use crate::part::{Part, PartError, PartOptions};
 use crate::planner::SearchParams;
 use crate::robot::{ArmBody, ArmModel, Jaw, Pose, RobotSetup};
-use crate::shell::{BendingModel, ROUND_OFF_LOAD_SHARE, unresolvable_round_off};
+use crate::shell::{
+    BendingModel, ROUND_OFF_LOAD_SHARE, round_off_from_bending, unresolvable_round_off,
+};
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -362,10 +366,27 @@ fn v3(field: &str, p: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
 }
 
 fn pose(field: &str, p: &PoseDoc) -> Result<Pose, InputError> {
-    Ok(Pose::from_vectors(
-        v3(&format!("{field}.position"), &p.position)?,
-        v3(&format!("{field}.rotation"), &p.rotation)?,
-    ))
+    let t = v3(&format!("{field}.position"), &p.position)?;
+    let r = v3(&format!("{field}.rotation"), &p.rotation)?;
+    if let Some(k) = (0..3).find(|&k| t[k].abs() > MAX_TRANSLATION_M) {
+        return Err(InputError::new(
+            format!("{field}.position[{k}]"),
+            format!(
+                "{:.3e} m is not a position in a robot cell (at most {MAX_TRANSLATION_M:.0e} m; positions are in metres)",
+                t[k]
+            ),
+        ));
+    }
+    if let Some(k) = (0..3).find(|&k| r[k].abs() > MAX_ROTATION_RAD) {
+        return Err(InputError::new(
+            format!("{field}.rotation[{k}]"),
+            format!(
+                "{:.3e} rad is not a rotation (axis × angle, at most {MAX_ROTATION_RAD:.0e} rad a component)",
+                r[k]
+            ),
+        ));
+    }
+    Ok(Pose::from_vectors(t, r))
 }
 
 impl JobDoc {
@@ -577,7 +598,7 @@ impl JobDoc {
         if let Some((field, why)) = self.monitor.invalid() {
             return Err(InputError::new(format!("monitor.{field}"), why));
         }
-        let gravity = v3("gravity", &self.gravity)?;
+        let gravity = gravity_vector(&self.gravity)?;
         stiffness_resolvable(&part, &gravity)?;
         Ok(Job {
             name: self.name.clone().unwrap_or_else(|| "job".into()),
@@ -601,6 +622,15 @@ fn stiffness_resolvable(part: &Part, gravity: &Vector3<f64>) -> Result<(), Input
     let (lo, hi) = part.mold.bounds();
     let reach_m = lo.amax().max(hi.amax()).max(model.extent_m());
     if let Some((floor_n, weight_n)) = unresolvable_round_off(model, reach_m, gravity) {
+        if round_off_from_bending(model) {
+            let b = model.material().bending_rigidity_nm();
+            return Err(InputError::new(
+                "material.bending_rigidity",
+                format!(
+                    "a bending rigidity of {b:.3e} N·m on this mesh over coordinates of up to {reach_m:.3e} m gives bending forces whose double-precision round-off (about {floor_n:.3e} N) is above {ROUND_OFF_LOAD_SHARE} of the ply's weight ({weight_n:.3e} N): no solve could balance them (check material.bending_rigidity, in N·m)"
+                ),
+            ));
+        }
         let stiffness = model.material().membrane_scale_n_m();
         return Err(InputError::new(
             "material.membrane",

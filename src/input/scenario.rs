@@ -195,6 +195,39 @@ pub struct Scenario {
     pub bending: BendingModel,
 }
 
+/// The largest translation component of a pose (m; clamps, robot bases and tools): beyond it
+/// the forces' round-off exceeds any sheet's weight, and it is a unit error rather than a pose.
+pub(crate) const MAX_TRANSLATION_M: f64 = 1e4;
+/// The largest rotation-vector component (rad): an angle this large has lost its digits mod 2π.
+pub(crate) const MAX_ROTATION_RAD: f64 = 1e6;
+/// The largest ply-frame coordinate of an outline or region point (m).
+const MAX_PLY_COORDINATE_M: f64 = 1e3;
+/// The largest gravity (m/s²): a hundred times the Earth's.
+const MAX_GRAVITY_M_S2: f64 = 1e3;
+
+/// The `gravity` field (m/s²): finite, at most [`MAX_GRAVITY_M_S2`] in magnitude.
+pub(crate) fn gravity_vector(g: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
+    for (k, v) in g.iter().enumerate() {
+        finite(&format!("gravity[{k}]"), *v)?;
+    }
+    let g = Vector3::from(*g);
+    // (The largest component where the norm itself overflows.)
+    let size = if g.norm().is_finite() {
+        g.norm()
+    } else {
+        g.amax()
+    };
+    if size > MAX_GRAVITY_M_S2 {
+        return Err(InputError::new(
+            "gravity",
+            format!(
+                "{size:.3e} m/s² is beyond any cell (at most {MAX_GRAVITY_M_S2:.0e} m/s²; the Earth's is 9.81)"
+            ),
+        ));
+    }
+    Ok(g)
+}
+
 pub(crate) fn finite(field: &str, v: f64) -> Result<f64, InputError> {
     if v.is_finite() {
         Ok(v)
@@ -208,6 +241,18 @@ pub(crate) fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon, InputErr
         return Err(InputError::new(
             field,
             "is empty; a polygon needs at least 3 points",
+        ));
+    }
+    if let Some(k) = pts
+        .iter()
+        .position(|p| p.iter().any(|c| c.abs() > MAX_PLY_COORDINATE_M))
+    {
+        return Err(InputError::new(
+            field,
+            format!(
+                "point {k} ({:.3e}, {:.3e}) is beyond {MAX_PLY_COORDINATE_M:.0e} m of the ply frame's origin (coordinates are in metres)",
+                pts[k][0], pts[k][1]
+            ),
         ));
     }
     Polygon::new(pts.iter().map(|p| Point2::new(p[0], p[1])).collect())
@@ -227,10 +272,28 @@ impl Scenario {
         for (i, c) in doc.clamps.iter().enumerate() {
             regions.push(polygon(&format!("clamps[{i}].region"), &c.region)?);
             for (k, v) in c.translation.iter().enumerate() {
-                finite(&format!("clamps[{i}].translation[{k}]"), *v)?;
+                let field = format!("clamps[{i}].translation[{k}]");
+                if finite(&field, *v)?.abs() > MAX_TRANSLATION_M {
+                    return Err(InputError::new(
+                        field,
+                        format!(
+                            "{v:.3e} m is too far to move a ply (at most {MAX_TRANSLATION_M:.0e} m; \
+                             translations are in metres)"
+                        ),
+                    ));
+                }
             }
             for (k, v) in c.rotation.iter().enumerate() {
-                finite(&format!("clamps[{i}].rotation[{k}]"), *v)?;
+                let field = format!("clamps[{i}].rotation[{k}]");
+                if finite(&field, *v)?.abs() > MAX_ROTATION_RAD {
+                    return Err(InputError::new(
+                        field,
+                        format!(
+                            "{v:.3e} rad is not a rotation (axis × angle, at most \
+                             {MAX_ROTATION_RAD:.0e} rad a component)"
+                        ),
+                    ));
+                }
             }
         }
         let options = ply_options;
@@ -275,9 +338,7 @@ impl Scenario {
                 &Vector3::from(c.translation),
             ));
         }
-        for (k, v) in doc.gravity.iter().enumerate() {
-            finite(&format!("gravity[{k}]"), *v)?;
-        }
+        gravity_vector(&doc.gravity)?;
         if clamps.is_empty() && doc.gravity.iter().any(|&g| g != 0.0) {
             return Err(InputError::new(
                 "clamps",

@@ -65,6 +65,12 @@ pub struct MonitorParams {
     /// that put each TCP where it is commanded. 0 turns that part of the mask off.
     pub robot_mask_link_radius_m: f64,
     pub robot_mask_tool_radius_m: f64,
+    /// How far an observation's commanded TCP pose may be from the stage's grasp — the plan's,
+    /// or the last validated correction's — before the monitor halts instead of judging: a
+    /// robot commanded elsewhere is not executing this stage's grasps (default 0.1 m, the
+    /// largest correction's move, and 0.35 rad).
+    pub max_commanded_offset_m: f64,
+    pub max_commanded_rotation_rad: f64,
 }
 
 impl Default for MonitorParams {
@@ -91,6 +97,8 @@ impl Default for MonitorParams {
             max_correction_m: 0.1,
             robot_mask_link_radius_m: 0.08,
             robot_mask_tool_radius_m: 0.05,
+            max_commanded_offset_m: 0.1,
+            max_commanded_rotation_rad: 0.35,
         }
     }
 }
@@ -120,6 +128,11 @@ impl MonitorParams {
             ("droop_gain", self.droop_gain),
             ("raise_gain", self.raise_gain),
             ("max_correction_m", self.max_correction_m),
+            ("max_commanded_offset_m", self.max_commanded_offset_m),
+            (
+                "max_commanded_rotation_rad",
+                self.max_commanded_rotation_rad,
+            ),
         ];
         if let Some((k, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return Some((k, format!("must be a positive number, got {v}")));
@@ -222,7 +235,10 @@ pub struct QuantityError {
     pub name: String,
     pub observed: f64,
     pub reference: f64,
-    /// observed − reference (for forces: the norm of the vector difference).
+    /// What the error is measured against: the reference, except for a force, where it is
+    /// the force the model expects at the executed grasps with the material as read (N, norm).
+    pub expected: f64,
+    /// observed − expected (for forces: the norm of the vector difference).
     pub error: f64,
     pub tolerance: f64,
     pub halt: f64,
@@ -341,6 +357,7 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             name: kind.name().into(),
             observed: value,
             reference: rv,
+            expected: rv,
             error: e,
             tolerance: tol,
             halt,
@@ -360,6 +377,7 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             name: "material_error".into(),
             observed: m,
             reference: 0.0,
+            expected: 0.0,
             error: m,
             tolerance: tol,
             halt,
@@ -398,6 +416,7 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             name: format!("force[{r}]"),
             observed: f.norm(),
             reference: fr.norm(),
+            expected: expected.norm(),
             error: e,
             tolerance: tol,
             halt,
@@ -416,6 +435,7 @@ pub fn errors(reference: &Reference, observed: &Observed, p: &MonitorParams) -> 
             name: "deviation_p95".into(),
             observed: d,
             reference: 0.0,
+            expected: 0.0,
             error: d,
             tolerance: p.deviation_tolerance_m,
             halt: p.deviation_halt_m,
@@ -528,8 +548,18 @@ pub fn decide(
     }
     let describe = |e: &QuantityError| {
         format!(
-            "{} error {:+.4} (observed {:.4}, expected {:.4}; tolerance {:.4}, halt {:.4})",
-            e.name, e.error, e.observed, e.reference, e.tolerance, e.halt
+            "{} error {:+.4} (observed {:.4}, expected {:.4}{}; tolerance {:.4}, halt {:.4})",
+            e.name,
+            e.error,
+            e.observed,
+            e.expected,
+            if e.expected == e.reference {
+                String::new()
+            } else {
+                format!(" at the executed grasps, {:.4} in the plan", e.reference)
+            },
+            e.tolerance,
+            e.halt
         )
     };
     let halting: Vec<String> = errs
@@ -666,6 +696,9 @@ mod tests {
         // The force residual against the explained 2.1 N: 0.5 N of 2 N = 25 % > 20 %.
         assert_eq!(e[3].band, Band::Beyond);
         assert!((e[3].error - 0.5).abs() < 1e-12);
+        // It says what it was measured against: 2.1 N expected, 2 N in the plan.
+        assert_eq!((e[3].expected, e[3].reference), (2.1, 2.0));
+        assert_eq!(e[0].expected, e[0].reference);
         assert_eq!(e[4].band, Band::Halt); // deviation 0.07 > 0.06
     }
 

@@ -539,6 +539,75 @@ fn resimulate_job(
 }
 
 impl MonitorSession {
+    /// A halt when a robot was commanded farther from the stage's grasp (the plan's, or the
+    /// last validated correction's, whichever is nearer) than `max_commanded_offset_m` or
+    /// `max_commanded_rotation_rad`: the observation is of some other grasp, and judging it
+    /// against this stage's model would read the difference as a material or shape error.
+    fn commanded_elsewhere(&self, stage: usize, poses: &[Pose]) -> Option<Intervention> {
+        let p = &self.params;
+        let mut errors = Vec::new();
+        let mut why = Vec::new();
+        for (r, pose) in poses.iter().enumerate() {
+            let off = |g: &[Grasp]| g.get(r).map(|g| g.pose.error_to(pose));
+            let (d, a) = [off(&self.grasps[stage]), off(&self.archive[stage].grasps)]
+                .into_iter()
+                .flatten()
+                .fold((f64::INFINITY, f64::INFINITY), |(d, a), (d2, a2)| {
+                    (d.min(d2), a.min(a2))
+                });
+            // NaN (a pose no arithmetic can compare) fails too.
+            let far = d.is_nan() || d > p.max_commanded_offset_m;
+            let turned = a.is_nan() || a > p.max_commanded_rotation_rad;
+            for (bad, name, value, limit, unit) in [
+                (far, "commanded_offset", d, p.max_commanded_offset_m, "m"),
+                (
+                    turned,
+                    "commanded_rotation",
+                    a,
+                    p.max_commanded_rotation_rad,
+                    "rad",
+                ),
+            ] {
+                if bad {
+                    errors.push(QuantityError {
+                        name: format!("{name}[{r}]"),
+                        observed: value,
+                        reference: 0.0,
+                        expected: 0.0,
+                        error: value,
+                        tolerance: limit,
+                        halt: limit,
+                        within_limit: false,
+                        band: Band::Halt,
+                    });
+                    why.push(format!(
+                        "robot {r} was commanded {value:.3} {unit} from stage {stage}'s grasp \
+                         (monitor.max_{name}_{unit} {limit})"
+                    ));
+                }
+            }
+        }
+        if errors.is_empty() {
+            return None;
+        }
+        let which = if self.corrected[stage] {
+            "the plan's and the last validated correction's"
+        } else {
+            "the plan's"
+        };
+        Some(Intervention {
+            case: Case::Halt,
+            errors,
+            corrected: None,
+            resim: None,
+            reason: format!(
+                "the cell is not executing this stage's grasps ({which}): {}",
+                why.join("; ")
+            ),
+            uncorrectable: false,
+        })
+    }
+
     /// Judges one observation and, on a validated correction, makes it the stage's new
     /// reference.
     pub fn observe(&mut self, input: &ObservationInput) -> Result<Outcome, ObservationError> {
@@ -588,6 +657,17 @@ impl MonitorSession {
                 robot: input.forces.len() - 1,
                 robots,
             });
+        }
+        if let Some(poses) = &input.commanded {
+            if let Some(halt) = self.commanded_elsewhere(stage, poses) {
+                return Ok(Outcome {
+                    intervention: halt,
+                    cloud: None,
+                    coverage: None,
+                    deviation_mean_m: None,
+                    deviation_p95_m: None,
+                });
+            }
         }
         let mut observed = Observed {
             forces: input.forces.clone(),

@@ -140,10 +140,26 @@ fn vec3(field: &str, v: Option<&proto::Vec3>) -> Result<Vector3<f64>, ApiError> 
     }
 }
 
+/// The largest coordinate of a position in the cell frame (m): beyond it a pose is a unit error
+/// or garbage, and arithmetic on it overflows.
+const MAX_CELL_COORDINATE_M: f64 = 1e4;
+/// The largest rotation-vector length (rad); an angle is meaningful modulo 2π, but one this
+/// large has lost every digit of it.
+const MAX_ROTATION_VECTOR_RAD: f64 = 1e6;
+
 /// A proto pose: `rotation` (9 numbers, row-major, a proper rotation) wins over
 /// `rotation_vector`; nothing given is the identity.
 pub fn pose(field: &str, p: &proto::Pose) -> Result<Pose, ApiError> {
     let t = vec3(&format!("{field}.position"), p.position.as_ref())?;
+    if let Some(x) = t.iter().find(|x| x.abs() > MAX_CELL_COORDINATE_M) {
+        return Err(bad(
+            format!("{field}.position"),
+            format!(
+                "{x:.3e} m is not a coordinate in a robot cell (at most {MAX_CELL_COORDINATE_M:.0e} m \
+                 from its origin: positions are in metres)"
+            ),
+        ));
+    }
     match p.rotation.len() {
         9 => {
             let m = Matrix3::from_row_slice(&p.rotation);
@@ -161,6 +177,16 @@ pub fn pose(field: &str, p: &proto::Pose) -> Result<Pose, ApiError> {
                 &format!("{field}.rotation_vector"),
                 p.rotation_vector.as_ref(),
             )?;
+            if r.norm().is_nan() || r.norm() > MAX_ROTATION_VECTOR_RAD {
+                return Err(bad(
+                    format!("{field}.rotation_vector"),
+                    format!(
+                        "an angle of {:.3e} rad is not a rotation (axis × angle, at most \
+                         {MAX_ROTATION_VECTOR_RAD:.0e} rad)",
+                        r.norm()
+                    ),
+                ));
+            }
             Ok(Pose::from_vectors(t, r))
         }
         n => Err(bad(
@@ -377,6 +403,7 @@ pub fn decision(o: &proto::Observation, out: &Outcome, latency_s: f64) -> proto:
                 name: e.name.clone(),
                 observed: e.observed,
                 archived: e.reference,
+                expected: e.expected,
                 error: e.error,
                 tolerance: e.tolerance,
                 within_tolerance: e.band == Band::Within,
@@ -414,7 +441,8 @@ pub fn decision_json(d: &proto::Decision) -> serde_json::Value {
         "decision": case,
         "reason": d.reason,
         "errors": d.errors.iter().map(|e| json!({
-            "name": e.name, "observed": e.observed, "reference": e.archived, "error": e.error,
+            "name": e.name, "observed": e.observed, "reference": e.archived,
+            "expected": e.expected, "error": e.error,
             "tolerance": e.tolerance, "halt": e.halt, "within_tolerance": e.within_tolerance,
             "within_limit": e.within_limit,
         })).collect::<Vec<_>>(),

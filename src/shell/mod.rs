@@ -21,7 +21,7 @@ pub use material::{Material, MaterialError, Membrane};
 pub use model::{BendingModel, ShellModel};
 pub use model::{ModelError, Supports};
 pub use newton::{
-    NewtonParams, ROUND_OFF_LOAD_SHARE, Workspace, coordinate_reach_m, solve, solve_with,
-    unresolvable_round_off,
+    NewtonParams, ROUND_OFF_LOAD_SHARE, Workspace, coordinate_reach_m, round_off_from_bending,
+    solve, solve_with, unresolvable_round_off,
 };
 pub use report::{Energies, Reaction, SolveReport, SolveStatus};

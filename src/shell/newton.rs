@@ -172,6 +172,13 @@ pub fn round_off_floor_n(model: &ShellModel, reach_m: f64) -> f64 {
         * (32.0 * model.material().membrane_scale_n_m() + model.bending_round_off_n_m())
 }
 
+/// Whether the bending term of [`round_off_floor_n`] outweighs the membrane's (a plate too
+/// stiff in bending for its mesh and load, rather than a membrane too stiff in-plane): which
+/// material field an unresolvable round-off is to be blamed on.
+pub fn round_off_from_bending(model: &ShellModel) -> bool {
+    model.bending_round_off_n_m() > 32.0 * model.material().membrane_scale_n_m()
+}
+
 /// The round-off floor (N) and the weight (N) of `model` under `gravity` at coordinates of
 /// magnitude `reach_m` when the floor is above [`ROUND_OFF_LOAD_SHARE`] of the weight: no
 /// solve can balance such a sheet (its membrane is far too stiff for its load). None otherwise,
@@ -515,12 +522,20 @@ fn interrupted(ws: &Workspace) -> bool {
         || ws.deadline.is_some_and(|d| Instant::now() >= d)
 }
 
+/// The largest free-vertex force (N); infinite when any is not finite (`f64::max` alone would
+/// skip a NaN and call a state whose forces cannot be computed an equilibrium).
 fn free_residual(grad: &[Vector3<f64>], fixed: &[bool]) -> f64 {
     grad.iter()
         .zip(fixed)
         .filter(|(_, f)| !**f)
         .map(|(g, _)| g.norm())
-        .fold(0.0, f64::max)
+        .fold(0.0, |m, r| {
+            if r.is_finite() {
+                m.max(r)
+            } else {
+                f64::INFINITY
+            }
+        })
 }
 
 /// Residual tolerance of an intermediate continuation stage, as a multiple of the solve's: such
@@ -1034,6 +1049,10 @@ fn newton(
             mu_scale = if msum > 0.0 { dsum / msum } else { 1.0 };
         }
         let residual = free_residual(&ws.grad, &bc.fixed);
+        if !residual.is_finite() {
+            // Forces that cannot be computed (positions or loads beyond floating point).
+            return (SolveStatus::Diverged, it);
+        }
         previous_residual = residual;
         if std::env::var_os("LAYUP_DEBUG_NEWTON").is_some() {
             eprintln!(

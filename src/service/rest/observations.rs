@@ -138,8 +138,22 @@ async fn decide_one(
     let session = open_execution(app, id, execution.as_deref()).await?;
     let (_, d) = judge(app, session, obs, "rest", std::time::Instant::now()).await;
     Ok(DecisionView {
-        decision: decision_json(&d?),
+        decision: decision_json(&d.map_err(body_field_names)?),
     })
+}
+
+/// A refusal names the field as the REST body spells it (the checks are the gRPC message's:
+/// a pose's `rotation_vector` is the body's `rotation`, a cloud's `xyz_f32` its
+/// `xyz_f32_base64`).
+fn body_field_names(mut e: ApiError) -> ApiError {
+    if let Some(f) = e.field.as_mut() {
+        if let Some(head) = f.strip_suffix(".rotation_vector") {
+            *f = format!("{head}.rotation");
+        } else if f.starts_with("clouds[") && f.ends_with("].xyz_f32") {
+            f.push_str("_base64");
+        }
+    }
+    e
 }
 
 /// Judge a recorded observation of a stage against the plan.
