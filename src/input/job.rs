@@ -7,9 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{InputError, parse_json};
 pub use super::scenario::PlyDoc;
-use super::scenario::{
-    MAX_ROTATION_RAD, MAX_TRANSLATION_M, MaterialDoc, finite, gravity_vector, polygon,
-};
+use super::scenario::{MaterialDoc, finite, gravity_vector, polygon, rotation, translation};
 use crate::constraints::Limits;
 use crate::geometry::{
     DrapeError, DrapingSource, FishnetParams, LengthUnit, MeshError, MeshFormat, Mold, MoldLimits,
@@ -366,27 +364,10 @@ fn v3(field: &str, p: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
 }
 
 fn pose(field: &str, p: &PoseDoc) -> Result<Pose, InputError> {
-    let t = v3(&format!("{field}.position"), &p.position)?;
-    let r = v3(&format!("{field}.rotation"), &p.rotation)?;
-    if let Some(k) = (0..3).find(|&k| t[k].abs() > MAX_TRANSLATION_M) {
-        return Err(InputError::new(
-            format!("{field}.position[{k}]"),
-            format!(
-                "{:.3e} m is not a position in a robot cell (at most {MAX_TRANSLATION_M:.0e} m; positions are in metres)",
-                t[k]
-            ),
-        ));
-    }
-    if let Some(k) = (0..3).find(|&k| r[k].abs() > MAX_ROTATION_RAD) {
-        return Err(InputError::new(
-            format!("{field}.rotation[{k}]"),
-            format!(
-                "{:.3e} rad is not a rotation (axis × angle, at most {MAX_ROTATION_RAD:.0e} rad a component)",
-                r[k]
-            ),
-        ));
-    }
-    Ok(Pose::from_vectors(t, r))
+    Ok(Pose::from_vectors(
+        translation(&format!("{field}.position"), &p.position)?,
+        rotation(&format!("{field}.rotation"), &p.rotation)?,
+    ))
 }
 
 impl JobDoc {

@@ -197,9 +197,43 @@ pub struct Scenario {
 
 /// The largest translation component of a pose (m; clamps, robot bases and tools): beyond it
 /// the forces' round-off exceeds any sheet's weight, and it is a unit error rather than a pose.
-pub(crate) const MAX_TRANSLATION_M: f64 = 1e4;
+pub const MAX_TRANSLATION_M: f64 = 1e4;
 /// The largest rotation-vector component (rad): an angle this large has lost its digits mod 2π.
-pub(crate) const MAX_ROTATION_RAD: f64 = 1e6;
+pub const MAX_ROTATION_RAD: f64 = 1e6;
+
+/// A translation (m): each component finite and within [`MAX_TRANSLATION_M`], else an error
+/// naming `field[k]`.
+pub(crate) fn translation(field: &str, t: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
+    for (k, v) in t.iter().enumerate() {
+        let f = format!("{field}[{k}]");
+        if finite(&f, *v)?.abs() > MAX_TRANSLATION_M {
+            return Err(InputError::new(
+                f,
+                format!(
+                    "{v:.3e} m is not a position in a robot cell (at most {MAX_TRANSLATION_M:.0e} m; positions are in metres)"
+                ),
+            ));
+        }
+    }
+    Ok(Vector3::from(*t))
+}
+
+/// A rotation vector (axis × angle, rad): each component finite and within
+/// [`MAX_ROTATION_RAD`], else an error naming `field[k]`.
+pub(crate) fn rotation(field: &str, r: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
+    for (k, v) in r.iter().enumerate() {
+        let f = format!("{field}[{k}]");
+        if finite(&f, *v)?.abs() > MAX_ROTATION_RAD {
+            return Err(InputError::new(
+                f,
+                format!(
+                    "{v:.3e} rad is not a rotation (axis × angle, at most {MAX_ROTATION_RAD:.0e} rad a component)"
+                ),
+            ));
+        }
+    }
+    Ok(Vector3::from(*r))
+}
 /// The largest ply-frame coordinate of an outline or region point (m).
 const MAX_PLY_COORDINATE_M: f64 = 1e3;
 /// The largest gravity (m/s²): a hundred times the Earth's.
@@ -271,30 +305,8 @@ impl Scenario {
         let mut regions = Vec::new();
         for (i, c) in doc.clamps.iter().enumerate() {
             regions.push(polygon(&format!("clamps[{i}].region"), &c.region)?);
-            for (k, v) in c.translation.iter().enumerate() {
-                let field = format!("clamps[{i}].translation[{k}]");
-                if finite(&field, *v)?.abs() > MAX_TRANSLATION_M {
-                    return Err(InputError::new(
-                        field,
-                        format!(
-                            "{v:.3e} m is too far to move a ply (at most {MAX_TRANSLATION_M:.0e} m; \
-                             translations are in metres)"
-                        ),
-                    ));
-                }
-            }
-            for (k, v) in c.rotation.iter().enumerate() {
-                let field = format!("clamps[{i}].rotation[{k}]");
-                if finite(&field, *v)?.abs() > MAX_ROTATION_RAD {
-                    return Err(InputError::new(
-                        field,
-                        format!(
-                            "{v:.3e} rad is not a rotation (axis × angle, at most \
-                             {MAX_ROTATION_RAD:.0e} rad a component)"
-                        ),
-                    ));
-                }
-            }
+            translation(&format!("clamps[{i}].translation"), &c.translation)?;
+            rotation(&format!("clamps[{i}].rotation"), &c.rotation)?;
         }
         let options = ply_options;
         let mesh = mesh_ply(&outline, &regions, &options).map_err(|e| {

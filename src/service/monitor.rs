@@ -140,12 +140,10 @@ fn vec3(field: &str, v: Option<&proto::Vec3>) -> Result<Vector3<f64>, ApiError> 
     }
 }
 
-/// The largest coordinate of a position in the cell frame (m): beyond it a pose is a unit error
-/// or garbage, and arithmetic on it overflows.
-const MAX_CELL_COORDINATE_M: f64 = 1e4;
-/// The largest rotation-vector length (rad); an angle is meaningful modulo 2π, but one this
-/// large has lost every digit of it.
-const MAX_ROTATION_VECTOR_RAD: f64 = 1e6;
+// The bounds of a plausible pose, the same as for the JOB (m; rad).
+use crate::input::scenario::{
+    MAX_ROTATION_RAD as MAX_ROTATION_VECTOR_RAD, MAX_TRANSLATION_M as MAX_CELL_COORDINATE_M,
+};
 
 /// A proto pose: `rotation` (9 numbers, row-major, a proper rotation) wins over
 /// `rotation_vector`; nothing given is the identity.
