@@ -128,6 +128,39 @@ fn bad_scenarios_exit_2_naming_the_field() {
     );
     assert_ne!(far, GOOD);
     expect_bad(&far, "clamps[0].translation[2]");
+    // Material values no sheet has (a unit error): refused naming the field, not solved into
+    // "did not converge" (an areal density of 1e300 kg/m² diverged at once before).
+    for (from, to, field) in [
+        (
+            "\"areal_density\": 0.00127",
+            "\"areal_density\": 1e300",
+            "material.areal_density",
+        ),
+        (
+            "\"thickness\": 3e-4",
+            "\"thickness\": 0.3e-300",
+            "material.thickness",
+        ),
+        (
+            "\"thickness\": 3e-4",
+            "\"thickness\": 3",
+            "material.thickness",
+        ),
+        (
+            "\"young\": 5e8",
+            "\"young\": 5e20",
+            "material.membrane.young",
+        ),
+        (
+            "\"bending_rigidity\": 1e-3",
+            "\"bending_rigidity\": 1e9",
+            "material.bending_rigidity",
+        ),
+    ] {
+        let bad = GOOD.replace(from, to);
+        assert_ne!(bad, GOOD);
+        expect_bad(&bad, field);
+    }
     let unclamped = GOOD.replace(
         r#"[{"region": [[-0.03, -0.01], [0, -0.01], [0, 0.06], [-0.03, 0.06]],
              "translation": [0, 0, 1], "rotation": [0, 0, 0]}]"#,
@@ -331,18 +364,21 @@ fn an_unconverged_solve_names_clamps_farther_apart_than_the_sheet_reaches() {
     assert!(!stderr.contains("must stretch"), "{stderr}");
 }
 
-/// A membrane far too stiff for its load (E = 1e15 Pa, h = 0.3 mm: E·h/(1 − ν²) = 3.297e11 N/m,
+/// A membrane far too stiff for its load (E = 1e13 Pa, h = 3 cm: E·h/(1 − ν²) = 3.297e11 N/m,
 /// on a 1.37e-4 N strip held 1 m from the origin): the round-off of its forces,
 /// ε · 1 m · 32 · 3.297e11 N/m ≈ 2.3e-3 N, is 17 times the weight, so a tolerance at that floor
 /// accepted the flat start as an equilibrium (a 0.5 m strip held a twentieth of its weight). The
 /// solve must fail and say why.
 #[test]
 fn a_membrane_too_stiff_for_its_load_is_not_reported_as_settled() {
-    let text = GOOD.replace("\"young\": 5e8", "\"young\": 1e15").replace(
-        "\"gravity\": [0, 0, -9.81]}",
-        "\"gravity\": [0, 0, -9.81], \"solver\": {\"max_iterations\": 30}}",
-    );
-    assert!(text.contains("1e15") && text.contains("max_iterations"));
+    let text = GOOD
+        .replace("\"young\": 5e8", "\"young\": 1e13")
+        .replace("\"thickness\": 3e-4", "\"thickness\": 3e-2")
+        .replace(
+            "\"gravity\": [0, 0, -9.81]}",
+            "\"gravity\": [0, 0, -9.81], \"solver\": {\"max_iterations\": 30}}",
+        );
+    assert!(text.contains("1e13") && text.contains("3e-2") && text.contains("max_iterations"));
     let (code, stdout, stderr) = run(&text);
     assert_eq!(code, 1, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
@@ -352,7 +388,7 @@ fn a_membrane_too_stiff_for_its_load_is_not_reported_as_settled() {
     let weight = 0.00127 * 0.22 * 0.05 * 9.81;
     assert!(v["tolerance"].as_f64().unwrap() <= 1e-3 * weight * (1.0 + 1e-9));
     assert!(stderr.contains("round-off of the forces"), "{stderr}");
-    let stiffness = 1e15 * 3e-4 / (1.0 - 0.3f64 * 0.3);
+    let stiffness = 1e13 * 3e-2 / (1.0 - 0.3f64 * 0.3);
     assert!(
         stderr.contains(&format!("in-plane stiffness of {stiffness:.3e} N/m")),
         "{stderr}"

@@ -183,6 +183,107 @@ fn bad_draping_robots_and_limits_are_rejected_naming_the_field() {
     let mut j = base_job();
     j["material"]["bending_rigidity"] = serde_json::json!(1e300);
     assert_eq!(build(&j).unwrap_err().field, "material.bending_rigidity");
+    // Material values no sheet has are refused naming the field (an areal density of 1e300 or a
+    // thickness of 1e-300 planned into "no feasible plan" before); heavy or thick sheets within
+    // the bounds are still accepted.
+    for (path, bad, good) in [
+        (&["material", "areal_density"][..], 1e300, 20.0),
+        (&["material", "thickness"][..], 1e-300, 0.002),
+        (&["material", "thickness"][..], 2.0, 0.002),
+        (&["material", "membrane", "e1"][..], 1e300, 2e11),
+    ] {
+        let mut j = base_job();
+        let mut at = &mut j;
+        for k in path {
+            at = &mut at[*k];
+        }
+        *at = serde_json::json!(bad);
+        let e = build(&j).unwrap_err();
+        assert_eq!(e.field, path.join("."), "{e}");
+        let mut at = &mut j;
+        for k in path {
+            at = &mut at[*k];
+        }
+        *at = serde_json::json!(good);
+        assert!(
+            build(&j).is_ok(),
+            "{path:?} = {good}: {:?}",
+            build(&j).err()
+        );
+    }
+    let mut j = base_job();
+    let areal = j["material"]["areal_density"].take();
+    assert!(areal.is_number(), "the base job gives areal_density");
+    j["material"]
+        .as_object_mut()
+        .unwrap()
+        .remove("areal_density");
+    j["material"]["density"] = serde_json::json!(1e300);
+    assert_eq!(build(&j).unwrap_err().field, "material.density");
+}
+
+/// A mold file's winding does not matter: part B's hat (an open surface) with every triangle
+/// flipped, or every third one (an STL soup whose exporter disagreed with itself), is the same
+/// mold facing up, and the job built on it drapes the ply onto the same targets. (A mold wound
+/// downwards had every state colliding, and the fishnet laid the ply mirrored.)
+#[test]
+fn a_mold_wound_either_way_faces_up() {
+    use layup::geometry::{Mold, MoldLimits};
+    use std::collections::HashMap;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/parts");
+    let stl = std::fs::read(format!("{dir}/part_b.stl")).unwrap();
+    let mold = mold_from_bytes(&stl, "x.stl", None, None, &Default::default()).unwrap();
+    assert_eq!(mold.reoriented_triangles(), 0, "the shipped mold faces up");
+    let text = std::fs::read_to_string(format!("{dir}/part_b.json")).unwrap();
+    let reference = JobDoc::from_json(&text)
+        .unwrap()
+        .build(mold.clone())
+        .unwrap();
+    for every in [1, 3] {
+        let triangles: Vec<[usize; 3]> = mold
+            .triangles()
+            .iter()
+            .enumerate()
+            .map(|(k, &[a, b, c])| if k % every == 0 { [a, c, b] } else { [a, b, c] })
+            .collect();
+        let flipped = triangles.iter().step_by(every).count();
+        let turned =
+            Mold::new(mold.vertices().to_vec(), triangles, &MoldLimits::default()).unwrap();
+        assert_eq!(turned.reoriented_triangles(), flipped);
+        // Every triangle (found by its corners) has the shipped mold's normal.
+        let normals = |m: &Mold| -> HashMap<Vec<u64>, [f64; 3]> {
+            let v = m.vertices();
+            m.triangles()
+                .iter()
+                .map(|&[a, b, c]| {
+                    let mut key: Vec<u64> = [a, b, c]
+                        .iter()
+                        .flat_map(|&i| v[i].iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+                        .collect();
+                    key.sort_unstable();
+                    let n = (v[b] - v[a]).cross(&(v[c] - v[a]));
+                    (key, [n.x, n.y, n.z])
+                })
+                .collect()
+        };
+        let (want, got) = (normals(&mold), normals(&turned));
+        assert_eq!(want.len(), got.len());
+        let wrong = want.iter().filter(|(k, n)| got.get(*k) != Some(n)).count();
+        assert_eq!(
+            wrong, 0,
+            "{wrong} triangles face another way (every {every})"
+        );
+        let job = JobDoc::from_json(&text).unwrap().build(turned).unwrap();
+        let far = reference
+            .part
+            .draping
+            .targets
+            .iter()
+            .zip(&job.part.draping.targets)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(far < 1e-12, "draped targets moved by {far} m");
+    }
 }
 
 #[test]

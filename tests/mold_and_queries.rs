@@ -469,6 +469,18 @@ fn bad_meshes_are_rejected_naming_the_problem() {
         err(big, vec![[0, 1, 2]]),
         MoldError::AbsurdSize { .. }
     ));
+    // A vertex so far out that the bounding box's diagonal overflows still reports a size (the
+    // largest span), in a form a person can read.
+    let mut far = v.clone();
+    far[2].x = 1e300;
+    let e = err(far, vec![[0, 1, 2]]);
+    match &e {
+        MoldError::AbsurdSize { extent_m, .. } => {
+            assert!(extent_m.is_finite() && *extent_m >= 1e300)
+        }
+        other => panic!("expected AbsurdSize, got {other:?}"),
+    }
+    assert!(e.to_string().starts_with("mold size 1.000e300 m"), "{e}");
     let few = MoldLimits {
         max_triangles: 1,
         ..MoldLimits::default()

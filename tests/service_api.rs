@@ -283,11 +283,12 @@ async fn bad_input_is_refused_naming_the_field_and_nothing_stored_is_lost() {
         (422, Some("material.bending_rigidity")),
         "{e}"
     );
-    // A membrane far too stiff for the ply's weight: E·h/(1 − ν²) = 1e15 Pa · 0.3 mm / 0.91
+    // A membrane far too stiff for the ply's weight: E·h/(1 − ν²) = 1e13 Pa · 3 cm / 0.91
     // = 3.3e11 N/m, whose forces' round-off (ε · 0.9 m · 32 · 3.3e11 N/m = 2.1e-3 N) is 0.4 % of
     // the 0.53 N ply: no solve could settle it.
     let mut j = table_job();
-    j["material"]["membrane"]["young"] = json!(1e15);
+    j["material"]["membrane"]["young"] = json!(1e13);
+    j["material"]["thickness"] = json!(0.03);
     let (code, e) = submit(&s, &j, None).await;
     assert_eq!(
         (code, e["field"].as_str()),

@@ -48,6 +48,7 @@ pub fn run(args: Args) -> Result<(), Failure> {
             "bounds_min": v3(&lo),
             "bounds_max": v3(&hi),
             "area_m2": part.mold.area_m2(),
+            "reoriented_triangles": part.mold.reoriented_triangles(),
         },
         "ply": {
             "area_m2": part.outline.area(),

@@ -6,6 +6,7 @@ pub mod fishnet;
 pub mod mesh;
 pub mod mold;
 pub mod mold_import;
+pub mod mold_orient;
 pub mod mold_query;
 pub mod obj;
 pub mod ply_mesher;

@@ -1,10 +1,12 @@
 //! The mold: a validated triangle mesh in the cell frame (metres, z up). It may be open (a tool
 //! surface). A `Mold` that exists has finite coordinates, in-range indices, no degenerate and no
-//! duplicate triangles, a plausible size and at most the configured number of triangles.
+//! duplicate triangles, a plausible size and at most the configured number of triangles, and its
+//! triangles are wound so that it faces out or up (`mold_orient`), whatever the file's winding.
 
 use std::collections::HashMap;
 
 use super::Point3;
+use super::mold_orient::orient_outward;
 
 /// Limits applied when a mold is built; every one is a setting.
 #[derive(Clone, Debug, PartialEq)]
@@ -30,6 +32,15 @@ impl Default for MoldLimits {
     }
 }
 
+/// A mold size for a message: four decimals in the range a mold has, else scientific.
+fn size_text(extent_m: f64) -> String {
+    if (1e-3..1e5).contains(&extent_m) {
+        format!("{extent_m:.4}")
+    } else {
+        format!("{extent_m:.3e}")
+    }
+}
+
 /// Why a mesh is not an acceptable mold.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MoldError {
@@ -50,7 +61,8 @@ pub enum MoldError {
     #[error("triangle {index}: duplicate of triangle {first}")]
     Duplicate { index: usize, first: usize },
     #[error(
-        "mold size {extent_m:.4} m is outside [{min_m} m, {max_m} m]; is the unit right (mm vs m)?"
+        "mold size {} m is outside [{min_m} m, {max_m} m]; is the unit right (mm vs m)?",
+        size_text(*extent_m)
     )]
     AbsurdSize {
         extent_m: f64,
@@ -64,11 +76,14 @@ pub enum MoldError {
 pub struct Mold {
     vertices: Vec<Point3>,
     triangles: Vec<[usize; 3]>,
+    /// How many of the given triangles were flipped to orient the mold (`mold_orient`).
+    reoriented: usize,
 }
 
 impl Mold {
     /// Validates and builds a mold. Vertices are welded first (bitwise-equal coordinates become one
-    /// vertex), so triangle soups such as STL get shared topology.
+    /// vertex), so triangle soups such as STL get shared topology; then the triangles are wound
+    /// consistently, facing out (closed pieces) or up (open ones).
     pub fn new(
         vertices: Vec<Point3>,
         triangles: Vec<[usize; 3]>,
@@ -129,7 +144,12 @@ impl Mold {
             out_triangles.push(nt);
         }
         let (lo, hi) = bounds(&out_vertices);
-        let extent_m = (hi - lo).norm();
+        let span = hi - lo;
+        // The diagonal overflows for coordinates near f64::MAX; the largest span still says how
+        // big the mold is (and is itself infinite only when the span is).
+        let extent_m = Some(span.norm())
+            .filter(|e| e.is_finite())
+            .unwrap_or_else(|| span.amax());
         if !(extent_m >= limits.min_extent_m && extent_m <= limits.max_extent_m) {
             return Err(MoldError::AbsurdSize {
                 extent_m,
@@ -159,9 +179,11 @@ impl Mold {
             }
             seen.insert(s, index);
         }
+        let reoriented = orient_outward(&out_vertices, &mut out_triangles);
         Ok(Self {
             vertices: out_vertices,
             triangles: out_triangles,
+            reoriented,
         })
     }
 
@@ -171,6 +193,12 @@ impl Mold {
 
     pub fn triangles(&self) -> &[[usize; 3]] {
         &self.triangles
+    }
+
+    /// How many triangles [`Mold::new`] flipped so that every piece of the mold is consistently
+    /// wound and faces out (closed pieces) or up (open ones): the sheet lies on that side.
+    pub fn reoriented_triangles(&self) -> usize {
+        self.reoriented
     }
 
     /// Axis-aligned bounds (min, max) in metres.
@@ -187,14 +215,6 @@ impl Mold {
                 0.5 * (b - a).cross(&(c - a)).norm()
             })
             .sum()
-    }
-
-    /// The same mold with every triangle's orientation flipped.
-    pub fn flipped(&self) -> Self {
-        Self {
-            vertices: self.vertices.clone(),
-            triangles: self.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect(),
-        }
     }
 }
 

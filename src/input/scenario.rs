@@ -125,10 +125,88 @@ impl MaterialDoc {
                 angle_rad: angle,
             },
         };
-        Material::new(areal, thickness, membrane, m.bending_rigidity)
-            .map_err(|e| InputError::new(format!("{prefix}.{}", e.field), e.reason))
+        let material = Material::new(areal, thickness, membrane, m.bending_rigidity)
+            .map_err(|e| InputError::new(format!("{prefix}.{}", e.field), e.reason))?;
+        self.plausible(prefix, areal)?;
+        Ok(material)
+    }
+
+    /// Values no sheet has — a unit error rather than a material — refused naming the field
+    /// (after [`Material::new`]'s own checks of sign and finiteness).
+    fn plausible(&self, prefix: &str, areal_kg_m2: f64) -> Result<(), InputError> {
+        let above = |field: &str, v: f64, max: f64, unit: &str, what: &str| {
+            if v > max {
+                Err(InputError::new(
+                    format!("{prefix}.{field}"),
+                    format!(
+                        "{v:.3e} {unit} is more than any sheet's ({what}: at most {max:.0e} {unit}; SI units)"
+                    ),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let field = if self.areal_density.is_some() {
+            "areal_density"
+        } else {
+            "density"
+        };
+        above(
+            field,
+            areal_kg_m2,
+            MAX_AREAL_DENSITY_KG_M2,
+            "kg/m²",
+            "areal density, a metre of steel is 7.8e3",
+        )?;
+        above(
+            "thickness",
+            self.thickness,
+            MAX_THICKNESS_M,
+            "m",
+            "thickness",
+        )?;
+        if self.thickness < MIN_THICKNESS_M {
+            return Err(InputError::new(
+                format!("{prefix}.thickness"),
+                format!(
+                    "{:.3e} m is thinner than any sheet (at least {MIN_THICKNESS_M:.0e} m; thickness is in metres)",
+                    self.thickness
+                ),
+            ));
+        }
+        above(
+            "bending_rigidity",
+            self.bending_rigidity,
+            MAX_BENDING_RIGIDITY_NM,
+            "N·m",
+            "bending rigidity per unit width",
+        )?;
+        let moduli: &[(&str, f64)] = match self.membrane {
+            MembraneDoc::Isotropic { young, .. } => &[("young", young)],
+            MembraneDoc::Orthotropic { e1, e2, g12, .. } => &[("e1", e1), ("e2", e2), ("g12", g12)],
+        };
+        for &(name, v) in moduli {
+            above(
+                &format!("membrane.{name}"),
+                v,
+                MAX_MODULUS_PA,
+                "Pa",
+                "modulus, diamond's is 1.2e12",
+            )?;
+        }
+        Ok(())
     }
 }
+
+/// Largest areal density a sheet may have, kg/m² (a 1.3 m steel plate; prepreg is ~0.3).
+pub const MAX_AREAL_DENSITY_KG_M2: f64 = 1e4;
+/// Thickness bounds, m (0.1 µm … 1 m; a prepreg ply is ~0.25 mm).
+pub const MIN_THICKNESS_M: f64 = 1e-7;
+pub const MAX_THICKNESS_M: f64 = 1.0;
+/// Largest membrane modulus, Pa (ten times diamond's).
+pub const MAX_MODULUS_PA: f64 = 1e13;
+/// Largest bending rigidity per unit width, N·m (an 18 cm steel plate's; prepreg's is ~1e-3).
+pub const MAX_BENDING_RIGIDITY_NM: f64 = 1e8;
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(untagged)]
