@@ -415,7 +415,14 @@ fn a_stage_is_widened_to_the_next_chord_ratio_only_when_the_ones_before_fail() {
     match with(vec![0.995, 0.65], Some(0.001)) {
         Err(PlanError::NoPlan(np)) => {
             for c in &np.counts.per_stage {
-                assert_eq!(c.chord_ratios, vec![0.995, 0.65], "stage {}", c.stage);
+                // … and the rung along the mold's normal, which on a flat table adds nothing.
+                assert_eq!(
+                    c.chord_ratios,
+                    vec![0.995, 0.65, 0.995],
+                    "stage {}",
+                    c.stage
+                );
+                assert_eq!(c.lift_along_normal, vec![false, false, true]);
                 assert_eq!(c.solved + c.pruned, c.candidates, "stage {}", c.stage);
             }
         }
@@ -705,9 +712,97 @@ fn the_ramp_tool_example_plans_with_the_grippers_on_its_far_end_closing_in_on_th
     carried_moves_keep_the_arm_configuration(&job, &p);
 }
 
+/// A half cylinder (radius R = 0.35 m, axis along y, wound downwards as some exporters do) with
+/// a 0.45 m ply fishnet-draped from its crown down one flank in three 0.15 m zones: the last
+/// zone lies 0.86–1.29 rad from the crown, where the flank falls away at 49–74°. Every hold
+/// above its drape line (z ≥ R·cos 0.857 = 0.229 m) keeps that zone more than the draping
+/// distance from its target, so the last stage plans only on the ladder's last rung, its grippers
+/// lifted off the flank along the mold's normal — below the drape line — while the first two
+/// stages plan on the first rung.
+#[test]
+fn a_zone_on_a_flank_that_falls_away_is_held_along_the_mold_normal() {
+    let (r, n) = (0.35f64, 40);
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    for i in 0..=n {
+        let th = std::f64::consts::PI * i as f64 / n as f64;
+        for y in [-0.2, 0.8] {
+            vertices.push(serde_json::json!([r * th.cos(), y, r * th.sin()]));
+        }
+    }
+    for i in 0..n {
+        let (a, b, c, d) = (2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3);
+        triangles.push(serde_json::json!([a, c, b]));
+        triangles.push(serde_json::json!([b, c, d]));
+    }
+    let zones: Vec<_> = [0.0, 0.15, 0.3]
+        .iter()
+        .map(|u| {
+            serde_json::json!({"region": [[u, 0.0], [u + 0.15, 0.0], [u + 0.15, 0.3], [u, 0.3]],
+                               "direction": [1.0, 0.0]})
+        })
+        .collect();
+    let robot = |y: f64| {
+        serde_json::json!({"model": "ur10", "base": {"position": [0.9, y, 0.0]},
+                           "tcp": {"position": [0.0, 0.0, 0.1], "rotation": [std::f64::consts::PI, 0.0, 0.0]}})
+    };
+    let doc = serde_json::json!({
+        "name": "half cylinder",
+        "mold": {"vertices": vertices, "triangles": triangles},
+        "ply": {"outline": [[0.0, 0.0], [0.45, 0.0], [0.45, 0.3], [0.0, 0.3]], "edge_length": 0.04},
+        "material": {"areal_density": 0.3, "thickness": 0.0003,
+                     "membrane": {"young": 3.3e9, "poisson": 0.3}, "bending_rigidity": 0.001},
+        "draping": {"seed_ply": [0.0, 0.15], "seed_mold": [0.0, 0.15, r],
+                    "warp_direction": [1.0, 0.0, 0.0], "cell": 0.03},
+        "zones": zones,
+        "robots": [robot(-0.4), robot(0.7)],
+        "search": {"fraction": 0.15, "lift_fractions": [0.3, 0.5]}
+    });
+    let jd = layup::input::JobDoc::from_json(&doc.to_string()).unwrap();
+    let mold = layup::input::job::mold_inline(&jd.mold, &Default::default())
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        mold.reoriented_triangles(),
+        2 * n,
+        "wound downwards, turned up"
+    );
+    let job = jd.build(mold).unwrap();
+    let p = planned(&job);
+    assert_eq!(p.stages.len(), 3);
+    let line_z = r * (0.3 / r).cos();
+    for s in &p.stages {
+        assert!(
+            s.constraints.feasible(),
+            "stage {}: {:?}",
+            s.stage,
+            s.constraints
+        );
+        let last = s.stage == 2;
+        assert_eq!(s.lift_along_normal, last, "stage {}", s.stage);
+        let ladder = &p.counts.per_stage[s.stage].lift_along_normal;
+        assert_eq!(
+            ladder.last() == Some(&true),
+            last,
+            "stage {}: {ladder:?}",
+            s.stage
+        );
+        if last {
+            for g in &s.grasps {
+                assert!(
+                    g.position[2] < line_z - 0.02,
+                    "grasp at z = {} m, the drape line at {line_z} m",
+                    g.position[2]
+                );
+            }
+        }
+    }
+}
+
 /// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
 /// heights 0.65 … 0.9 of the free length (as many as the default rung has), tried only after
-/// every ratio at the default heights 0.2 … 0.6; heights the job gives add no rung.
+/// every ratio at the default heights 0.2 … 0.6; heights the job gives add no steep rung. The
+/// ladder ends with the rung along the mold's normal (at the default, not steep, heights).
 #[test]
 fn default_heights_end_the_widening_ladder_with_steep_holds() {
     let mut job = small_job(false);
@@ -718,13 +813,15 @@ fn default_heights_end_the_widening_ladder_with_steep_holds() {
     match run(&job) {
         Err(PlanError::NoPlan(np)) => {
             for c in &np.counts.per_stage {
-                assert_eq!(c.chord_ratios, vec![0.995, 0.995], "stage {}", c.stage);
-                let [low, steep] = &c.lift_fractions[..] else {
+                assert_eq!(c.chord_ratios, vec![0.995; 3], "stage {}", c.stage);
+                assert_eq!(c.lift_along_normal, vec![false, false, true]);
+                let [low, steep, normal] = &c.lift_fractions[..] else {
                     panic!("stage {}: {:?}", c.stage, c.lift_fractions)
                 };
                 assert_eq!(low.len(), steep.len(), "stage {}", c.stage);
                 assert!(low.iter().all(|f| (0.2..=0.6).contains(f)), "{low:?}");
                 assert!(steep.iter().all(|f| (0.65..=0.9).contains(f)), "{steep:?}");
+                assert_eq!(normal, low, "stage {}", c.stage);
                 assert_eq!(c.solved + c.pruned, c.candidates, "stage {}", c.stage);
             }
         }
@@ -734,7 +831,12 @@ fn default_heights_end_the_widening_ladder_with_steep_holds() {
     match run(&job) {
         Err(PlanError::NoPlan(np)) => {
             for c in &np.counts.per_stage {
-                assert_eq!(c.lift_fractions, vec![vec![0.3, 0.5]], "stage {}", c.stage);
+                assert_eq!(
+                    c.lift_fractions,
+                    vec![vec![0.3, 0.5]; 2],
+                    "stage {}",
+                    c.stage
+                );
             }
         }
         other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),

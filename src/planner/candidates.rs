@@ -6,8 +6,9 @@
 //! draping axis runs through it (symmetry). Ψ: the TCP on the near-taut arc above the drape line,
 //! chord = a chord ratio × the free sheet length ℓ (the search widens a stage to lower ratios
 //! only when the higher ones give no feasible state: `SearchParams::chord_ratios`), at heights
-//! `lift_fractions` × ℓ, the jaw turned so the sheet leaves it along the chord, its x axis along
-//! the edge. Exhaustive: every outline edge, every combination of grasp points, no symmetry.
+//! `lift_fractions` × ℓ (along +z; on the ladder's last rung along the mold's normal at the
+//! drape line), the jaw turned so the sheet leaves it along the chord, its x axis along the edge.
+//! Exhaustive: every outline edge, every combination of grasp points, no symmetry.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -16,6 +17,11 @@ use super::params::Tier;
 use crate::geometry::{Point2, Point3};
 use crate::part::{BoundaryPoint, Grasp, Part};
 use crate::robot::{Pose, RobotSetup};
+
+/// The normal rung (`Tier::along_normal`) places a candidate only where the mold's normal at the
+/// drape line behind one of its grasps is tilted more than this from +z (rad): on flatter ground
+/// its holds are the first rung's.
+pub const NORMAL_RUNG_MIN_TILT_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 
 /// What the candidates of a stage were built from.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,6 +37,8 @@ pub struct StageFrame {
     pub lift_fractions: Vec<f64>,
     /// The chord ratio of these candidates (`SearchParams::tier`).
     pub chord_ratio: f64,
+    /// Heights along the mold's normal at the drape line instead of +z (`Tier::along_normal`).
+    pub along_normal: bool,
 }
 
 /// One candidate state's grasps (robot k holds `grasps[k]`).
@@ -47,6 +55,8 @@ pub struct Candidate {
     pub chord_ratio: f64,
     /// The height fraction Ψ was placed at (`StageFrame::lift_fractions[lift_index]`).
     pub lift_fraction: f64,
+    /// Whether that height is along the mold's normal at the drape line (else along +z).
+    pub along_normal: bool,
 }
 
 /// The ply size used for the discretisation: the longest side of the outline's bounding box (m).
@@ -64,7 +74,11 @@ pub fn stage_candidates(
     params: &SearchParams,
     tier: usize,
 ) -> (StageFrame, Vec<Candidate>) {
-    let Tier { chord_ratio, steep } = params.tier(tier);
+    let Tier {
+        chord_ratio,
+        steep,
+        along_normal,
+    } = params.tier(tier);
     let v = part.zones[stage].direction;
     let line = part.drape_line_position(stage);
     let outline = &part.outline;
@@ -179,7 +193,7 @@ pub fn stage_candidates(
                 let mut ok = true;
                 for j in 0..k {
                     let at = part.boundary.at(combo[order[j]]);
-                    match grasp_pose(part, &at, v, line, f, chord_ratio, params) {
+                    match grasp_pose(part, &at, v, line, f, chord_ratio, along_normal, params) {
                         Some((pose, toward_line, start)) => {
                             after.push(pose.translation + toward_line * params.compliance_m());
                             starts.push(start);
@@ -188,7 +202,14 @@ pub fn stage_candidates(
                         None => ok = false,
                     }
                 }
-                if ok {
+                // The normal rung adds only holds the +z rungs do not already cover: where the
+                // mold behind some grasp tilts away from +z.
+                let tilted = || {
+                    starts.iter().any(|p| {
+                        part.mold_query.closest(p).normal.z < NORMAL_RUNG_MIN_TILT_RAD.cos()
+                    })
+                };
+                if ok && (!along_normal || tilted()) {
                     out.push(Candidate {
                         grasps,
                         after_impedance: after,
@@ -196,6 +217,7 @@ pub fn stage_candidates(
                         chord_start: starts,
                         chord_ratio,
                         lift_fraction: f,
+                        along_normal,
                     });
                 }
             }
@@ -209,6 +231,7 @@ pub fn stage_candidates(
             step_m: step,
             lift_fractions: fractions,
             chord_ratio,
+            along_normal,
         },
         out,
     )
@@ -277,7 +300,10 @@ pub fn impedance_point(
 
 /// The TCP pose for grasp point `at` at height fraction `f` and chord ratio `chord_ratio`, the
 /// unit direction from the TCP towards the drape line and the drape-line point the chord starts
-/// from. `None` when the point has no free length to hang from.
+/// from. The height is along +z and the chord's run horizontal, or (`along_normal`) along the
+/// mold's normal at the drape-line point and the run along the mold there. `None` when the point
+/// has no free length to hang from.
+#[allow(clippy::too_many_arguments)]
 fn grasp_pose(
     part: &Part,
     at: &BoundaryPoint,
@@ -285,6 +311,7 @@ fn grasp_pose(
     line: f64,
     f: f64,
     chord_ratio: f64,
+    along_normal: bool,
     params: &SearchParams,
 ) -> Option<(Pose, Vector3<f64>, Point3)> {
     let free = at.point.dot(&v) - line;
@@ -294,16 +321,27 @@ fn grasp_pose(
     let line_point = at.point - v * free;
     let l_world = part.target_of(&line_point);
     let g_world = part.target_of(&at.point);
-    let mut w = g_world - l_world;
-    w.z = 0.0;
-    if w.norm() < 1e-9 {
-        w = Vector3::new(v.x, v.y, 0.0);
-    }
-    let w = w.normalize();
+    let (w, up) = if along_normal {
+        // The run: towards the grasp point's draped target, in the mold's tangent plane.
+        let n = part.mold_query.closest(&l_world).normal;
+        let d = g_world - l_world;
+        let run = d - n * d.dot(&n);
+        if n.norm().is_nan() || n.norm() <= 0.5 || run.norm() < 1e-9 {
+            return None;
+        }
+        (run.normalize(), n.normalize())
+    } else {
+        let mut w = g_world - l_world;
+        w.z = 0.0;
+        if w.norm() < 1e-9 {
+            w = Vector3::new(v.x, v.y, 0.0);
+        }
+        (w.normalize(), Vector3::z())
+    };
     let c = chord_ratio * free;
     let b = f * free;
     let a = (c * c - b * b).max(0.0).sqrt();
-    let chord = w * a + Vector3::z() * b;
+    let chord = w * a + up * b;
     let position = l_world + chord;
     // The jaw follows the draped edge: x along the image of the edge tangent on the mold (its
     // slope included, so a jaw on a wall is tilted like the wall), y back along the chord.

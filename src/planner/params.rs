@@ -18,9 +18,10 @@ pub struct SearchParams {
     /// Impedance stiffness of the arms (N/m). Default 1000: δ = F/K = 1 cm.
     pub impedance_n_m: f64,
     /// Grasp heights above the drape line as fractions of the free sheet length. Default: from
-    /// 0.2 to 0.6 at the discretisation step, at most 5 values, and a last widening tier (after
+    /// 0.2 to 0.6 at the discretisation step, at most 5 values, and a widening tier (after
     /// every chord ratio) at the first chord ratio with steep heights from 0.65 to 0.9 — for a
-    /// drape line on a wall that faces the mold ahead, where every lower chord runs into it.
+    /// drape line on a wall that faces the mold ahead, where every lower chord runs into it. The
+    /// last tier takes the heights along the mold's normal instead of +z ([`Tier::along_normal`]).
     pub lift_fractions: Option<Vec<f64>>,
     /// Chords from the drape line to the grasp as fractions of the free length, tried in order:
     /// a stage's candidates at `chord_ratios[t + 1]` are generated only once every state of that
@@ -89,28 +90,43 @@ pub struct Tier {
     /// The default heights' steep set (0.65 … 0.9 of the free length) instead of 0.2 … 0.6;
     /// never set when the job gives `lift_fractions`.
     pub steep: bool,
+    /// Heights measured along the mold's normal at the drape line and the chord's run along the
+    /// mold there (towards the grasp point's draped target), instead of along +z and
+    /// horizontally: for a drape line on a steep flank that falls away ahead (the far side of a
+    /// cylinder or a dome), where every grasp above the drape line holds the zone far from its
+    /// target.
+    pub along_normal: bool,
 }
 
 impl SearchParams {
-    /// Rungs of the widening ladder: one per chord ratio, plus the steep-height rung when the
-    /// heights are the defaults.
+    /// Rungs of the widening ladder: one per chord ratio, the steep-height rung when the
+    /// heights are the defaults, and last the rung along the mold's normal.
     pub fn tier_count(&self) -> usize {
-        self.chord_ratios.len() + usize::from(self.lift_fractions.is_none())
+        self.chord_ratios.len() + usize::from(self.lift_fractions.is_none()) + 1
     }
 
     /// Rung `t` (< [`Self::tier_count`]): the chord ratios in order, then the first ratio with
-    /// steep heights. Panics when `t` is out of range or there is no chord ratio (the job
-    /// validation ensures at least one).
+    /// steep heights (default heights only), then the first ratio with the heights (not steep)
+    /// along the mold's normal. Panics when `t` is out of range or there is no chord ratio (the
+    /// job validation ensures at least one).
     pub fn tier(&self, t: usize) -> Tier {
         assert!(t < self.tier_count(), "tier {t} out of range");
+        let first = self.chord_ratios[0];
         match self.chord_ratios.get(t) {
             Some(&chord_ratio) => Tier {
                 chord_ratio,
                 steep: false,
+                along_normal: false,
+            },
+            None if t + 1 < self.tier_count() => Tier {
+                chord_ratio: first,
+                steep: true,
+                along_normal: false,
             },
             None => Tier {
-                chord_ratio: self.chord_ratios[0],
-                steep: true,
+                chord_ratio: first,
+                steep: false,
+                along_normal: true,
             },
         }
     }
@@ -126,23 +142,29 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_ladder_is_the_chord_ratios_then_the_steep_rung_for_default_heights() {
+    fn the_ladder_is_the_chord_ratios_then_the_steep_rung_then_the_normal_rung() {
         let p = SearchParams::default();
-        assert_eq!(p.tier_count(), 4);
+        assert_eq!(p.tier_count(), 5);
         let rungs: Vec<Tier> = (0..p.tier_count()).map(|t| p.tier(t)).collect();
         assert_eq!(
             rungs.iter().map(|r| r.chord_ratio).collect::<Vec<_>>(),
-            vec![0.995, 0.98, 0.95, 0.995]
+            vec![0.995, 0.98, 0.95, 0.995, 0.995]
         );
         assert_eq!(
             rungs.iter().map(|r| r.steep).collect::<Vec<_>>(),
-            vec![false, false, false, true]
+            vec![false, false, false, true, false]
+        );
+        assert_eq!(
+            rungs.iter().map(|r| r.along_normal).collect::<Vec<_>>(),
+            vec![false, false, false, false, true]
         );
         let given = SearchParams {
             lift_fractions: Some(vec![0.3]),
             ..SearchParams::default()
         };
-        assert_eq!(given.tier_count(), 3);
-        assert!((0..3).all(|t| !given.tier(t).steep));
+        assert_eq!(given.tier_count(), 4);
+        assert!((0..4).all(|t| !given.tier(t).steep));
+        assert!((0..3).all(|t| !given.tier(t).along_normal));
+        assert!(given.tier(3).along_normal);
     }
 }

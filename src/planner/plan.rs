@@ -78,6 +78,9 @@ pub struct PlanStage {
     pub chord_ratio: f64,
     /// Ψ's height above the drape line as a fraction of the free sheet length.
     pub lift_fraction: f64,
+    /// Whether that height is along the mold's normal at the drape line (the widening ladder's
+    /// last rung, for drape lines on flanks that fall away ahead) rather than along +z.
+    pub lift_along_normal: bool,
     /// Elastic energy (J) of the archived shape.
     pub elastic_energy_j: f64,
     /// The archived predicted sheet: positions per vertex (m), same order as `mesh.rest`.
@@ -123,6 +126,9 @@ pub struct StageCounts {
     /// `chord_ratios`: a job with default heights ends its ladder with the first ratio at the
     /// steep heights (0.65 … 0.9).
     pub lift_fractions: Vec<Vec<f64>>,
+    /// Per rung, parallel to `chord_ratios`: heights along the mold's normal at the drape line
+    /// (the ladder's last rung) rather than along +z.
+    pub lift_along_normal: Vec<bool>,
 }
 
 /// Whole-search counts.

@@ -768,6 +768,7 @@ pub fn plan(
                 transition_time_s: t,
                 chord_ratio: s.candidate.chord_ratio,
                 lift_fraction: s.candidate.lift_fraction,
+                lift_along_normal: s.candidate.along_normal,
                 elastic_energy_j: s.energies.elastic_j(),
                 vertices: s
                     .positions
@@ -1000,6 +1001,7 @@ fn count(
             symmetric: frames[l][0].symmetric,
             chord_ratios: frames[l].iter().map(|f| f.chord_ratio).collect(),
             lift_fractions: frames[l].iter().map(|f| f.lift_fractions.clone()).collect(),
+            lift_along_normal: frames[l].iter().map(|f| f.along_normal).collect(),
             moves_blocked: blocked_moves.get(&l).map_or(0, |(n, _)| *n),
             ..Default::default()
         };
