@@ -320,6 +320,61 @@ fn a_sheet_pushed_into_the_mold_collides_and_one_lifted_above_does_not() {
     assert!(c.min_distance_m > 0.05 && c.min_distance_m < 0.1);
 }
 
+/// A sheet that passed through a thin tool surface whole (0.1 m below the bumpy mold, whose
+/// lowest point is −0.05 m) crosses it nowhere, yet lies inside the tool: every vertex is behind
+/// it and the contact is 0. Below the mold but beyond its rim (the sheet hanging past the tool's
+/// edge) is beside it, not behind. A closed solid: inside is behind.
+#[test]
+fn a_sheet_through_a_thin_mold_lies_behind_it_and_collides() {
+    let mold = bumpy();
+    let q = MoldQuery::new(&mold);
+    let (v, t) = sheet_at(-0.1);
+    let all: Vec<usize> = (0..t.len()).collect();
+    let c = q.sheet_contact(&v, &t, &all);
+    assert!(c.intersecting.is_empty());
+    assert_eq!(c.behind.len(), v.len().min(64));
+    assert_eq!(c.min_distance_m, 0.0);
+    // Above: nothing behind (the bumps reach 0.05 m at most).
+    let (v, t) = sheet_at(0.1);
+    assert!(q.sheet_contact(&v, &t, &all).behind.is_empty());
+    // Point by point: under the middle (closest point inside a face) is behind; under and past
+    // the rim at x = 0.5 m (closest point on the rim) is not, however far down.
+    assert!(q.closest(&p(0.0, 0.0, -0.2)).behind);
+    assert!(!q.closest(&p(0.0, 0.0, 0.2)).behind);
+    assert!(!q.closest(&p(0.8, 0.0, -0.2)).behind);
+    assert!(!q.closest(&p(0.6, 0.1, -1.0)).behind);
+    // A closed unit cube (wound at random: the mold orients it outward): inside is behind.
+    let corners: Vec<Point3> = (0..8)
+        .map(|k| p((k & 1) as f64, ((k >> 1) & 1) as f64, ((k >> 2) & 1) as f64))
+        .collect();
+    let quads = [
+        [0, 1, 3, 2],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 3, 7, 6],
+        [0, 2, 6, 4],
+        [1, 3, 7, 5],
+    ];
+    let tris: Vec<[usize; 3]> = quads
+        .iter()
+        .enumerate()
+        .flat_map(|(k, &[a, b, c, d])| {
+            if k % 2 == 0 {
+                [[a, b, c], [a, c, d]]
+            } else {
+                [[a, c, b], [a, d, c]]
+            }
+        })
+        .collect();
+    let cube = Mold::new(corners, tris, &MoldLimits::default()).unwrap();
+    let q = MoldQuery::new(&cube);
+    assert!(q.closest(&p(0.5, 0.5, 0.4)).behind);
+    assert!(q.closest(&p(0.5, 0.5, 0.4)).signed_distance_m < 0.0);
+    assert!(!q.closest(&p(0.5, 0.5, 1.4)).behind);
+    assert!(!q.closest(&p(1.5, 0.5, -0.4)).behind);
+    assert!(!q.closest(&p(0.5, -0.3, 0.5)).behind);
+}
+
 #[test]
 fn self_contact_finds_a_folded_sheet_and_agrees_with_brute_force() {
     // A strip folded over itself at a gap of 2 mm.

@@ -799,6 +799,57 @@ fn a_zone_on_a_flank_that_falls_away_is_held_along_the_mold_normal() {
     }
 }
 
+/// Draped from the middle outwards, the table job's first two stages hold only the edge
+/// downstream of their zones: the upstream third of the ply (u < 0.2 m) hangs free from the
+/// first zone's edge, and with λ = q·L³/B = 2.9 N/m² · (0.2 m)³ / 1e-3 N·m ≈ 24 it hangs far
+/// below the table's plane — through the (thin, open) table, which no triangle beyond the
+/// contact band crosses. Those stages are infeasible by the mold collision, named as such; the
+/// last stage (that third, draped towards −u) is not blocked.
+#[test]
+fn a_flap_hanging_through_a_thin_mold_is_a_collision() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/table_job.json");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    doc["draping"]["seed_ply"] = serde_json::json!([0.3, 0.15]);
+    doc["draping"]["seed_mold"] = serde_json::json!([0.3, 0.15, 0.0]);
+    let zone = |u0: f64, u1: f64, d: f64| serde_json::json!({"region": [[u0, 0.0], [u1, 0.0], [u1, 0.3], [u0, 0.3]], "direction": [d, 0.0]});
+    doc["zones"] = serde_json::json!([
+        zone(0.2, 0.4, 1.0),
+        zone(0.4, 0.6, 1.0),
+        zone(0.0, 0.2, -1.0)
+    ]);
+    let jd = layup::input::JobDoc::from_json(&doc.to_string()).unwrap();
+    let mold = layup::input::job::mold_inline(&jd.mold, &Default::default())
+        .unwrap()
+        .unwrap();
+    let job = jd.build(mold).unwrap();
+    match run(&job) {
+        Err(PlanError::NoPlan(np)) => {
+            let stages: Vec<usize> = np.blocking.iter().map(|b| b.stage).collect();
+            assert_eq!(
+                stages,
+                vec![0, 1],
+                "{}",
+                serde_json::to_string(&np).unwrap()
+            );
+            for b in &np.blocking {
+                let why = b
+                    .reasons
+                    .get("mold_collision")
+                    .map(String::as_str)
+                    .unwrap_or("");
+                assert!(
+                    why.contains("behind the mold"),
+                    "stage {}: {:?}",
+                    b.stage,
+                    b.reasons
+                );
+            }
+        }
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    }
+}
+
 /// With the default heights the widening ladder ends with a steep rung: the first chord ratio at
 /// heights 0.65 … 0.9 of the free length (as many as the default rung has), tried only after
 /// every ratio at the default heights 0.2 … 0.6; heights the job gives add no steep rung. The

@@ -79,6 +79,18 @@ pub fn evaluate(
                 "{} sheet triangles intersect the mold",
                 contact.intersecting.len()
             ));
+        } else if !contact.behind.is_empty() {
+            // Through a thin tool surface whole: no triangle crosses it beyond the band.
+            v.satisfied = false;
+            v = v.with_detail(format!(
+                "{} sheet vertices{} lie behind the mold's surface (through it)",
+                contact.behind.len(),
+                if contact.behind.len() >= 64 {
+                    " or more"
+                } else {
+                    ""
+                }
+            ));
         }
         v
     };

@@ -25,6 +25,9 @@ pub struct MoldQuery {
     face_normals: Vec<Point3>,
     vertex_normals: Vec<Point3>,
     edge_normals: HashMap<(u32, u32), Point3>,
+    /// Edges with one triangle (the rim of an open surface) and their end vertices.
+    boundary_edges: std::collections::HashSet<(u32, u32)>,
+    boundary_vertices: Vec<bool>,
     extent_m: f64,
 }
 
@@ -42,6 +45,10 @@ pub struct Closest {
     pub triangle: usize,
     /// The mold normal there (angle-weighted pseudo-normal on edges and vertices).
     pub normal: Point3,
+    /// The point lies behind the mold — inside the tool — by more than nothing: on the side the
+    /// normals do not face, with its closest point not on the rim of an open surface (beyond the
+    /// rim "behind" is not defined: a sheet hanging past a tool's edge is beside it, not in it).
+    pub behind: bool,
 }
 
 /// Contact between the free sheet and the mold (constraint 2).
@@ -53,6 +60,10 @@ pub struct MoldContact {
     pub closest_triangle: Option<usize>,
     /// Sheet triangles that intersect the mold (up to the first 64).
     pub intersecting: Vec<usize>,
+    /// Considered sheet vertices behind the mold ([`Closest::behind`]: through it, inside the
+    /// tool; up to the first 64) — a sheet that passed through a thin tool surface whole
+    /// intersects it nowhere.
+    pub behind: Vec<usize>,
 }
 
 impl MoldQuery {
@@ -69,6 +80,7 @@ impl MoldQuery {
         let mut face_normals = Vec::with_capacity(indices.len());
         let mut vertex_normals = vec![Point3::zeros(); v.len()];
         let mut edge_normals: HashMap<(u32, u32), Point3> = HashMap::new();
+        let mut edge_faces: HashMap<(u32, u32), usize> = HashMap::new();
         for t in &indices {
             let [a, b, c] = t.map(|i| v[i as usize]);
             let n = (b - a).cross(&(c - a)).normalize();
@@ -85,7 +97,18 @@ impl MoldQuery {
                 vertex_normals[i] += n * angle;
                 let key = (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]));
                 *edge_normals.entry(key).or_insert_with(Point3::zeros) += n;
+                *edge_faces.entry(key).or_default() += 1;
             }
+        }
+        let boundary_edges: std::collections::HashSet<(u32, u32)> = edge_faces
+            .into_iter()
+            .filter(|&(_, n)| n == 1)
+            .map(|(e, _)| e)
+            .collect();
+        let mut boundary_vertices = vec![false; v.len()];
+        for &(a, b) in &boundary_edges {
+            boundary_vertices[a as usize] = true;
+            boundary_vertices[b as usize] = true;
         }
         for n in vertex_normals.iter_mut().chain(edge_normals.values_mut()) {
             let len = n.norm();
@@ -100,6 +123,8 @@ impl MoldQuery {
             face_normals,
             vertex_normals,
             edge_normals,
+            boundary_edges,
+            boundary_vertices,
         }
     }
 
@@ -127,17 +152,22 @@ impl MoldQuery {
                 signed_distance_m: f64::INFINITY,
                 triangle: 0,
                 normal: self.face_normals.first().copied().unwrap_or(Point3::z()),
+                behind: false,
             };
         };
         let q = nv(proj.point);
         let t = self.mesh.indices()[tri as usize];
-        let normal = match loc {
-            TrianglePointLocation::OnVertex(i) => self.vertex_normals[t[i as usize] as usize],
+        let (normal, on_rim) = match loc {
+            TrianglePointLocation::OnVertex(i) => {
+                let k = t[i as usize] as usize;
+                (self.vertex_normals[k], self.boundary_vertices[k])
+            }
             TrianglePointLocation::OnEdge(i, _) => {
                 let (a, b) = (t[i as usize], t[(i as usize + 1) % 3]);
-                self.edge_normals[&(a.min(b), a.max(b))]
+                let key = (a.min(b), a.max(b));
+                (self.edge_normals[&key], self.boundary_edges.contains(&key))
             }
-            _ => self.face_normals[tri as usize],
+            _ => (self.face_normals[tri as usize], false),
         };
         let d = (p - q).norm();
         let side = (p - q).dot(&normal);
@@ -147,6 +177,7 @@ impl MoldQuery {
             signed_distance_m: if side < 0.0 { -d } else { d },
             triangle: tri as usize,
             normal,
+            behind: side < 0.0 && d > 0.0 && !on_rim,
         }
     }
 
@@ -233,15 +264,25 @@ impl MoldQuery {
             min_distance_m: f64::INFINITY,
             closest_triangle: None,
             intersecting: Vec::new(),
+            behind: Vec::new(),
         };
         if considered.is_empty() {
             return contact;
         }
-        // An upper bound from the vertices first, so that the exact search only looks nearby.
+        // An upper bound from the vertices first, so that the exact search only looks nearby;
+        // and the vertices that lie behind the mold.
         let mut best = f64::INFINITY;
+        let mut seen = std::collections::HashSet::new();
         for &t in considered {
             for &v in &triangles[t] {
-                best = best.min(self.distance(&positions[v]));
+                if !seen.insert(v) {
+                    continue;
+                }
+                let c = self.closest(&positions[v]);
+                best = best.min(c.distance_m);
+                if c.behind && contact.behind.len() < 64 {
+                    contact.behind.push(v);
+                }
             }
         }
         for &t in considered {
@@ -262,6 +303,9 @@ impl MoldQuery {
         }
         if contact.closest_triangle.is_none() {
             contact.min_distance_m = best;
+        }
+        if !contact.behind.is_empty() {
+            contact.min_distance_m = 0.0;
         }
         contact
     }
