@@ -282,36 +282,40 @@ pub const MAX_ROTATION_RAD: f64 = 1e6;
 /// A translation (m): each component finite and within [`MAX_TRANSLATION_M`], else an error
 /// naming `field[k]`.
 pub(crate) fn translation(field: &str, t: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
-    for (k, v) in t.iter().enumerate() {
-        let f = format!("{field}[{k}]");
-        if finite(&f, *v)?.abs() > MAX_TRANSLATION_M {
-            return Err(InputError::new(
-                f,
-                format!(
-                    "{v:.3e} m is not a position in a robot cell (at most {MAX_TRANSLATION_M:.0e} m; positions are in metres)"
-                ),
-            ));
-        }
-    }
-    Ok(Vector3::from(*t))
+    bounded_components(field, t, MAX_TRANSLATION_M, |v| {
+        format!(
+            "{v:.3e} m is not a position in a robot cell (at most {MAX_TRANSLATION_M:.0e} m; positions are in metres)"
+        )
+    })
 }
 
 /// A rotation vector (axis × angle, rad): each component finite and within
 /// [`MAX_ROTATION_RAD`], else an error naming `field[k]`.
 pub(crate) fn rotation(field: &str, r: &[f64; 3]) -> Result<Vector3<f64>, InputError> {
-    for (k, v) in r.iter().enumerate() {
+    bounded_components(field, r, MAX_ROTATION_RAD, |v| {
+        format!(
+            "{v:.3e} rad is not a rotation (axis × angle, at most {MAX_ROTATION_RAD:.0e} rad a component)"
+        )
+    })
+}
+
+/// A 3-vector whose components are finite and at most `max` in magnitude; the error names
+/// `field[k]` with the reason `why(value)`.
+fn bounded_components(
+    field: &str,
+    c: &[f64; 3],
+    max: f64,
+    why: impl Fn(f64) -> String,
+) -> Result<Vector3<f64>, InputError> {
+    for (k, v) in c.iter().enumerate() {
         let f = format!("{field}[{k}]");
-        if finite(&f, *v)?.abs() > MAX_ROTATION_RAD {
-            return Err(InputError::new(
-                f,
-                format!(
-                    "{v:.3e} rad is not a rotation (axis × angle, at most {MAX_ROTATION_RAD:.0e} rad a component)"
-                ),
-            ));
+        if finite(&f, *v)?.abs() > max {
+            return Err(InputError::new(f, why(*v)));
         }
     }
-    Ok(Vector3::from(*r))
+    Ok(Vector3::from(*c))
 }
+
 /// The largest ply-frame coordinate of an outline or region point (m).
 const MAX_PLY_COORDINATE_M: f64 = 1e3;
 /// The largest gravity (m/s²): a hundred times the Earth's.
