@@ -523,6 +523,44 @@ async fn batches_molds_and_monitoring() {
     let mold_id = mold["id"].as_str().unwrap();
     let (code, got) = get_json(&s, &format!("/v1/molds/{mold_id}")).await;
     assert_eq!((code, &got["name"]), (200, &json!("table")));
+    // Its geometry in metres (the table spans x, y in [-0.3, 0.9] m at z = 0: 1.44 m²).
+    for (k, want) in [
+        ("bounds_min_m", [-0.3, -0.3, 0.0]),
+        ("bounds_max_m", [0.9, 0.9, 0.0]),
+    ] {
+        let got: Vec<f64> = serde_json::from_value(got[k].clone()).unwrap();
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-9, "{k}: {got:?}");
+        }
+    }
+    assert!(
+        (got["area_m2"].as_f64().unwrap() - 1.44).abs() < 1e-9,
+        "{got}"
+    );
+    assert_eq!(got["reoriented_triangles"], 0);
+    // Two of eight triangles wound downwards: turned, and the upload says so.
+    let mut tris = table_tris(2);
+    for t in [1, 6] {
+        tris[t].swap(1, 2);
+    }
+    let r = client()
+        .post(s.url("/v1/molds?format=stl&name=two-flipped"))
+        .body(ascii_stl(&tris))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+    let flipped: Value = r.json().await.unwrap();
+    assert_eq!(flipped["reoriented_triangles"], 2, "{flipped}");
+    let (_, list) = get_json(&s, "/v1/molds").await;
+    let listed = list["molds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["id"] == flipped["id"])
+        .unwrap()
+        .clone();
+    assert_eq!(listed, flipped, "the list shows what the upload answered");
 
     let mut by_id = table_job();
     by_id["mold"] = json!({"id": mold_id});

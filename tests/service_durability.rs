@@ -236,3 +236,52 @@ async fn sigterm_gives_the_running_job_back_to_the_queue() {
     let v = wait_job(&s, &id, LONG, status_is("succeeded")).await;
     assert_eq!(v["attempts"], 1, "{v}");
 }
+
+/// A mold stored by a version before the `mold_geometry` migration (its geometry columns
+/// null) gets its bounding box, area and reoriented count from its stored bytes at the next
+/// start; nothing else in its row changes.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_mold_stored_without_its_geometry_gets_it_at_the_next_start() {
+    let mut s = Server::start(1, &[]);
+    let r = client()
+        .post(s.url("/v1/molds?format=stl&unit=cm&name=old"))
+        .body(ascii_stl(
+            &table_tris(3)
+                .iter()
+                .map(|t| t.map(|p| p.map(|x| x * 100.0)))
+                .collect::<Vec<_>>(),
+        ))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 201);
+    let uploaded: serde_json::Value = r.json().await.unwrap();
+    let id = uploaded["id"].as_str().unwrap().to_string();
+    s.kill9();
+    {
+        let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", s.db_path().display()))
+            .await
+            .unwrap();
+        sqlx::query(
+            "UPDATE molds SET bounds_min_x = NULL, bounds_min_y = NULL, bounds_min_z = NULL, \
+             bounds_max_x = NULL, bounds_max_y = NULL, bounds_max_z = NULL, area_m2 = NULL, \
+             reoriented_triangles = NULL",
+        )
+        .execute(&pool)
+        .await
+        .unwrap();
+        pool.close().await;
+    }
+    s.restart();
+    let (code, got) = get_json(&s, &format!("/v1/molds/{id}")).await;
+    assert_eq!(code, 200);
+    assert_eq!(got, uploaded, "the row as it was uploaded");
+    assert!(
+        (got["area_m2"].as_f64().unwrap() - 1.44).abs() < 1e-9,
+        "{got}"
+    );
+    assert!(
+        (got["bounds_max_m"][0].as_f64().unwrap() - 0.9).abs() < 1e-9,
+        "{got}"
+    );
+}

@@ -13,6 +13,7 @@ pub mod jobs;
 pub mod lease_owner;
 pub mod memory;
 pub mod metrics;
+pub mod mold_backfill;
 pub mod monitor;
 pub mod plan_doc;
 pub mod progress;

@@ -74,6 +74,13 @@ pub async fn run(
     let store = Store::open(&config.db)
         .await
         .with_context(|| format!("db: {}", config.db))?;
+    let mold_limits = crate::geometry::MoldLimits {
+        max_triangles: config.max_mold_triangles,
+        ..Default::default()
+    };
+    super::mold_backfill::backfill(&store, mold_limits)
+        .await
+        .context("filling in the geometry of molds stored by an older version")?;
     let http_listener = TcpListener::bind(config.http)
         .await
         .with_context(|| format!("http: cannot listen on {}", config.http))?;

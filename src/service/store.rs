@@ -91,7 +91,7 @@ pub struct NewJob {
 }
 
 /// One row of `molds` (without the bytes).
-#[derive(Clone, Debug, FromRow, PartialEq, serde::Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct MoldRow {
     pub id: String,
     pub name: String,
@@ -99,8 +99,72 @@ pub struct MoldRow {
     pub unit: String,
     pub vertices: i64,
     pub triangles: i64,
+    /// Corner of the mold's bounding box with the smallest coordinates (m, world frame, after the
+    /// unit conversion). Null only for a mold stored by an older version whose bytes no longer
+    /// read.
+    pub bounds_min_m: Option<[f64; 3]>,
+    /// Corner with the largest coordinates (m).
+    pub bounds_max_m: Option<[f64; 3]>,
+    /// Surface area (m²).
+    pub area_m2: Option<f64>,
+    /// Triangles wound against their neighbours (or inwards) that were turned to face out / up;
+    /// the planner uses the turned mesh.
+    pub reoriented_triangles: Option<i64>,
     /// Unix time, ms.
     pub created_at: i64,
+}
+
+/// What the upload's check found about a mold's mesh (SI units).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MoldGeometry {
+    /// Bounding box corners (m).
+    pub bounds_min_m: [f64; 3],
+    pub bounds_max_m: [f64; 3],
+    /// Surface area (m²).
+    pub area_m2: f64,
+    pub reoriented_triangles: usize,
+}
+
+impl MoldGeometry {
+    pub fn of(mold: &crate::geometry::Mold) -> Self {
+        let (lo, hi) = mold.bounds();
+        Self {
+            bounds_min_m: [lo.x, lo.y, lo.z],
+            bounds_max_m: [hi.x, hi.y, hi.z],
+            area_m2: mold.area_m2(),
+            reoriented_triangles: mold.reoriented_triangles(),
+        }
+    }
+}
+
+/// The columns a `MoldRow` is read from.
+const MOLD_COLUMNS: &str = "id, name, format, unit, vertices, triangles, created_at, \
+     bounds_min_x, bounds_min_y, bounds_min_z, bounds_max_x, bounds_max_y, bounds_max_z, \
+     area_m2, reoriented_triangles";
+
+impl<'r> FromRow<'r, sqlx::sqlite::SqliteRow> for MoldRow {
+    fn from_row(r: &'r sqlx::sqlite::SqliteRow) -> sqlx::Result<Self> {
+        use sqlx::Row;
+        let corner = |c: [&str; 3]| -> sqlx::Result<Option<[f64; 3]>> {
+            let x: Option<f64> = r.try_get(c[0])?;
+            let y: Option<f64> = r.try_get(c[1])?;
+            let z: Option<f64> = r.try_get(c[2])?;
+            Ok(x.zip(y).zip(z).map(|((x, y), z)| [x, y, z]))
+        };
+        Ok(Self {
+            id: r.try_get("id")?,
+            name: r.try_get("name")?,
+            format: r.try_get("format")?,
+            unit: r.try_get("unit")?,
+            vertices: r.try_get("vertices")?,
+            triangles: r.try_get("triangles")?,
+            bounds_min_m: corner(["bounds_min_x", "bounds_min_y", "bounds_min_z"])?,
+            bounds_max_m: corner(["bounds_max_x", "bounds_max_y", "bounds_max_z"])?,
+            area_m2: r.try_get("area_m2")?,
+            reoriented_triangles: r.try_get("reoriented_triangles")?,
+            created_at: r.try_get("created_at")?,
+        })
+    }
 }
 
 /// A batch with its job count by status.
@@ -397,6 +461,7 @@ impl Store {
             .collect())
     }
 
+    #[allow(clippy::too_many_arguments)]
     pub async fn insert_mold(
         &self,
         name: &str,
@@ -405,7 +470,9 @@ impl Store {
         bytes: &[u8],
         vertices: usize,
         triangles: usize,
+        geometry: MoldGeometry,
     ) -> Result<MoldRow, StoreError> {
+        let g = geometry;
         let row = MoldRow {
             id: new_id(),
             name: name.to_string(),
@@ -413,11 +480,17 @@ impl Store {
             unit: unit.to_string(),
             vertices: vertices as i64,
             triangles: triangles as i64,
+            bounds_min_m: Some(g.bounds_min_m),
+            bounds_max_m: Some(g.bounds_max_m),
+            area_m2: Some(g.area_m2),
+            reoriented_triangles: Some(g.reoriented_triangles as i64),
             created_at: now_ms(),
         };
         sqlx::query(
-            "INSERT INTO molds (id, name, format, unit, bytes, vertices, triangles, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO molds (id, name, format, unit, bytes, vertices, triangles, created_at, \
+             bounds_min_x, bounds_min_y, bounds_min_z, bounds_max_x, bounds_max_y, bounds_max_z, \
+             area_m2, reoriented_triangles) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&row.id)
         .bind(&row.name)
@@ -427,27 +500,65 @@ impl Store {
         .bind(row.vertices)
         .bind(row.triangles)
         .bind(row.created_at)
+        .bind(g.bounds_min_m[0])
+        .bind(g.bounds_min_m[1])
+        .bind(g.bounds_min_m[2])
+        .bind(g.bounds_max_m[0])
+        .bind(g.bounds_max_m[1])
+        .bind(g.bounds_max_m[2])
+        .bind(g.area_m2)
+        .bind(g.reoriented_triangles as i64)
         .execute(&self.pool)
         .await?;
         Ok(row)
     }
 
     pub async fn get_mold(&self, id: &str) -> Result<Option<MoldRow>, StoreError> {
-        Ok(sqlx::query_as::<_, MoldRow>(
-            "SELECT id, name, format, unit, vertices, triangles, created_at FROM molds WHERE id = ?",
+        Ok(
+            sqlx::query_as::<_, MoldRow>(&format!("SELECT {MOLD_COLUMNS} FROM molds WHERE id = ?"))
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
         )
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?)
     }
 
     pub async fn list_molds(&self) -> Result<Vec<MoldRow>, StoreError> {
-        Ok(sqlx::query_as::<_, MoldRow>(
-            "SELECT id, name, format, unit, vertices, triangles, created_at FROM molds \
-             ORDER BY created_at DESC, id DESC LIMIT 1000",
-        )
+        Ok(sqlx::query_as::<_, MoldRow>(&format!(
+            "SELECT {MOLD_COLUMNS} FROM molds ORDER BY created_at DESC, id DESC LIMIT 1000"
+        ))
         .fetch_all(&self.pool)
         .await?)
+    }
+
+    /// Ids of the molds stored without their geometry (by a version before the
+    /// `mold_geometry` migration).
+    pub async fn molds_without_geometry(&self) -> Result<Vec<String>, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT id FROM molds WHERE reoriented_triangles IS NULL")
+                .fetch_all(&self.pool)
+                .await?,
+        )
+    }
+
+    /// Stores a mold's geometry (the backfill of molds stored before it was kept).
+    pub async fn set_mold_geometry(&self, id: &str, g: MoldGeometry) -> Result<(), StoreError> {
+        sqlx::query(
+            "UPDATE molds SET bounds_min_x = ?, bounds_min_y = ?, bounds_min_z = ?, \
+             bounds_max_x = ?, bounds_max_y = ?, bounds_max_z = ?, area_m2 = ?, \
+             reoriented_triangles = ? WHERE id = ?",
+        )
+        .bind(g.bounds_min_m[0])
+        .bind(g.bounds_min_m[1])
+        .bind(g.bounds_min_m[2])
+        .bind(g.bounds_max_m[0])
+        .bind(g.bounds_max_m[1])
+        .bind(g.bounds_max_m[2])
+        .bind(g.area_m2)
+        .bind(g.reoriented_triangles as i64)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
     }
 
     /// The mesh bytes of a mold, with its format and unit.

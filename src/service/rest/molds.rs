@@ -20,7 +20,7 @@ use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
 use crate::service::retention::MoldDeletion;
-use crate::service::store::MoldRow;
+use crate::service::store::{MoldGeometry, MoldRow};
 use crate::service::views::DeletedView;
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -103,6 +103,7 @@ pub async fn upload(
             &b,
             mold.vertices().len(),
             mold.triangles().len(),
+            MoldGeometry::of(&mold),
         )
         .await?;
     let loc = format!("/v1/molds/{}", row.id);
