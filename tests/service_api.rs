@@ -217,6 +217,7 @@ async fn idempotent_resubmit_returns_the_same_job() {
             job_json: job.to_string(),
             idempotency_key: "order-4711".into(),
             priority: 0,
+            keep: false,
         })
         .await
         .unwrap()
@@ -360,6 +361,7 @@ async fn bad_input_is_refused_naming_the_field_and_nothing_stored_is_lost() {
             job_json: j.to_string(),
             idempotency_key: String::new(),
             priority: 0,
+            keep: false,
         })
         .await
         .unwrap_err();
@@ -443,6 +445,8 @@ async fn tokens_and_roles_on_rest_and_grpc() {
         (reader, format!("/v1/jobs/{id}/executions/ply-1")),
         (submitter, format!("/v1/jobs/{id}/executions/ply-1")),
         (reader, "/v1/molds/m".to_string()),
+        (reader, format!("/v1/jobs/{id}/keep")),
+        (cell, format!("/v1/jobs/{id}/keep")),
     ] {
         let r = c
             .delete(s.url(&path))
@@ -452,6 +456,20 @@ async fn tokens_and_roles_on_rest_and_grpc() {
             .unwrap();
         assert_eq!(r.status().as_u16(), 403, "DELETE {path}");
     }
+    let r = c
+        .put(s.url(&format!("/v1/jobs/{id}/keep")))
+        .bearer_auth(reader)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 403, "PUT keep takes the submit role");
+    let r = c
+        .put(s.url(&format!("/v1/jobs/{id}/keep")))
+        .bearer_auth(submitter)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
     let r = c.get(s.url("/healthz")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
 
@@ -480,6 +498,7 @@ async fn tokens_and_roles_on_rest_and_grpc() {
                 job_json: table_job().to_string(),
                 idempotency_key: String::new(),
                 priority: 0,
+                keep: false,
             },
         ))
         .await

@@ -366,3 +366,79 @@ async fn batches_are_listed_cancelled_and_deleted_whole() {
         .unwrap();
     assert_eq!(r.status().as_u16(), 404);
 }
+
+/// A job kept out of automatic retention: `?keep=true` at submit, `keep` in a batch, gRPC's
+/// `keep`, and `PUT` / `DELETE /v1/jobs/{id}/keep` later; the job views say so; an unknown job
+/// is 404; an explicit delete still deletes a kept job.
+#[tokio::test(flavor = "multi_thread")]
+async fn jobs_are_kept_out_of_retention_and_given_back() {
+    let s = Server::start(1, &[]);
+    let c = client();
+    let r = c
+        .post(s.url("/v1/jobs?keep=true"))
+        .json(&table_job())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let kept: Value = r.json().await.unwrap();
+    assert_eq!(kept["keep"], true, "{kept}");
+    let (_, plain) = submit(&s, &table_job(), None).await;
+    assert_eq!(plain["keep"], false, "{plain}");
+    let r = c
+        .post(s.url("/v1/batches"))
+        .json(&json!({"name": "kept family", "jobs": [table_job()], "keep": true}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let b: Value = r.json().await.unwrap();
+    assert_eq!(b["jobs"][0]["keep"], true, "{b}");
+    let mut g = s.grpc_client().await;
+    let v = g
+        .submit_job(proto::SubmitJobRequest {
+            job_json: table_job().to_string(),
+            idempotency_key: String::new(),
+            priority: 0,
+            keep: true,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(v.keep);
+
+    let id = plain["id"].as_str().unwrap();
+    let r = c
+        .put(s.url(&format!("/v1/jobs/{id}/keep")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(r.json::<Value>().await.unwrap()["keep"], true);
+    let (_, got) = get_json(&s, &format!("/v1/jobs/{id}")).await;
+    assert_eq!(got["keep"], true);
+    let (code, _) = delete(&s, &format!("/v1/jobs/{id}/keep")).await;
+    assert_eq!(code, 200);
+    let (_, got) = get_json(&s, &format!("/v1/jobs/{id}")).await;
+    assert_eq!(got["keep"], false);
+    let got = g
+        .get_job(proto::GetJobRequest {
+            job_id: id.to_string(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!got.keep);
+    let r = c.put(s.url("/v1/jobs/nope/keep")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    let (code, e) = delete(&s, "/v1/jobs/nope/keep").await;
+    assert_eq!((code, &e["error"]), (404, &json!("not_found")), "{e}");
+
+    // Kept, and deleted on request once finished.
+    let kid = kept["id"].as_str().unwrap().to_string();
+    wait_job(&s, &kid, LONG, status_is("succeeded")).await;
+    let (code, _) = delete(&s, &format!("/v1/jobs/{kid}")).await;
+    assert_eq!(code, 200);
+    let (code, _) = get_json(&s, &format!("/v1/jobs/{kid}")).await;
+    assert_eq!(code, 404);
+}

@@ -15,6 +15,7 @@ fn job(name: &str, key: Option<String>) -> NewJob {
         exhaustive: false,
         idempotency_key: key,
         max_attempts: 3,
+        keep: false,
     }
 }
 

@@ -3,7 +3,18 @@
 //! every one of its jobs is such (or it has none left); what is queued, recently finished or
 //! still executed stays, as do the batches holding them.
 
-use layup::service::store::{NewDecision, NewJob, Store, now_ms};
+use layup::service::store::{JobFilter, JobRow, NewDecision, NewJob, Store, now_ms};
+
+async fn batch_jobs(store: &Store, batch_id: &str) -> Vec<JobRow> {
+    store
+        .list_jobs(&JobFilter {
+            batch_id: Some(batch_id.to_string()),
+            limit: 500,
+            ..JobFilter::default()
+        })
+        .await
+        .unwrap()
+}
 
 fn job(name: &str, priority: i64) -> NewJob {
     NewJob {
@@ -13,6 +24,7 @@ fn job(name: &str, priority: i64) -> NewJob {
         exhaustive: false,
         idempotency_key: None,
         max_attempts: 3,
+        keep: false,
     }
 }
 
@@ -139,4 +151,68 @@ async fn unused_finished_jobs_expire_with_their_batches_and_used_or_active_ones_
     assert!(store.get_job(&b.id).await.unwrap().is_none());
     assert!(store.get_job(&late.id).await.unwrap().is_some());
     assert!(store.get_job(&c.id).await.unwrap().is_some());
+}
+
+/// A kept job (`keep` at submit, or set later) outlives the retention period, and so does the
+/// batch holding it; given back to retention, it goes at the next sweep. An explicit delete
+/// still deletes it.
+#[tokio::test]
+async fn kept_jobs_and_their_batches_outlive_retention_until_given_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let store = Store::open(&url).await.unwrap();
+    let kept_at_submit = NewJob {
+        keep: true,
+        ..job("kept", 0)
+    };
+    let (k, _) = store.insert_job(&kept_at_submit, None).await.unwrap();
+    assert!(k.keep);
+    pause().await;
+    let (plain, _) = store.insert_job(&job("plain", 0), None).await.unwrap();
+    assert!(!plain.keep);
+    pause().await;
+    let (bx, _) = store
+        .insert_batch("x", &[job("x1", 0), job("x2", 0)], None, "{}")
+        .await
+        .unwrap();
+    for _ in 0..4 {
+        finish_next(&store).await;
+    }
+    let x_jobs = batch_jobs(&store, &bx.id).await;
+    assert_eq!(x_jobs.len(), 2);
+    // One of x's jobs kept after it finished.
+    let row = store.set_keep(&x_jobs[0].id, true).await.unwrap().unwrap();
+    assert!(row.keep);
+    assert!(store.set_keep("no-such-job", true).await.unwrap().is_none());
+
+    pause().await;
+    let later = now_ms() + 1;
+    let swept = store.delete_expired(later, 100).await.unwrap();
+    assert_eq!(
+        (swept.jobs, swept.batches),
+        (1, 0),
+        "only `plain`: {swept:?}"
+    );
+    assert!(store.get_job(&plain.id).await.unwrap().is_none());
+    assert!(store.get_job(&k.id).await.unwrap().is_some());
+    assert!(store.get_batch(&bx.id).await.unwrap().is_some());
+    assert_eq!(batch_jobs(&store, &bx.id).await.len(), 2);
+
+    // Given back: the batch goes with both jobs; the job kept at submit stays.
+    assert!(
+        !store
+            .set_keep(&x_jobs[0].id, false)
+            .await
+            .unwrap()
+            .unwrap()
+            .keep
+    );
+    let later = now_ms() + 1;
+    let swept = store.delete_expired(later, 100).await.unwrap();
+    assert_eq!((swept.jobs, swept.batches), (2, 1), "{swept:?}");
+    assert!(store.get_batch(&bx.id).await.unwrap().is_none());
+    assert!(store.get_job(&k.id).await.unwrap().is_some());
+    // An explicit delete is not retention: it deletes a kept job.
+    store.delete_job(&k.id).await.unwrap();
+    assert!(store.get_job(&k.id).await.unwrap().is_none());
 }

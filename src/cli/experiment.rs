@@ -211,6 +211,7 @@ async fn drive(
                 String::new()
             },
             priority: 0,
+            keep: false,
         })
         .await
         .map_err(err)?

@@ -91,6 +91,7 @@ pub fn job_message(v: &JobView) -> proto::Job {
         started_at_ms: v.started_at_ms.unwrap_or(0),
         finished_at_ms: v.finished_at_ms.unwrap_or(0),
         cancel_requested: v.cancel_requested,
+        keep: v.keep,
     }
 }
 
@@ -124,6 +125,7 @@ impl Planner for PlannerService {
             idempotency_key: (!r.idempotency_key.is_empty()).then_some(r.idempotency_key),
             priority: r.priority as i64,
             exhaustive: false,
+            keep: r.keep,
         };
         let (v, _) = jobs::submit(&self.app, &r.job_json, &opts)
             .await

@@ -18,6 +18,8 @@ pub struct SubmitOptions {
     pub priority: i64,
     /// Plan without the bounding heuristic (`layup plan --exhaustive`).
     pub exhaustive: bool,
+    /// Keep the job out of automatic retention (`retain_finished_s`).
+    pub keep: bool,
 }
 
 /// Checks the options.
@@ -50,6 +52,7 @@ pub async fn validate(app: &App, text: &str, o: &SubmitOptions) -> Result<NewJob
         exhaustive: o.exhaustive,
         idempotency_key: o.idempotency_key.clone(),
         max_attempts: app.config.max_attempts as i64,
+        keep: o.keep,
     })
 }
 
@@ -80,6 +83,7 @@ async fn existing_for_key(app: &App, key: &str, text: &str) -> Result<Option<Job
         exhaustive: false,
         idempotency_key: Some(key.to_string()),
         max_attempts: 1,
+        keep: false,
     };
     match app.store.find_by_key(&probe).await? {
         Some(row) => Ok(Some(JobView::from_row(&row, None, now_ms()))),
@@ -118,6 +122,16 @@ pub async fn cancel(app: &App, id: &str) -> Result<JobView, ApiError> {
     }
     app.store.cancel(id).await?;
     app.cancel_live(id);
+    app.changed(id);
+    get(app, id).await
+}
+
+/// Keeps a job out of automatic retention, or gives it back to it (`keep` false).
+pub async fn set_keep(app: &App, id: &str, keep: bool) -> Result<JobView, ApiError> {
+    app.store
+        .set_keep(id, keep)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", id))?;
     app.changed(id);
     get(app, id).await
 }

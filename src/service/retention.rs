@@ -84,10 +84,10 @@ pub struct Expired {
     pub batches: i64,
 }
 
-/// A job nobody has used since `?1` (Unix ms): finished before it, and no decision stored since
-/// (a plan a cell still executes stays, however old; an execution is only ever updated with a
-/// decision).
-const UNUSED: &str = "(j.status IN ('succeeded', 'failed', 'cancelled') \
+/// A job nobody has used since `?1` (Unix ms): not kept, finished before it, and no decision
+/// stored since (a plan a cell still executes stays, however old; an execution is only ever
+/// updated with a decision).
+const UNUSED: &str = "(j.keep = 0 AND j.status IN ('succeeded', 'failed', 'cancelled') \
      AND COALESCE(j.finished_at, j.updated_at) < ?1 \
      AND NOT EXISTS (SELECT 1 FROM decisions d WHERE d.job_id = j.id AND d.created_at >= ?1))";
 

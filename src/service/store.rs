@@ -65,6 +65,8 @@ pub struct JobRow {
     pub started_at: Option<i64>,
     pub finished_at: Option<i64>,
     pub updated_at: i64,
+    /// Kept out of automatic retention.
+    pub keep: bool,
 }
 
 impl JobRow {
@@ -76,7 +78,7 @@ impl JobRow {
 pub(crate) const JOB_COLUMNS: &str = "id, name, batch_id, status, priority, exhaustive, \
     idempotency_key, attempts, max_attempts, lease_expiries, run_after, lease_owner, \
     lease_expires_at, cancel_requested, progress, error_kind, error, error_detail, created_at, started_at, \
-    finished_at, updated_at";
+    finished_at, updated_at, keep";
 
 /// A job to insert.
 #[derive(Clone, Debug)]
@@ -88,6 +90,8 @@ pub struct NewJob {
     pub exhaustive: bool,
     pub idempotency_key: Option<String>,
     pub max_attempts: i64,
+    /// Kept out of automatic retention (`retain_finished_s`).
+    pub keep: bool,
 }
 
 /// One row of `molds` (without the bytes).
@@ -530,6 +534,19 @@ impl Store {
         .await?)
     }
 
+    /// Keeps job `id` out of automatic retention (`keep`) or gives it back to it; the row after,
+    /// None when there is no such job. Any status: a queued job kept stays kept once finished.
+    pub async fn set_keep(&self, id: &str, keep: bool) -> Result<Option<JobRow>, StoreError> {
+        Ok(sqlx::query_as::<_, JobRow>(&format!(
+            "UPDATE jobs SET keep = ?, updated_at = ? WHERE id = ? RETURNING {JOB_COLUMNS}"
+        ))
+        .bind(keep)
+        .bind(now_ms())
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
     /// Ids of the molds stored without their geometry (by a version before the
     /// `mold_geometry` migration).
     pub async fn molds_without_geometry(&self) -> Result<Vec<String>, StoreError> {
@@ -618,8 +635,8 @@ async fn insert_job_in(
     let id = new_id();
     sqlx::query(
         "INSERT INTO jobs (id, name, batch_id, status, priority, spec, exhaustive, \
-         idempotency_key, attempts, max_attempts, run_after, created_at, updated_at) \
-         VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, 0, ?, ?, ?, ?)",
+         idempotency_key, attempts, max_attempts, run_after, created_at, updated_at, keep) \
+         VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, 0, ?, ?, ?, ?, ?)",
     )
     .bind(&id)
     .bind(&job.name)
@@ -632,6 +649,7 @@ async fn insert_job_in(
     .bind(now)
     .bind(now)
     .bind(now)
+    .bind(job.keep)
     .execute(&mut **tx)
     .await?;
     let row = sqlx::query_as::<_, JobRow>(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))

@@ -48,6 +48,8 @@ pub struct JobView {
     /// job was run again; these cost no attempt.
     pub lease_expiries: i64,
     pub cancel_requested: bool,
+    /// Kept out of automatic retention (`retain_finished_s`; `PUT /v1/jobs/{id}/keep`).
+    pub keep: bool,
     pub progress: Option<ProgressView>,
     pub error: Option<JobErrorView>,
     /// Unix time, ms.
@@ -93,6 +95,7 @@ impl JobView {
             max_attempts: row.max_attempts,
             lease_expiries: row.lease_expiries,
             cancel_requested: row.cancel_requested,
+            keep: row.keep,
             progress,
             error,
             created_at_ms: row.created_at,

@@ -38,6 +38,10 @@ pub struct BatchRequest {
     pub priority: i64,
     #[serde(default)]
     pub exhaustive: bool,
+    /// Keep every job of the batch out of automatic retention (`retain_finished_s`); a kept job
+    /// also keeps its batch.
+    #[serde(default)]
+    pub keep: bool,
 }
 
 /// A batch and its jobs.
@@ -176,6 +180,7 @@ pub async fn submit(
         idempotency_key: None,
         priority: req.priority,
         exhaustive: req.exhaustive,
+        keep: req.keep,
     };
     let mut new = Vec::with_capacity(req.jobs.len());
     for (i, j) in req.jobs.iter().enumerate() {

@@ -73,6 +73,9 @@ pub struct SubmitQuery {
     pub priority: Option<i64>,
     /// Drop the bounding heuristic (every edge, every grasp combination): slow, for checking.
     pub exhaustive: Option<bool>,
+    /// Keep the job out of automatic retention (`retain_finished_s`): a plan production uses
+    /// for longer than the retention period without monitoring it.
+    pub keep: Option<bool>,
 }
 
 pub(super) fn idempotency_key(h: &HeaderMap) -> Result<Option<String>, ApiError> {
@@ -118,6 +121,7 @@ pub async fn submit(
         idempotency_key: idempotency_key(&headers)?,
         priority: q.priority.unwrap_or(0),
         exhaustive: q.exhaustive.unwrap_or(false),
+        keep: q.keep.unwrap_or(false),
     };
     let (view, created) = jobs::submit(&app, utf8(&b)?, &opts).await?;
     let status = if created {
@@ -277,6 +281,47 @@ pub async fn cancel(
 ) -> Result<(StatusCode, Json<JobView>), ApiError> {
     authorize(&app, &headers, Access::Role(Role::Submit))?;
     Ok((StatusCode::ACCEPTED, Json(jobs::cancel(&app, &id).await?)))
+}
+
+/// Keep a job out of automatic retention (`retain_finished_s`): it stays however long nobody
+/// uses it, until `DELETE /v1/jobs/{id}/keep` or an explicit delete.
+#[utoipa::path(
+    put, path = "/v1/jobs/{id}/keep", operation_id = "keep_job", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "Kept (`keep` true)", body = JobView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn keep(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<JobView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    Ok(Json(jobs::set_keep(&app, &id, true).await?))
+}
+
+/// Give a kept job back to automatic retention (`keep` false).
+#[utoipa::path(
+    delete, path = "/v1/jobs/{id}/keep", operation_id = "unkeep_job", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "No longer kept (`keep` false)", body = JobView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn unkeep(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Json<JobView>, ApiError> {
+    authorize(&app, &headers, Access::Role(Role::Submit))?;
+    Ok(Json(jobs::set_keep(&app, &id, false).await?))
 }
 
 /// Delete a finished job (succeeded, failed or cancelled) with its plan, monitoring decisions

@@ -16,7 +16,7 @@ use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::HeaderMap;
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use axum::routing::{get, post};
+use axum::routing::{get, post, put};
 
 use super::api_error::ApiError;
 use super::app::App;
@@ -77,6 +77,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/v1/jobs", post(jobs::submit).get(jobs::list))
         .route("/v1/jobs/{id}", get(jobs::get_job).delete(jobs::delete_job))
         .route("/v1/jobs/{id}/cancel", post(jobs::cancel))
+        .route("/v1/jobs/{id}/keep", put(jobs::keep).delete(jobs::unkeep))
         .route("/v1/jobs/{id}/plan", get(jobs::plan))
         .route("/v1/jobs/{id}/stages/{stage}", get(jobs::stage))
         .route(

@@ -22,7 +22,7 @@ impl utoipa::Modify for Bearer {
 #[openapi(
     info(title = "layup-planner", description = "Grasp planning for robotic composite sheet layup. SI units throughout."),
     paths(
-        jobs::submit, jobs::list, jobs::get_job, jobs::delete_job, jobs::cancel, jobs::plan, jobs::stage,
+        jobs::submit, jobs::list, jobs::get_job, jobs::delete_job, jobs::cancel, jobs::keep, jobs::unkeep, jobs::plan, jobs::stage,
         jobs::stage_obj, batches::submit, batches::list, batches::get_batch, batches::cancel, batches::delete, molds::upload, molds::list,
         molds::get_mold, molds::delete_mold, observations::observe, observations::cloud_file,
         observations::decisions, observations::executions, observations::execution, observations::delete_execution,
