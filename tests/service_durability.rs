@@ -284,4 +284,28 @@ async fn a_mold_stored_without_its_geometry_gets_it_at_the_next_start() {
         (got["bounds_max_m"][0].as_f64().unwrap() - 0.9).abs() < 1e-9,
         "{got}"
     );
+
+    // A mold that no longer reads under the limits of the next start (at most 4 triangles, it
+    // has 18) keeps its nulls; the server starts, and the mold is still there.
+    s.kill9();
+    {
+        let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", s.db_path().display()))
+            .await
+            .unwrap();
+        sqlx::query("UPDATE molds SET area_m2 = NULL, reoriented_triangles = NULL")
+            .execute(&pool)
+            .await
+            .unwrap();
+        pool.close().await;
+    }
+    s.set_env("LAYUP_MAX_MOLD_TRIANGLES", "4");
+    s.restart();
+    let (code, got) = get_json(&s, &format!("/v1/molds/{id}")).await;
+    assert_eq!(code, 200);
+    assert_eq!(
+        got["reoriented_triangles"],
+        serde_json::Value::Null,
+        "{got}"
+    );
+    assert_eq!(got["triangles"], 18);
 }
