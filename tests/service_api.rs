@@ -580,6 +580,46 @@ async fn batches_molds_and_monitoring() {
         .unwrap()
         .clone();
     assert_eq!(listed, flipped, "the list shows what the upload answered");
+    // An upload retried with its Idempotency-Key is the same mold (200), not a copy; another
+    // upload with that key is 409; without a key every upload is a mold of its own.
+    let upload = |key: Option<&'static str>, name: &'static str, tris: Vec<[[f64; 3]; 3]>| {
+        let mut r = client()
+            .post(s.url(&format!("/v1/molds?format=stl&name={name}")))
+            .body(ascii_stl(&tris));
+        if let Some(k) = key {
+            r = r.header("Idempotency-Key", k);
+        }
+        async move {
+            let r = r.send().await.unwrap();
+            (r.status().as_u16(), r.json::<Value>().await.unwrap())
+        }
+    };
+    let (code, first) = upload(Some("mold-7"), "keyed", table_tris(2)).await;
+    assert_eq!(code, 201, "{first}");
+    let (code, again) = upload(Some("mold-7"), "keyed", table_tris(2)).await;
+    assert_eq!((code, &again), (200, &first));
+    let (code, e) = upload(Some("mold-7"), "keyed", table_tris(3)).await;
+    assert_eq!(
+        (code, &e["error"]),
+        (409, &json!("idempotency_conflict")),
+        "{e}"
+    );
+    let (code, e) = upload(Some("mold-7"), "renamed", table_tris(2)).await;
+    assert_eq!(code, 409, "{e}");
+    let (a, b) = (
+        upload(None, "plain", table_tris(2)).await,
+        upload(None, "plain", table_tris(2)).await,
+    );
+    assert_eq!((a.0, b.0), (201, 201));
+    assert_ne!(a.1["id"], b.1["id"]);
+    let (_, list) = get_json(&s, "/v1/molds").await;
+    let keyed = list["molds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["name"] == "keyed")
+        .count();
+    assert_eq!(keyed, 1);
 
     let mut by_id = table_job();
     by_id["mold"] = json!({"id": mold_id});

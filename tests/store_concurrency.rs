@@ -325,22 +325,24 @@ async fn a_mold_and_a_job_naming_it_are_never_deleted_and_stored_at_once() {
     let (mut kept, mut deleted) = (0, 0);
     for round in 0..30 {
         let mold = store
-            .insert_mold(
-                "m",
-                "stl",
-                "m",
-                b"solid m\nendsolid m\n",
-                3,
-                1,
-                layup::service::store::MoldGeometry {
+            .insert_mold(&layup::service::store::NewMold {
+                name: "m",
+                format: "stl",
+                unit: "m",
+                bytes: b"solid m\nendsolid m\n",
+                vertices: 3,
+                triangles: 1,
+                geometry: layup::service::store::MoldGeometry {
                     bounds_min_m: [0.0; 3],
                     bounds_max_m: [1.0, 1.0, 0.0],
                     area_m2: 0.5,
                     reoriented_triangles: 0,
                 },
-            )
+                idempotency_key: None,
+            })
             .await
-            .unwrap();
+            .unwrap()
+            .0;
         let job = NewJob {
             spec: format!(
                 "{{\"name\":\"r{round}\",\"mold\":{{\"id\":\"{}\"}}}}",

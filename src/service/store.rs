@@ -118,6 +118,21 @@ pub struct MoldRow {
     pub created_at: i64,
 }
 
+/// A mold to store: the upload as received and what its check found.
+#[derive(Clone, Copy, Debug)]
+pub struct NewMold<'a> {
+    pub name: &'a str,
+    /// `stl | obj | ply`.
+    pub format: &'a str,
+    /// `m | cm | mm | in`.
+    pub unit: &'a str,
+    pub bytes: &'a [u8],
+    pub vertices: usize,
+    pub triangles: usize,
+    pub geometry: MoldGeometry,
+    pub idempotency_key: Option<&'a str>,
+}
+
 /// What the upload's check found about a mold's mesh (SI units).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MoldGeometry {
@@ -465,42 +480,37 @@ impl Store {
             .collect())
     }
 
-    #[allow(clippy::too_many_arguments)]
-    pub async fn insert_mold(
-        &self,
-        name: &str,
-        format: &str,
-        unit: &str,
-        bytes: &[u8],
-        vertices: usize,
-        triangles: usize,
-        geometry: MoldGeometry,
-    ) -> Result<MoldRow, StoreError> {
-        let g = geometry;
+    /// Stores an uploaded mold; with an idempotency key already used for the same upload, the
+    /// mold stored then comes back instead (false: not new).
+    pub async fn insert_mold(&self, m: &NewMold<'_>) -> Result<(MoldRow, bool), StoreError> {
+        if let Some(found) = self.find_mold_by_key(m).await? {
+            return Ok((found, false));
+        }
+        let g = m.geometry;
         let row = MoldRow {
             id: new_id(),
-            name: name.to_string(),
-            format: format.to_string(),
-            unit: unit.to_string(),
-            vertices: vertices as i64,
-            triangles: triangles as i64,
+            name: m.name.to_string(),
+            format: m.format.to_string(),
+            unit: m.unit.to_string(),
+            vertices: m.vertices as i64,
+            triangles: m.triangles as i64,
             bounds_min_m: Some(g.bounds_min_m),
             bounds_max_m: Some(g.bounds_max_m),
             area_m2: Some(g.area_m2),
             reoriented_triangles: Some(g.reoriented_triangles as i64),
             created_at: now_ms(),
         };
-        sqlx::query(
+        let inserted = sqlx::query(
             "INSERT INTO molds (id, name, format, unit, bytes, vertices, triangles, created_at, \
              bounds_min_x, bounds_min_y, bounds_min_z, bounds_max_x, bounds_max_y, bounds_max_z, \
-             area_m2, reoriented_triangles) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             area_m2, reoriented_triangles, idempotency_key) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&row.id)
         .bind(&row.name)
         .bind(&row.format)
         .bind(&row.unit)
-        .bind(bytes)
+        .bind(m.bytes)
         .bind(row.vertices)
         .bind(row.triangles)
         .bind(row.created_at)
@@ -512,9 +522,52 @@ impl Store {
         .bind(g.bounds_max_m[2])
         .bind(g.area_m2)
         .bind(g.reoriented_triangles as i64)
+        .bind(m.idempotency_key)
         .execute(&self.pool)
+        .await;
+        match inserted {
+            Ok(_) => Ok((row, true)),
+            // Two uploads with the same new key raced: the other one won, answer with its mold.
+            Err(e)
+                if e.as_database_error()
+                    .is_some_and(|d| d.is_unique_violation()) =>
+            {
+                match self.find_mold_by_key(m).await? {
+                    Some(found) => Ok((found, false)),
+                    None => Err(StoreError::Db(e)),
+                }
+            }
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// The mold stored earlier with this upload's idempotency key (conflict when that upload
+    /// differs: other bytes, format, unit or name).
+    pub async fn find_mold_by_key(&self, m: &NewMold<'_>) -> Result<Option<MoldRow>, StoreError> {
+        let Some(key) = m.idempotency_key else {
+            return Ok(None);
+        };
+        let same: Option<bool> = sqlx::query_scalar(
+            "SELECT bytes = ? AND format = ? AND unit = ? AND name = ? FROM molds \
+             WHERE idempotency_key = ?",
+        )
+        .bind(m.bytes)
+        .bind(m.format)
+        .bind(m.unit)
+        .bind(m.name)
+        .bind(key)
+        .fetch_optional(&self.pool)
         .await?;
-        Ok(row)
+        match same {
+            None => Ok(None),
+            Some(false) => Err(StoreError::IdempotencyConflict(key.to_string())),
+            Some(true) => Ok(sqlx::query_as::<_, MoldRow>(&format!(
+                "SELECT {MOLD_COLUMNS} FROM molds WHERE idempotency_key = ?"
+            ))
+            .bind(key)
+            .fetch_optional(&self.pool)
+            .await?),
+        }
     }
 
     pub async fn get_mold(&self, id: &str) -> Result<Option<MoldRow>, StoreError> {

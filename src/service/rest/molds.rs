@@ -14,13 +14,14 @@ use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::authorize;
-use super::jobs::{body, query};
+use super::jobs::{body, idempotency_key, query};
 use crate::geometry::{LengthUnit, MeshFormat, MoldLimits, read_mold};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
+use crate::service::jobs::{SubmitOptions, check_options};
 use crate::service::retention::MoldDeletion;
-use crate::service::store::{MoldGeometry, MoldRow};
+use crate::service::store::{MoldGeometry, MoldRow, NewMold};
 use crate::service::views::DeletedView;
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -44,11 +45,17 @@ pub struct MoldList {
 }
 
 /// Upload a mold mesh (raw STL, OBJ or PLY body).
+///
+/// With an `Idempotency-Key` already used for the same upload (bytes, format, unit, name), the
+/// mold stored then comes back (200) instead of a copy.
 #[utoipa::path(
-    post, path = "/v1/molds", operation_id = "upload_mold", tag = "molds", params(UploadQuery),
+    post, path = "/v1/molds", operation_id = "upload_mold", tag = "molds",
+    params(UploadQuery, ("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 200, description = "Re-uploads with the same key return the same mold (1 to 200 visible ASCII characters)")),
     request_body(content = Vec<u8>, content_type = "application/octet-stream", description = "The mesh file"),
     responses(
         (status = 201, body = MoldRow),
+        (status = 200, description = "Idempotent re-upload: the mold stored before", body = MoldRow),
+        (status = 409, description = "Idempotency key used for another upload", body = ErrorBody),
         (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
         (status = 403, body = ErrorBody), (status = 413, body = ErrorBody),
         (status = 422, description = "Not a valid mesh; the detail says where", body = ErrorBody),
@@ -62,6 +69,11 @@ pub async fn upload(
     b: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ApiError> {
     authorize(&app, &headers, Access::Role(Role::Submit))?;
+    let key = idempotency_key(&headers)?;
+    check_options(&SubmitOptions {
+        idempotency_key: key.clone(),
+        ..SubmitOptions::default()
+    })?;
     let q = query(q)?;
     let b = body(b)?;
     let format = MeshFormat::parse(&q.format).ok_or_else(|| {
@@ -94,20 +106,26 @@ pub async fn upload(
             .field("(body)")
         })?;
     let name = q.name.unwrap_or_default();
-    let row = app
+    let (row, created) = app
         .store
-        .insert_mold(
-            &name,
-            &q.format.to_ascii_lowercase(),
-            &unit_name,
-            &b,
-            mold.vertices().len(),
-            mold.triangles().len(),
-            MoldGeometry::of(&mold),
-        )
+        .insert_mold(&NewMold {
+            name: &name,
+            format: &q.format.to_ascii_lowercase(),
+            unit: &unit_name,
+            bytes: &b,
+            vertices: mold.vertices().len(),
+            triangles: mold.triangles().len(),
+            geometry: MoldGeometry::of(&mold),
+            idempotency_key: key.as_deref(),
+        })
         .await?;
+    let status = if created {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
     let loc = format!("/v1/molds/{}", row.id);
-    Ok((StatusCode::CREATED, [(header::LOCATION, loc)], Json(row)).into_response())
+    Ok((status, [(header::LOCATION, loc)], Json(row)).into_response())
 }
 
 /// The uploaded molds, newest first (at most 1000).
