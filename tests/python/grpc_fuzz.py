@@ -2,10 +2,11 @@
 sends every method requests built from the descriptors alone — random field values of every type
 (extreme and non-finite numbers, huge, empty and control-character strings, unknown enum numbers,
 long repeated fields, nested messages), half of them naming a real job (the example table job,
-planned first) — and Monitor streams of such observations, then of the plan's own observations
+planned first), most job documents the table job with a few values changed, dropped or added — and Monitor streams of such observations, then of the plan's own observations
 (forces, poses, predicted sheet as a cloud) with one to three fields changed. Every answer must be a response or a
 status a client can act on (never UNKNOWN, INTERNAL, UNIMPLEMENTED, DATA_LOSS or UNAVAILABLE), a
-Monitor stream must answer each observation with one decision, and the server must stay healthy.
+Monitor stream must answer each observation with one decision, no accepted job may fail with an
+internal error, and the server must stay healthy.
 
     python tests/python/grpc_fuzz.py PATH/TO/layup [SEED] [CASES_PER_METHOD]
 
@@ -38,15 +39,52 @@ BAD = {
 FD = gdesc.FieldDescriptor
 
 
+def mutate_json(doc, rng):
+    """The JOB document with one to three values replaced, keys dropped or junk keys added: most
+    reach the job's validation deep inside, some stay valid and are planned."""
+    doc = json.loads(json.dumps(doc))
+    for _ in range(rng.randrange(1, 4)):
+        paths = []
+
+        def walk(v, path):
+            paths.append(path)
+            if isinstance(v, dict):
+                for k, c in v.items():
+                    walk(c, path + [k])
+            elif isinstance(v, list):
+                for i, c in enumerate(v[:4]):
+                    walk(c, path + [i])
+        walk(doc, [])
+        path = rng.choice(paths[1:])
+        parent = doc
+        for k in path[:-1]:
+            parent = parent[k]
+        last = path[-1]
+        action = rng.random()
+        if action < 0.15 and isinstance(parent, dict):
+            del parent[last]
+        elif action < 0.25 and isinstance(parent, dict):
+            parent["fuzz_" + str(rng.randrange(100))] = 1
+        else:
+            parent[last] = rng.choice([
+                None, True, 0, -1, 1e308, -1e308, 1e-320, 2**63, -2**70, 0.5, "", "x" * 300,
+                [], [0], [[0, 0]], {}, {"a": 1}, [1e9, 1e9, 1e9], [math.pi] * 3,
+                rng.uniform(-2, 2), rng.randrange(-5, 200)])
+    return json.dumps(doc)
+
+
 class Gen:
-    def __init__(self, rng, job_ids):
+    def __init__(self, rng, job_ids, job_doc=None):
         self.rng = rng
         self.job_ids = job_ids
+        self.job_doc = job_doc
 
     def string(self, name):
         r = self.rng
         if name.endswith("job_id") and self.job_ids and r.random() < 0.5:
             return r.choice(self.job_ids)
+        if name == "job_json" and self.job_doc is not None and r.random() < 0.6:
+            return mutate_json(self.job_doc, r)
         return r.choice([
             "",
             "x",
@@ -212,7 +250,7 @@ def main(binary, seed, cases):
                 break
             time.sleep(0.5)
         assert status == "succeeded", f"the table job ended {status}"
-        gen = Gen(rng, [job_id])
+        gen = Gen(rng, [job_id], json.loads(body))
 
         def check(method, request, code, detail):
             if code in BAD:
@@ -314,6 +352,19 @@ def main(binary, seed, cases):
         with urllib.request.urlopen(http + "/healthz", timeout=10) as resp:
             assert resp.status == 200
         assert server.poll() is None, "the server exited"
+        # The mutated jobs that were accepted and have finished so far: none failed with an
+        # internal error (a planner panic on an odd but valid job).
+        submitted = 0
+        for status in ("succeeded", "failed"):
+            with urllib.request.urlopen(f"{http}/v1/jobs?status={status}&limit=500",
+                                        timeout=10) as resp:
+                for j in json.load(resp)["jobs"]:
+                    submitted += 1
+                    kind = (j.get("error") or {}).get("kind")
+                    if kind == "internal":
+                        print(f"FAIL SubmitJob: job {j['id']} failed internally: {j['error']}")
+                        sys.exit(1)
+        counts["jobs finished"] = submitted
         print(f"grpc_fuzz: seed {seed}, {cases} cases per method, statuses {counts}: ok")
     finally:
         server.terminate()
