@@ -521,3 +521,92 @@ fn inline_mold_indices_may_be_integral_floats() {
     assert!(e.field.starts_with("mold"), "{e}");
     assert!(e.to_string().contains("1.5"), "{e}");
 }
+
+/// Documents told apart by their keys (the mold, the draping, the membrane) name the field at
+/// fault inside them, not only the document: `mold.vertices[1][1]`, not `mold` with "data did
+/// not match any variant".
+#[test]
+fn errors_inside_the_mold_draping_and_membrane_name_the_inner_field() {
+    let parse = |j: &serde_json::Value| JobDoc::from_json(&j.to_string()).unwrap_err();
+    let inline = |j: &mut serde_json::Value| {
+        j["mold"] = serde_json::json!({
+            "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+            "triangles": [[0, 1, 2], [0, 2, 3]]
+        });
+    };
+    let mut j = base_job();
+    inline(&mut j);
+    j["mold"]["vertices"][1][1] = serde_json::json!({"a": 1});
+    let e = parse(&j);
+    assert!(
+        e.field == "mold.vertices[1][1]" && e.reason.contains("expected f64"),
+        "{e}"
+    );
+    let mut j = base_job();
+    inline(&mut j);
+    j["mold"]["triangles"][1][0] = serde_json::json!(-1e308);
+    let e = parse(&j);
+    assert_eq!(e.field, "mold.triangles[1][0]", "{e}");
+    assert!(e.reason.contains("-1e308 is not an integer"), "{e}");
+    let mut j = base_job();
+    j["mold"]["shape"] = serde_json::json!("x");
+    let e = parse(&j);
+    assert!(
+        e.field == "mold.shape" && e.reason.contains("unknown field `shape`"),
+        "{e}"
+    );
+
+    let mut j = base_job();
+    j["draping"]["seed_mold"] = serde_json::json!(0.5);
+    let e = parse(&j);
+    assert!(
+        e.field == "draping.seed_mold" && e.reason.contains("expected an array of length 3"),
+        "{e}"
+    );
+    let mut j = base_job();
+    j["draping"]["warp_direction"][1] = serde_json::json!([]);
+    assert_eq!(parse(&j).field, "draping.warp_direction[1]");
+    let mut j = base_job();
+    j["draping"]["seed"] = serde_json::json!(1);
+    let e = parse(&j);
+    assert!(
+        e.field == "draping.seed" && e.reason.contains("unknown field `seed`"),
+        "{e}"
+    );
+    let mut j = base_job();
+    j["draping"] = serde_json::json!({"samples": {"uv": [[0, 0]], "xyz": "no"}});
+    assert_eq!(parse(&j).field, "draping.samples.xyz");
+    let mut j = base_job();
+    j["draping"] = serde_json::json!(3);
+    let e = parse(&j);
+    assert!(
+        e.field == "draping" && e.reason.contains("expected an object"),
+        "{e}"
+    );
+
+    // Part B's ply is orthotropic: its membrane keys are e1, e2, nu12, g12, angle.
+    let mut j = base_job();
+    j["material"]["membrane"]["g12"] = serde_json::json!("stiff");
+    assert_eq!(parse(&j).field, "material.membrane.g12");
+    let mut j = base_job();
+    j["material"]["membrane"]["young"] = serde_json::json!(1e9);
+    let e = parse(&j);
+    assert!(
+        e.field == "material.membrane" && e.reason.contains("not both"),
+        "isotropic and orthotropic keys at once: {e}"
+    );
+    let mut j = base_job();
+    j["material"]["membrane"] = serde_json::json!({"young": 5e8});
+    let e = parse(&j);
+    assert!(
+        e.field == "material.membrane" && e.reason.contains("missing field `poisson`"),
+        "{e}"
+    );
+    let mut j = base_job();
+    j["material"]["membrane"] = serde_json::json!({"stiffness": 5e8});
+    let e = parse(&j);
+    assert!(
+        e.field == "material.membrane" && e.reason.contains("young"),
+        "{e}"
+    );
+}

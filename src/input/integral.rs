@@ -6,6 +6,15 @@
 use serde::de::{Error, Visitor};
 use serde::{Deserialize, Deserializer};
 
+/// A number as a person reads it in a message: `1.5`, `1e300` (not 301 digits).
+fn short(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-6..1e15).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// An integer of type `T` from a JSON integer or an integral float.
 pub fn integral<'de, D, T>(d: D) -> Result<T, D::Error>
 where
@@ -29,7 +38,7 @@ where
             if v.is_finite() && v.fract() == 0.0 && v.abs() < 9.2e18 {
                 self.visit_i64(v as i64)
             } else {
-                Err(E::custom(format!("{v} is not an integer")))
+                Err(E::custom(format!("{} is not an integer", short(v))))
             }
         }
     }

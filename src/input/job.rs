@@ -5,7 +5,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::error::{InputError, parse_json};
+use super::error::{InputError, from_value_nested, parse_json};
 pub use super::scenario::PlyDoc;
 use super::scenario::{MaterialDoc, finite, gravity_vector, polygon, rotation, translation};
 use crate::constraints::Limits;
@@ -113,30 +113,29 @@ impl<'de> Deserialize<'de> for MoldDoc {
         let Some(o) = v.as_object() else {
             return Err(D::Error::custom(format!("expected an object: {EXPECTED}")));
         };
-        let r = if o.contains_key("id") {
-            serde_json::from_value::<MoldIdDoc>(v).map(|m| MoldDoc::Id { id: m.id })
+        if o.contains_key("id") {
+            from_value_nested::<MoldIdDoc, _>(v).map(|m| MoldDoc::Id { id: m.id })
         } else if o.contains_key("file") {
-            serde_json::from_value::<MoldFileDoc>(v).map(|m| MoldDoc::File {
+            from_value_nested::<MoldFileDoc, _>(v).map(|m| MoldDoc::File {
                 file: m.file,
                 format: m.format,
                 unit: m.unit,
             })
         } else if o.contains_key("vertices") || o.contains_key("triangles") {
-            serde_json::from_value::<MoldInlineDoc>(v).map(|m| MoldDoc::Inline {
+            from_value_nested::<MoldInlineDoc, _>(v).map(|m| MoldDoc::Inline {
                 vertices: m.vertices,
                 triangles: m.triangles,
                 unit: m.unit,
             })
         } else {
-            return Err(D::Error::custom(EXPECTED));
-        };
-        r.map_err(D::Error::custom)
+            Err(D::Error::custom(EXPECTED))
+        }
     }
 }
 
-/// The draping map: fishnet from a seed, or supplied samples.
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(untagged, deny_unknown_fields)]
+/// The draping map: fishnet from a seed, or supplied samples (told apart by the key `samples`).
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
 pub enum DrapingDoc {
     Fishnet {
         /// Ply point (u, v), m, that lands on the seed.
@@ -158,6 +157,52 @@ pub enum DrapingDoc {
     Samples {
         samples: SamplesDoc,
     },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FishnetDoc {
+    seed_ply: [f64; 2],
+    seed_mold: [f64; 3],
+    warp_direction: [f64; 3],
+    #[serde(default)]
+    warp_angle: f64,
+    #[serde(default)]
+    cell: Option<f64>,
+    #[serde(default)]
+    locking_angle_deg: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SamplesWrapDoc {
+    samples: SamplesDoc,
+}
+
+impl<'de> Deserialize<'de> for DrapingDoc {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let v = serde_json::Value::deserialize(d)?;
+        let Some(o) = v.as_object() else {
+            return Err(D::Error::custom(
+                "expected an object: a fishnet {\"seed_ply\", \"seed_mold\", \"warp_direction\", …} \
+                 or {\"samples\": {\"uv\": …, \"xyz\": …}}",
+            ));
+        };
+        if o.contains_key("samples") {
+            from_value_nested::<SamplesWrapDoc, _>(v)
+                .map(|s| DrapingDoc::Samples { samples: s.samples })
+        } else {
+            from_value_nested::<FishnetDoc, _>(v).map(|f| DrapingDoc::Fishnet {
+                seed_ply: f.seed_ply,
+                seed_mold: f.seed_mold,
+                warp_direction: f.warp_direction,
+                warp_angle: f.warp_angle,
+                cell: f.cell,
+                locking_angle_deg: f.locking_angle_deg,
+            })
+        }
+    }
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

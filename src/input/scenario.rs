@@ -3,7 +3,7 @@
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::error::{InputError, parse_json};
+use super::error::{InputError, from_value_nested, parse_json};
 use crate::geometry::{MeshOptions, PlyMesh, Point2, Polygon, mesh_ply};
 use crate::shell::{BendingModel, FixedSet, Material, Membrane, NewtonParams};
 
@@ -208,7 +208,8 @@ pub const MAX_MODULUS_PA: f64 = 1e13;
 /// Largest bending rigidity per unit width, N·m (an 18 cm steel plate's; prepreg's is ~1e-3).
 pub const MAX_BENDING_RIGIDITY_NM: f64 = 1e8;
 
-#[derive(Debug, Clone, Deserialize, Serialize)]
+/// Told apart by its keys: `young` / `poisson`, or `e1`, `e2`, `nu12`, `g12` (and `angle`).
+#[derive(Debug, Clone, Serialize)]
 #[serde(untagged)]
 pub enum MembraneDoc {
     Isotropic {
@@ -224,6 +225,60 @@ pub enum MembraneDoc {
         #[serde(default)]
         angle: f64,
     },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IsotropicDoc {
+    young: f64,
+    poisson: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OrthotropicDoc {
+    e1: f64,
+    e2: f64,
+    nu12: f64,
+    g12: f64,
+    #[serde(default)]
+    angle: f64,
+}
+
+impl<'de> Deserialize<'de> for MembraneDoc {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        const EXPECTED: &str = "give {\"young\", \"poisson\"} (isotropic) or {\"e1\", \"e2\", \
+                                \"nu12\", \"g12\", \"angle\"} (orthotropic)";
+        let v = serde_json::Value::deserialize(d)?;
+        let Some(o) = v.as_object() else {
+            return Err(D::Error::custom(format!("expected an object: {EXPECTED}")));
+        };
+        let isotropic = o.contains_key("young") || o.contains_key("poisson");
+        let orthotropic = ["e1", "e2", "nu12", "g12", "angle"]
+            .iter()
+            .any(|k| o.contains_key(*k));
+        if isotropic && orthotropic {
+            Err(D::Error::custom(format!(
+                "isotropic and orthotropic keys at once: {EXPECTED}, not both"
+            )))
+        } else if isotropic {
+            from_value_nested::<IsotropicDoc, _>(v).map(|m| MembraneDoc::Isotropic {
+                young: m.young,
+                poisson: m.poisson,
+            })
+        } else if orthotropic {
+            from_value_nested::<OrthotropicDoc, _>(v).map(|m| MembraneDoc::Orthotropic {
+                e1: m.e1,
+                e2: m.e2,
+                nu12: m.nu12,
+                g12: m.g12,
+                angle: m.angle,
+            })
+        } else {
+            Err(D::Error::custom(EXPECTED))
+        }
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
