@@ -620,6 +620,25 @@ async fn batches_molds_and_monitoring() {
         .filter(|m| m["name"] == "keyed")
         .count();
     assert_eq!(keyed, 1);
+    // Pages of two, newest first, cover the list exactly once.
+    let all: Vec<Value> = list["molds"].as_array().unwrap().clone();
+    assert_eq!(all.len(), 5, "table, two-flipped, keyed, plain, plain");
+    assert!(list.get("next_cursor").is_none());
+    let (mut seen, mut cursor) = (Vec::new(), String::new());
+    loop {
+        let (code, page) = get_json(&s, &format!("/v1/molds?limit=2&cursor={cursor}")).await;
+        assert_eq!(code, 200, "{page}");
+        seen.extend(page["molds"].as_array().unwrap().iter().cloned());
+        match page["next_cursor"].as_str() {
+            Some(c) => cursor = c.to_string(),
+            None => break,
+        }
+    }
+    assert_eq!(seen, all);
+    for bad in ["limit=0", "limit=1001", "cursor=nope"] {
+        let (code, e) = get_json(&s, &format!("/v1/molds?{bad}")).await;
+        assert_eq!(code, 400, "{bad}: {e}");
+    }
 
     let mut by_id = table_job();
     by_id["mold"] = json!({"id": mold_id});

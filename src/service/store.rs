@@ -579,10 +579,24 @@ impl Store {
         )
     }
 
-    pub async fn list_molds(&self) -> Result<Vec<MoldRow>, StoreError> {
+    /// Molds, newest first, after the keyset cursor `after` ((created_at, id) of the last mold
+    /// of the previous page).
+    pub async fn list_molds(
+        &self,
+        limit: i64,
+        after: Option<(i64, String)>,
+    ) -> Result<Vec<MoldRow>, StoreError> {
+        let first_page = after.is_none();
+        let (t, id) = after.unwrap_or((0, String::new()));
         Ok(sqlx::query_as::<_, MoldRow>(&format!(
-            "SELECT {MOLD_COLUMNS} FROM molds ORDER BY created_at DESC, id DESC LIMIT 1000"
+            "SELECT {MOLD_COLUMNS} FROM molds \
+             WHERE ?1 OR created_at < ?2 OR (created_at = ?2 AND id < ?3) \
+             ORDER BY created_at DESC, id DESC LIMIT ?4"
         ))
+        .bind(first_page)
+        .bind(t)
+        .bind(id)
+        .bind(limit)
         .fetch_all(&self.pool)
         .await?)
     }

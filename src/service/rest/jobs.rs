@@ -166,11 +166,21 @@ pub(super) fn page(
     limit: Option<i64>,
     cursor: Option<&str>,
 ) -> Result<(i64, Option<(i64, String)>), ApiError> {
-    let limit = limit.unwrap_or(50);
-    if !(1..=500).contains(&limit) {
+    page_within(limit, cursor, 50, 500)
+}
+
+/// [`page`] with its own default and largest page size.
+pub(super) fn page_within(
+    limit: Option<i64>,
+    cursor: Option<&str>,
+    default: i64,
+    max: i64,
+) -> Result<(i64, Option<(i64, String)>), ApiError> {
+    let limit = limit.unwrap_or(default);
+    if !(1..=max).contains(&limit) {
         return Err(ApiError::bad_request(
             "limit",
-            format!("must be 1..=500, got {limit}"),
+            format!("must be 1..={max}, got {limit}"),
         ));
     }
     let after = match cursor.filter(|c| !c.is_empty()) {

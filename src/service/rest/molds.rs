@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::authorize;
-use super::jobs::{body, idempotency_key, query};
+use super::jobs::{body, idempotency_key, next_cursor, page_within, query};
 use crate::geometry::{LengthUnit, MeshFormat, MoldLimits, read_mold};
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
@@ -38,10 +38,24 @@ pub struct UploadQuery {
     pub name: Option<String>,
 }
 
-/// The list of uploaded molds.
+/// A page of uploaded molds, newest first.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct MoldList {
     pub molds: Vec<MoldRow>,
+    /// Pass as `cursor` for the next page; absent on the last page.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct MoldListQuery {
+    /// Page size, 1..=1000 (default 1000).
+    #[param(minimum = 1, maximum = 1000)]
+    pub limit: Option<i64>,
+    /// `next_cursor` of the previous page (empty: the first page).
+    pub cursor: Option<String>,
 }
 
 /// Upload a mold mesh (raw STL, OBJ or PLY body).
@@ -128,20 +142,27 @@ pub async fn upload(
     Ok((status, [(header::LOCATION, loc)], Json(row)).into_response())
 }
 
-/// The uploaded molds, newest first (at most 1000).
+/// The uploaded molds, newest first, with keyset pagination (pages of at most 1000).
 #[utoipa::path(
-    get, path = "/v1/molds", operation_id = "list_molds", tag = "molds",
-    responses((status = 200, body = MoldList), (status = 401, body = ErrorBody)),
+    get, path = "/v1/molds", operation_id = "list_molds", tag = "molds", params(MoldListQuery),
+    responses((status = 200, body = MoldList), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody)),
     security(("bearer" = []))
 )]
 pub async fn list(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
+    q: Result<Query<MoldListQuery>, QueryRejection>,
 ) -> Result<Json<MoldList>, ApiError> {
     authorize(&app, &headers, Access::Read)?;
-    Ok(Json(MoldList {
-        molds: app.store.list_molds().await?,
-    }))
+    let q = query(q)?;
+    let (limit, after) = page_within(q.limit, q.cursor.as_deref(), 1000, 1000)?;
+    let molds = app.store.list_molds(limit, after).await?;
+    let next_cursor = next_cursor(
+        molds.len(),
+        limit,
+        molds.last().map(|m| (m.created_at, m.id.as_str())),
+    );
+    Ok(Json(MoldList { molds, next_cursor }))
 }
 
 /// One uploaded mold (without its bytes).
