@@ -391,19 +391,8 @@ impl Store {
         limit: i64,
         after: Option<(i64, String)>,
     ) -> Result<Vec<BatchRow>, StoreError> {
-        let first_page = after.is_none();
-        let (t, id) = after.unwrap_or((0, String::new()));
-        Ok(sqlx::query_as::<_, BatchRow>(
-            "SELECT id, name, created_at FROM batches \
-             WHERE ?1 OR created_at < ?2 OR (created_at = ?2 AND id < ?3) \
-             ORDER BY created_at DESC, id DESC LIMIT ?4",
-        )
-        .bind(first_page)
-        .bind(t)
-        .bind(id)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?)
+        self.newest_first("SELECT id, name, created_at FROM batches", limit, after)
+            .await
     }
 
     pub async fn get_job(&self, id: &str) -> Result<Option<JobRow>, StoreError> {
@@ -586,11 +575,25 @@ impl Store {
         limit: i64,
         after: Option<(i64, String)>,
     ) -> Result<Vec<MoldRow>, StoreError> {
+        self.newest_first(&format!("SELECT {MOLD_COLUMNS} FROM molds"), limit, after)
+            .await
+    }
+
+    /// The rows of `select` (a `SELECT … FROM table` with `id` and `created_at` columns), newest
+    /// first, after the keyset cursor `after` ((created_at, id) of the previous page's last row).
+    async fn newest_first<T>(
+        &self,
+        select: &str,
+        limit: i64,
+        after: Option<(i64, String)>,
+    ) -> Result<Vec<T>, StoreError>
+    where
+        T: for<'r> FromRow<'r, sqlx::sqlite::SqliteRow> + Send + Unpin,
+    {
         let first_page = after.is_none();
         let (t, id) = after.unwrap_or((0, String::new()));
-        Ok(sqlx::query_as::<_, MoldRow>(&format!(
-            "SELECT {MOLD_COLUMNS} FROM molds \
-             WHERE ?1 OR created_at < ?2 OR (created_at = ?2 AND id < ?3) \
+        Ok(sqlx::query_as::<_, T>(&format!(
+            "{select} WHERE ?1 OR created_at < ?2 OR (created_at = ?2 AND id < ?3) \
              ORDER BY created_at DESC, id DESC LIMIT ?4"
         ))
         .bind(first_page)
