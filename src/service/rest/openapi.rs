@@ -167,6 +167,8 @@ const LINKS: &[(&str, &str, &[&str], &[&str])] = &[
             "get_job",
             "cancel_job",
             "delete_job",
+            "keep_job",
+            "unkeep_job",
             "get_plan",
             "get_stage",
             "get_stage_sheet_obj",
@@ -182,7 +184,12 @@ const LINKS: &[(&str, &str, &[&str], &[&str])] = &[
         &["200", "202"],
         &["get_batch", "cancel_batch", "delete_batch"],
     ),
-    ("/v1/molds", "post", &["201"], &["get_mold", "delete_mold"]),
+    (
+        "/v1/molds",
+        "post",
+        &["200", "201"],
+        &["get_mold", "delete_mold"],
+    ),
 ];
 
 fn add_links(doc: &mut serde_json::Value) {
@@ -258,7 +265,7 @@ mod tests {
                 );
             }
         }
-        assert_eq!(ops.len(), 26);
+        assert_eq!(ops.len(), 28);
         let mut links = 0;
         for &(path, method, statuses, targets) in LINKS {
             for status in statuses {
@@ -274,7 +281,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(links, 2 * 10 + 2 * 3 + 2);
+        assert_eq!(links, 2 * 12 + 2 * 3 + 2 * 2);
     }
 
     /// The observation schema asks for something to judge, naming its own array properties.
