@@ -610,3 +610,97 @@ fn errors_inside_the_mold_draping_and_membrane_name_the_inner_field() {
         "{e}"
     );
 }
+
+/// `robots[k].home_joints`: for every robot or none, one finite angle per joint within the
+/// joint limits, and the robots standing there clear of the mold and each other — each refusal
+/// naming the field. The table example's robot 1 with its shoulder lowered by 0.3 rad and its
+/// base turned to the table puts its flange (by the forward kinematics, here) under the table's
+/// plane inside its outline: the arm passes through the table.
+#[test]
+fn home_joints_are_checked_naming_the_robot() {
+    use layup::input::mold_inline;
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/table_job.json"
+    ))
+    .unwrap();
+    let table: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let build_table = |j: &serde_json::Value| {
+        let jd = JobDoc::from_json(&j.to_string())?;
+        let mold = mold_inline(&jd.mold, &Default::default())?.unwrap();
+        jd.build(mold)
+    };
+    let refused = |j: &serde_json::Value| build_table(j).err().expect("refused");
+    let upright = {
+        let h = std::f64::consts::FRAC_PI_2;
+        serde_json::json!([0.0, -h, 0.0, -h, 0.0, 0.0])
+    };
+    let with = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut j = table.clone();
+        for r in j["robots"].as_array_mut().unwrap() {
+            r["home_joints"] = upright.clone();
+        }
+        edit(&mut j);
+        j
+    };
+    let job = build_table(&with(&|_| {})).unwrap();
+    assert_eq!(job.homes.as_ref().map(Vec::len), Some(2));
+    assert!(build_table(&table).unwrap().homes.is_none());
+
+    let e = refused(&with(&|j| {
+        j["robots"][1]
+            .as_object_mut()
+            .unwrap()
+            .remove("home_joints");
+    }));
+    assert_eq!(e.field, "robots[1].home_joints", "{e}");
+    assert!(e.reason.contains("every robot"), "{e}");
+
+    let e = refused(&with(&|j| {
+        j["robots"][0]["home_joints"] = serde_json::json!([0.0, 0.0])
+    }));
+    assert_eq!(e.field, "robots[0].home_joints", "{e}");
+    assert!(e.reason.contains("6 joint angles"), "{e}");
+
+    // UR10 joints turn ±2π.
+    let e = refused(&with(&|j| {
+        j["robots"][1]["home_joints"][2] = serde_json::json!(6.5)
+    }));
+    assert_eq!(e.field, "robots[1].home_joints[2]", "{e}");
+    assert!(e.reason.contains("limits"), "{e}");
+
+    let e = refused(&with(&|j| {
+        j["robots"][0]["home_joints"][0] = serde_json::json!("x")
+    }));
+    assert!(e.field.starts_with("robots"), "{e}");
+
+    let low = [0.0, 0.3, 0.0, 0.0, 0.0, 0.0];
+    let robot = &job.robots[1];
+    let flange = robot
+        .base
+        .compose(&layup::robot::forward(&robot.arm, &low))
+        .translation;
+    assert!(flange.z < 0.0 && (-0.3..0.9).contains(&flange.x) && (-0.3..0.6).contains(&flange.y));
+    let e = refused(&with(&|j| {
+        j["robots"][1]["home_joints"] = serde_json::json!(low)
+    }));
+    assert_eq!(e.field, "robots[1].home_joints", "{e}");
+    assert!(
+        e.reason.contains("the mold") && e.reason.contains("clear"),
+        "{e}"
+    );
+
+    // The command line: exit code 2 naming the field.
+    let dir = std::env::temp_dir().join(format!("layup-home-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("job.json");
+    std::fs::write(
+        &path,
+        with(&|j| j["robots"][1]["home_joints"] = serde_json::json!(low)).to_string(),
+    )
+    .unwrap();
+    let out = layup().args(["validate"]).arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("robots[1].home_joints"));
+    std::fs::remove_dir_all(&dir).ok();
+}

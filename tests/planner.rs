@@ -146,6 +146,7 @@ fn small_job(exhaustive: bool) -> Job {
         search,
         monitor: Default::default(),
         gravity: Vector3::new(0.0, 0.0, -9.81),
+        homes: None,
     }
 }
 
@@ -1168,4 +1169,242 @@ fn a_plan_only_through_states_off_their_branch_is_returned_flagged() {
         assert_eq!(c.feasible, 0, "{c:?}");
         assert!(c.rejected_by["material_branch"] >= 1, "{c:?}");
     }
+}
+
+/// The table example (`examples/table_job.json`, inline mold), edited by `edit` first.
+fn table_job(edit: impl FnOnce(&mut serde_json::Value)) -> Job {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/table_job.json");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    edit(&mut doc);
+    let jd = layup::input::JobDoc::from_json(&doc.to_string()).unwrap();
+    let mold = layup::input::job::mold_inline(&jd.mold, &Default::default())
+        .unwrap()
+        .unwrap();
+    jd.build(mold).unwrap()
+}
+
+/// Every robot of the table example gets `home` as its home angles (rad).
+fn with_home(doc: &mut serde_json::Value, home: &[f64]) {
+    for r in doc["robots"].as_array_mut().unwrap() {
+        r["home_joints"] = serde_json::json!(home);
+    }
+}
+
+/// A square post 0.1 m wide standing from z = −1 m to 2 m around (x, y) (m) added to the
+/// table's mold.
+fn with_post(doc: &mut serde_json::Value, x: f64, y: f64) {
+    let h = 0.05;
+    let corners = [
+        [x - h, y - h],
+        [x + h, y - h],
+        [x + h, y + h],
+        [x - h, y + h],
+    ];
+    let mold = &mut doc["mold"];
+    for k in 0..4 {
+        let (a, b) = (corners[k], corners[(k + 1) % 4]);
+        let i = mold["vertices"].as_array().unwrap().len();
+        for v in [
+            [a[0], a[1], -1.0],
+            [b[0], b[1], -1.0],
+            [b[0], b[1], 2.0],
+            [a[0], a[1], 2.0],
+        ] {
+            mold["vertices"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!(v));
+        }
+        for t in [[i, i + 1, i + 2], [i, i + 2, i + 3]] {
+            mold["triangles"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!(t));
+        }
+    }
+}
+
+/// Each joint of `q` differs from `reference`'s by whole turns only (rad).
+fn same_pose_up_to_turns(q: &[f64], reference: &[f64]) -> bool {
+    q.len() == reference.len() && layup::planner::turn_distance(q, reference) < 1e-6
+}
+
+/// With home angles (the UR10s upright, clear of the table and each other) the plan has the
+/// same grasps and T as without them (the moves to and from home are not part of T; an arm may
+/// reach a grasp on another branch, one it can swing to from home) — with the approach recorded as stage 0's moves (`home`, clear by
+/// at least `min_arm_clearance_m`) and a retreat per robot that ends on its home angles up to
+/// whole turns. Each joint at stage 0 is turned towards home: within half a turn of it.
+#[test]
+fn home_angles_add_the_approach_and_the_retreat_to_the_plan() {
+    let upright = [
+        0.0,
+        -std::f64::consts::FRAC_PI_2,
+        0.0,
+        -std::f64::consts::FRAC_PI_2,
+        0.0,
+        0.0,
+    ];
+    let bare = planned(&table_job(|_| {}));
+    let job = table_job(|d| with_home(d, &upright));
+    let p = planned(&job);
+    assert!(bare.retreat.is_empty());
+    assert!(bare.stages[0].grasps.iter().all(|g| g.move_kind.is_none()));
+    assert_eq!(p.total_time_s, bare.total_time_s);
+    assert_eq!(p.stages.len(), bare.stages.len());
+    let limit = job.limits.min_arm_clearance_m;
+    for (s, b) in p.stages.iter().zip(&bare.stages) {
+        for (g, h) in s.grasps.iter().zip(&b.grasps) {
+            assert_eq!(g.boundary_s_m, h.boundary_s_m, "stage {}", s.stage);
+            assert_eq!(g.position, h.position, "stage {}", s.stage);
+            // The arm may take another branch of the same TCP pose (one it can swing to from
+            // home): its angles put the TCP on the grasp.
+            let tcp = job.robots[g.robot].tcp_pose(&g.joints).translation;
+            assert!(
+                (tcp - Vector3::from(g.position)).norm() < 1e-6,
+                "stage {}",
+                s.stage
+            );
+            if s.stage == 0 {
+                assert_eq!(g.move_kind.as_deref(), Some("home"));
+                assert!(g.move_arm_clearance_m.unwrap() >= limit, "{g:?}");
+                assert!(g.move_wrist_clearance_m.unwrap() >= 0.0, "{g:?}");
+                for (q, h) in g.joints.iter().zip(&upright) {
+                    assert!(
+                        (q - h).abs() <= std::f64::consts::PI + 1e-9,
+                        "{:?}",
+                        g.joints
+                    );
+                }
+            } else {
+                assert_eq!(g.move_kind, h.move_kind, "stage {}", s.stage);
+            }
+        }
+    }
+    assert_eq!(p.retreat.len(), job.robots.len());
+    let last = p.stages.last().unwrap();
+    for (r, g) in p.retreat.iter().zip(&last.grasps) {
+        assert_eq!(r.robot, g.robot);
+        assert!(same_pose_up_to_turns(&r.joints, &upright), "{r:?}");
+        for (q, l) in r.joints.iter().zip(&g.joints) {
+            assert!((q - l).abs() <= std::f64::consts::PI + 1e-9, "{r:?}");
+        }
+        assert!(r.arm_clearance_m.unwrap() >= limit, "{r:?}");
+    }
+    assert!(p.counts.moves_checked >= bare.counts.moves_checked + 2);
+}
+
+/// A post beside the robots, 0.5 m from each base, and both arms at home stretched out
+/// horizontally away from the table (+x). The plan without home angles reaches stage 0 with
+/// each arm leaning out towards the table; swinging there joint by joint from home turns the
+/// base joint through the post's side, where — computed here from the arm's capsules against
+/// the circle inscribed in the post — some link comes within `min_arm_clearance_m`. With the
+/// home angles the plan keeps the same grasps and T but starts on another branch of the same
+/// TCP poses, whose approach clears.
+#[test]
+fn an_approach_blocked_by_a_post_starts_the_plan_on_another_branch() {
+    let away = [std::f64::consts::PI, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (px, py) = (1.1, 0.15);
+    let bare_job = table_job(|d| with_post(d, px, py));
+    let bare = planned(&bare_job);
+    let job = table_job(|d| {
+        with_post(d, px, py);
+        with_home(d, &away);
+    });
+    let limit = job.limits.min_arm_clearance_m;
+    // Independently: the joint-interpolated swing from home to the bare plan's stage-0 angles
+    // (each joint the short way round), 2,000 samples, against the post's inscribed circle.
+    let swing_gap = |r: usize, target: &[f64]| {
+        let robot = &job.robots[r];
+        let to: Vec<f64> = target
+            .iter()
+            .zip(&away)
+            .map(|(t, h)| {
+                let tau = std::f64::consts::TAU;
+                h + (t - h + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI
+            })
+            .collect();
+        let mut gap = f64::INFINITY;
+        for k in 0..=2000 {
+            let s = k as f64 / 2000.0;
+            let q: Vec<f64> = away.iter().zip(&to).map(|(a, b)| a + (b - a) * s).collect();
+            let parts = layup::robot::body_parts(
+                robot,
+                &q,
+                robot.body.link_radius_m,
+                robot.body.tool_radius_m,
+            );
+            for (i, (_, c)) in parts.iter().enumerate() {
+                if i == 0 {
+                    continue; // the base column
+                }
+                // Distance in the xy plane from the post's axis to the capsule's axis.
+                let (a, b) = ((c.a.x - px, c.a.y - py), (c.b.x - px, c.b.y - py));
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let len2 = dx * dx + dy * dy;
+                let t = if len2 > 0.0 {
+                    (-(a.0 * dx + a.1 * dy) / len2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let d = ((a.0 + t * dx).powi(2) + (a.1 + t * dy).powi(2)).sqrt();
+                gap = gap.min(d - c.radius_m - 0.05);
+            }
+        }
+        gap
+    };
+    let blocked: Vec<usize> = (0..job.robots.len())
+        .filter(|&r| swing_gap(r, &bare.stages[0].grasps[r].joints) < limit)
+        .collect();
+    assert!(
+        !blocked.is_empty(),
+        "the bare plan's first poses swing clear of the post"
+    );
+    let p = planned(&job);
+    assert_eq!(p.total_time_s, bare.total_time_s);
+    for (g, h) in p.stages[0].grasps.iter().zip(&bare.stages[0].grasps) {
+        assert_eq!(g.position, h.position);
+        assert_eq!(g.move_kind.as_deref(), Some("home"));
+        assert!(g.move_arm_clearance_m.unwrap() >= limit, "{g:?}");
+    }
+    for &r in &blocked {
+        let (g, h) = (&p.stages[0].grasps[r], &bare.stages[0].grasps[r]);
+        assert!(
+            layup::planner::turn_distance(&g.joints, &h.joints) > 0.1,
+            "robot {r} kept the branch whose swing meets the post: {:?}",
+            g.joints
+        );
+    }
+    assert_eq!(p.retreat.len(), 2);
+}
+
+/// Robot 1 at home stretched out along +y with a post just beside its arm, on the table's side
+/// (the home angles themselves keep the limit): every approach from there to a stage-0 grasp
+/// over the table turns the arm towards the post first. The job plans without home angles; with
+/// them, stage 0 has no feasible state, every candidate rejected by constraint 8 with the
+/// approach named as the reason.
+#[test]
+fn a_first_stage_no_branch_approaches_from_home_leaves_no_plan_and_says_why() {
+    let (px, py) = (0.95, 1.2);
+    planned(&table_job(|d| with_post(d, px, py)));
+    let job = table_job(|d| {
+        with_post(d, px, py);
+        d["robots"][0]["home_joints"] =
+            serde_json::json!([std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        d["robots"][1]["home_joints"] =
+            serde_json::json!([-std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    });
+    let np = match run(&job) {
+        Err(PlanError::NoPlan(np)) => np,
+        other => panic!("expected no plan, got {:?}", other.map(|p| p.total_time_s)),
+    };
+    assert_eq!(np.blocking.len(), 1, "{:?}", np.blocking);
+    let b = &np.blocking[0];
+    assert_eq!(b.stage, 0);
+    assert_eq!(b.rejected_by.get("manipulability"), Some(&b.candidates));
+    let why = &b.reasons["manipulability"];
+    assert!(
+        why.contains("robot 1") && why.contains("from the home poses") && why.contains("mold"),
+        "{why}"
+    );
 }

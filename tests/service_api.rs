@@ -28,7 +28,16 @@ fn f(v: &Value) -> f64 {
 #[tokio::test(flavor = "multi_thread")]
 async fn submit_watch_and_the_plan_over_rest_equals_grpc() {
     let s = Server::start(2, &[]);
-    let (code, job) = submit(&s, &slow_job("watched"), None).await;
+    // With home angles (the arms upright): the approach and the retreat travel too.
+    let mut doc = slow_job("watched");
+    let upright = {
+        let h = std::f64::consts::FRAC_PI_2;
+        serde_json::json!([0.0, -h, 0.0, -h, 0.0, 0.0])
+    };
+    for r in doc["robots"].as_array_mut().unwrap() {
+        r["home_joints"] = upright.clone();
+    }
+    let (code, job) = submit(&s, &doc, None).await;
     assert_eq!(code, 202, "{job}");
     assert_eq!(job["status"], "queued");
     let id = job["id"].as_str().unwrap().to_string();
@@ -138,6 +147,13 @@ async fn submit_watch_and_the_plan_over_rest_equals_grpc() {
             let rf = b.reaction_force_n.as_ref().unwrap();
             assert_eq!(f(&a["reaction_force_n"][2]), rf.z);
         }
+        for (a, b) in rg.iter().zip(&g.grasps) {
+            assert_eq!(a["move_kind"].as_str().unwrap_or_default(), b.move_kind);
+            assert_eq!(a["move_arm_clearance_m"].as_f64(), b.move_arm_clearance_m);
+        }
+        if g.stage == 0 {
+            assert!(g.grasps.iter().all(|x| x.move_kind == "home"), "{g:?}");
+        }
         let rc = r["constraints"].as_object().unwrap();
         assert_eq!(rc.len(), 8);
         assert_eq!(g.constraints.len(), 8);
@@ -148,6 +164,20 @@ async fn submit_watch_and_the_plan_over_rest_equals_grpc() {
             assert_eq!(v["value"].as_f64(), c.value, "{}", c.name);
             assert!(c.satisfied, "a plan's constraints hold: {c:?}");
         }
+    }
+
+    let retreat = rest["retreat"].as_array().unwrap();
+    assert_eq!(retreat.len(), 2);
+    assert_eq!(grpc.retreat.len(), 2);
+    for (a, b) in retreat.iter().zip(&grpc.retreat) {
+        assert_eq!(a["robot"].as_u64().unwrap(), b.robot as u64);
+        let joints: Vec<f64> = a["joints"].as_array().unwrap().iter().map(f).collect();
+        assert_eq!(joints, b.joints_rad);
+        assert_eq!(a["arm_clearance_m"].as_f64(), b.arm_clearance_m);
+        assert_eq!(
+            a["arm_clearance_to"].as_str().unwrap_or_default(),
+            b.arm_clearance_to
+        );
     }
 
     // The stages as commands, with the predicted sheet, match the archive over REST.

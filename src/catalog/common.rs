@@ -77,6 +77,7 @@ pub fn robot(model: &str, x: f64, y: f64, yaw: f64) -> RobotDoc {
         jaw: None,
         link_radius: None,
         tool_radius: None,
+        home_joints: None,
     }
 }
 

@@ -264,6 +264,12 @@ pub struct RobotDoc {
     /// 0 leaves it out).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tool_radius: Option<f64>,
+    /// Joint angles (rad, one per joint, within the joint limits) where the robot stands before
+    /// stage 0 and goes back to after the last stage. Given for every robot or for none: the
+    /// planner then checks the joint-by-joint moves from there to the first stage's grasps and
+    /// from the last stage's back (`approach`, `retreat` of the plan).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub home_joints: Option<Vec<f64>>,
 }
 
 /// Planner settings (SPEC §5). Every field optional.
@@ -337,6 +343,9 @@ pub struct Job {
     pub monitor: MonitorParams,
     /// m/s².
     pub gravity: Vector3<f64>,
+    /// Per robot, the joint angles (rad) it starts from and returns to (`robots[k].home_joints`);
+    /// `None`: the job gives none, and the moves to and from the plan are not checked.
+    pub homes: Option<Vec<Vec<f64>>>,
 }
 
 /// The mold mesh read from bytes the caller fetched, with its format and unit from the document.
@@ -615,11 +624,15 @@ impl JobDoc {
                 body,
             });
         }
+        let homes = home_joints(&self.robots, &robots)?;
         if let Some((field, v)) = self.limits.invalid() {
             return Err(InputError::new(
                 format!("limits.{field}"),
                 format!("must be a finite non-negative number, got {v}"),
             ));
+        }
+        if let Some(homes) = &homes {
+            homes_clear(&robots, homes, &part, &self.limits)?;
         }
         if let Some((field, why)) = self.monitor.invalid() {
             return Err(InputError::new(format!("monitor.{field}"), why));
@@ -634,8 +647,124 @@ impl JobDoc {
             search: search_params(&self.search)?,
             monitor: self.monitor.clone(),
             gravity,
+            homes,
         })
     }
+}
+
+/// The robots standing at their home angles `homes` (rad) keep their links
+/// `limits.min_arm_clearance_m` from the mold and each other, their wrists touching nothing (as
+/// everywhere along the plan's moves): else the field of the first that does not.
+fn homes_clear(
+    robots: &[RobotSetup],
+    homes: &[Vec<f64>],
+    part: &Part,
+    limits: &Limits,
+) -> Result<(), InputError> {
+    use crate::constraints::{ARM_HORIZON_M, Surroundings, arm_capsules, arm_clearance};
+    let bodies: Vec<_> = robots
+        .iter()
+        .zip(homes)
+        .map(|(r, q)| arm_capsules(r, q))
+        .collect();
+    let around = Surroundings {
+        mold: &part.mold_query,
+        sheet: None,
+        horizon_m: ARM_HORIZON_M,
+    };
+    let limit = limits.min_arm_clearance_m;
+    for (i, (robot, q)) in robots.iter().zip(homes).enumerate() {
+        let others: Vec<_> = bodies
+            .iter()
+            .enumerate()
+            .filter(|&(k, b)| k != i && !b.is_empty())
+            .collect();
+        let tcp = robot.tcp_pose(q).translation;
+        let c = arm_clearance(robot, &bodies[i], &tcp, &around, &others);
+        let (part, gap, need) = if c.links.gap_m < limit {
+            (
+                "links",
+                c.links,
+                format!("at least {limit} m, limits.min_arm_clearance_m"),
+            )
+        } else if c.wrist.gap_m < 0.0 {
+            ("wrist", c.wrist, "no contact".to_string())
+        } else {
+            continue;
+        };
+        return Err(InputError::new(
+            format!("robots[{i}].home_joints"),
+            format!(
+                "at these angles the {}'s {part} come {:.3} m from {} (needs {need}): a robot must stand clear at home",
+                robot.arm.name,
+                gap.gap_m,
+                gap.against.describe()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The robots' home joint angles (rad), checked against their arms: for every robot or none,
+/// one finite angle per joint within its limits.
+fn home_joints(
+    docs: &[RobotDoc],
+    robots: &[RobotSetup],
+) -> Result<Option<Vec<Vec<f64>>>, InputError> {
+    let given: Vec<usize> = (0..docs.len())
+        .filter(|&i| docs[i].home_joints.is_some())
+        .collect();
+    if given.is_empty() {
+        return Ok(None);
+    }
+    if let Some(i) = (0..docs.len()).find(|i| !given.contains(i)) {
+        return Err(InputError::new(
+            format!("robots[{i}].home_joints"),
+            format!(
+                "missing: robots[{}] has home joints, so every robot needs them (the moves from and to home are checked for all robots together)",
+                given[0]
+            ),
+        ));
+    }
+    let mut homes = Vec::with_capacity(docs.len());
+    for (i, (doc, robot)) in docs.iter().zip(robots).enumerate() {
+        let q = doc.home_joints.clone().unwrap_or_default();
+        let field = format!("robots[{i}].home_joints");
+        let joints = &robot.arm.joints;
+        if q.len() != joints.len() {
+            return Err(InputError::new(
+                field,
+                format!(
+                    "needs {} joint angles (rad) for the {}, got {}",
+                    joints.len(),
+                    robot.arm.name,
+                    q.len()
+                ),
+            ));
+        }
+        for (k, (v, j)) in q.iter().zip(joints).enumerate() {
+            if !v.is_finite() {
+                return Err(InputError::new(
+                    format!("{field}[{k}]"),
+                    format!("must be a finite angle in radians, got {v}"),
+                ));
+            }
+            if *v < j.min_rad - 1e-9 || *v > j.max_rad + 1e-9 {
+                return Err(InputError::new(
+                    format!("{field}[{k}]"),
+                    format!(
+                        "{v} rad is outside joint {}'s limits [{:.4}, {:.4}] rad of the {}",
+                        k + 1,
+                        j.min_rad,
+                        j.max_rad,
+                        robot.arm.name
+                    ),
+                ));
+            }
+        }
+        homes.push(q);
+    }
+    Ok(Some(homes))
 }
 
 /// Refuses a material whose membrane is far too stiff for the ply's weight to be balanced in

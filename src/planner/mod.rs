@@ -8,6 +8,7 @@ mod branch;
 mod candidates;
 mod evaluate_stage;
 mod graph;
+mod home_moves;
 mod params;
 mod path_moves;
 mod plan;
@@ -24,7 +25,8 @@ pub use graph::{
 };
 pub use params::{SearchParams, Tier};
 pub use plan::{
-    BlockedMoves, Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, StageCounts,
+    BlockedMoves, Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, RetreatMove,
+    StageCounts,
 };
 pub use search::{PlanError, Progress, plan};
 pub use transition::{

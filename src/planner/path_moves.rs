@@ -3,13 +3,16 @@
 //! configuration is the next move's start, and the first stage's branch decides the branch of
 //! every carried move after it (the other branches of the first pose are tried when the walk
 //! fails). A move that cannot be made blocks its edge of the layered graph and the search takes
-//! the next cheapest path.
+//! the next cheapest path. With home angles in the job, the walk starts with the approach from
+//! them and ends with the retreat to them (`home_moves.rs`): a first state that no branch
+//! approaches is no plan's first state.
 
 use std::collections::HashMap;
 
 use super::arm_choice::{ALTERNATIVE_SEEDS, unwound};
 use super::evaluate_stage::EvaluatedState;
 use super::graph::arc_step_m;
+use super::home_moves::{approach, retreat};
 use super::transition::{MoveCheck, MoveEnd, arrival, between_stages, check_move, turn_distance};
 use crate::constraints::{ArmChoice, ConstraintKind, ConstraintValue};
 use crate::input::Job;
@@ -21,8 +24,11 @@ pub(crate) struct Walked {
     /// Joint angles per robot there (rad): the state's own, or where a carried move arrives on
     /// another configuration, the arrival's.
     pub joints: Vec<Option<Vec<f64>>>,
-    /// The move into the stage (none at stage 0).
+    /// The move into the stage: at stage 0 the approach from the home angles (none without
+    /// them).
     pub check: Option<MoveCheck>,
+    /// At the last stage, the retreat to the home angles (none without them).
+    pub retreat: Option<MoveCheck>,
     /// Constraint 8 and the bodies' clearances at `joints` where they are not the state's own.
     pub arrival: Option<(ConstraintValue, ArmChoice)>,
 }
@@ -33,16 +39,54 @@ type Outcome = Result<Walked, String>;
 /// Joint angles per robot (rad).
 type Joints = Vec<Option<Vec<f64>>>;
 
-/// Moves already checked: edge (stage, from, to) → the start angles and the outcome.
+/// Why a path cannot be walked.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum Unwalkable {
+    /// The move from stage `.0` to the next cannot be made (or, from the second-last stage,
+    /// the retreat after the last cannot): its edge is blocked.
+    Move(usize, String),
+    /// The first state cannot be used on any branch of its arms: the approach from the home
+    /// angles (or, for a one-stage job, the retreat) is blocked.
+    First(String),
+}
+
+/// A home move's outcome: the check (its `blocked` is `None`) or why it cannot be made.
+type HomeOutcome = Result<MoveCheck, String>;
+
+/// Moves already checked: edge (stage, from, to) → the start angles and the outcome; home
+/// moves (approach?, state index) → the same.
 #[derive(Default)]
 pub(crate) struct MoveCache {
     map: HashMap<(usize, usize, usize), Vec<(Joints, Outcome)>>,
+    home: HashMap<(bool, usize), Vec<(Joints, HomeOutcome)>>,
 }
 
 impl MoveCache {
     /// How many moves were checked (an edge from different start angles counts each time).
     pub fn len(&self) -> usize {
-        self.map.values().map(Vec::len).sum()
+        self.map.values().map(Vec::len).sum::<usize>()
+            + self.home.values().map(Vec::len).sum::<usize>()
+    }
+
+    /// The home move `(approach?, state index)` from or to `joints`, checked by `check` the
+    /// first time.
+    fn home_move(
+        &mut self,
+        key: (bool, usize),
+        joints: &Joints,
+        check: impl FnOnce() -> Option<MoveCheck>,
+    ) -> Option<HomeOutcome> {
+        let known = self.home.entry(key).or_default();
+        if let Some((_, o)) = known.iter().find(|(j, _)| j == joints) {
+            return Some(o.clone());
+        }
+        let c = check()?;
+        let o = match &c.blocked {
+            Some(why) => Err(why.clone()),
+            None => Ok(c),
+        };
+        known.push((joints.clone(), o.clone()));
+        Some(o)
     }
 }
 
@@ -111,6 +155,7 @@ fn one_move(
         return Ok(Walked {
             joints: b.joints.clone(),
             check: Some(check),
+            retreat: None,
             arrival: None,
         });
     }
@@ -134,6 +179,7 @@ fn one_move(
     Ok(Walked {
         joints: arrived,
         check: Some(check),
+        retreat: None,
         arrival: Some((value, choice)),
     })
 }
@@ -143,14 +189,16 @@ fn one_move(
 /// starting stage and why). The robots start on the first state's angles; where a move fails,
 /// each robot's other inverse-kinematics branches of its first pose that keep constraint 8
 /// there are tried in turn (most manipulable first): a carried move keeps the branch it starts
-/// on, so the branch the first state was judged on may not be the one later stages need.
+/// on, so the branch the first state was judged on may not be the one later stages need. The
+/// error: the first failed move, or [`Unwalkable::First`] when every branch tried failed its
+/// home move.
 pub(crate) fn walk(
     job: &Job,
     states: &[Vec<EvaluatedState>],
     path: &[usize],
     perimeter: f64,
     cache: &mut MoveCache,
-) -> Result<Vec<Walked>, (usize, String)> {
+) -> Result<Vec<Walked>, Unwalkable> {
     let Some(&first) = path.first() else {
         return Ok(Vec::new());
     };
@@ -158,11 +206,19 @@ pub(crate) fn walk(
     let own = Walked {
         joints: s0.joints.clone(),
         check: None,
+        retreat: None,
         arrival: None,
     };
-    let failed = match walk_from(job, states, path, perimeter, cache, own) {
+    let mut failed = match walk_from(job, states, path, perimeter, cache, own) {
         Ok(w) => return Ok(w),
         Err(e) => e,
+    };
+    // The first failed move between stages, once one is found (it blocks an edge; a failed
+    // home move of every branch blocks the state).
+    let keep = |e: Unwalkable, failed: &mut Unwalkable| {
+        if matches!(failed, Unwalkable::First(_)) && matches!(e, Unwalkable::Move(..)) {
+            *failed = e;
+        }
     };
     let reach = reach_of(s0);
     let params = IkParams {
@@ -202,10 +258,12 @@ pub(crate) fn walk(
             let start = Walked {
                 joints: choice.joints.clone(),
                 check: None,
+                retreat: None,
                 arrival: Some((value, choice)),
             };
-            if let Ok(w) = walk_from(job, states, path, perimeter, cache, start) {
-                return Ok(w);
+            match walk_from(job, states, path, perimeter, cache, start) {
+                Ok(w) => return Ok(w),
+                Err(e) => keep(e, &mut failed),
             }
         }
     }
@@ -219,8 +277,17 @@ fn walk_from(
     path: &[usize],
     perimeter: f64,
     cache: &mut MoveCache,
-    start: Walked,
-) -> Result<Vec<Walked>, (usize, String)> {
+    mut start: Walked,
+) -> Result<Vec<Walked>, Unwalkable> {
+    let s0 = &states[0][path[0]];
+    let checked = cache.home_move((true, path[0]), &start.joints, || {
+        approach(job, &s0.candidate.grasps, &start.joints)
+    });
+    match checked {
+        Some(Err(why)) => return Err(Unwalkable::First(why)),
+        Some(Ok(check)) => start.check = Some(check),
+        None => {}
+    }
     let mut out = vec![start];
     for l in 1..path.len() {
         let (i, j) = (path[l - 1], path[l]);
@@ -241,7 +308,19 @@ fn walk_from(
                 o
             }
         };
-        out.push(outcome.map_err(|why| (l - 1, why))?);
+        out.push(outcome.map_err(|why| Unwalkable::Move(l - 1, why))?);
+    }
+    let last = path.len() - 1;
+    let s = &states[last][path[last]];
+    let ended = out[last].joints.clone();
+    let checked = cache.home_move((false, path[last]), &ended, || {
+        retreat(job, last, &s.candidate.grasps, &ended)
+    });
+    match checked {
+        Some(Err(why)) if last == 0 => return Err(Unwalkable::First(why)),
+        Some(Err(why)) => return Err(Unwalkable::Move(last - 1, why)),
+        Some(Ok(check)) => out[last].retreat = Some(check),
+        None => {}
     }
     Ok(out)
 }

@@ -39,9 +39,10 @@ pub struct PlannedGrasp {
     /// What the wrist's gap is to.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wrist_clearance_to: Option<String>,
-    /// How the robot got here from the previous stage (none at stage 0): `carried` (its grasp
-    /// point stayed: a straight TCP move holding the sheet) or `regrasp` (a joint-by-joint move
-    /// after letting go).
+    /// How the robot got here from the previous stage: `carried` (its grasp point stayed: a
+    /// straight TCP move holding the sheet) or `regrasp` (a joint-by-joint move after letting
+    /// go); at stage 0 `home` (the joint-by-joint approach from `robots[k].home_joints`) or none
+    /// (a job without home angles).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub move_kind: Option<String>,
     /// Smallest gap (m) of its links along that move, to the mold, another robot or the sheet
@@ -62,6 +63,28 @@ pub struct PlannedGrasp {
     pub reaction_force_n: [f64; 3],
     /// Simulated moment of the gripper on the sheet about the TCP (N·m).
     pub reaction_moment_nm: [f64; 3],
+}
+
+/// One robot's move back to its home angles after the last stage (`robots[k].home_joints`):
+/// joint by joint, all robots together, holding nothing.
+#[derive(Clone, Debug, Serialize)]
+pub struct RetreatMove {
+    pub robot: usize,
+    /// Where it ends (rad): the home angles, each turned by whole turns towards the last
+    /// stage's where the joint limits allow (the same arm pose).
+    pub joints: Vec<f64>,
+    /// Smallest gap (m) of its links along the move, to the mold or another robot (constraint 8
+    /// wants at least `limits.min_arm_clearance_m`); absent without link capsules.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm_clearance_m: Option<f64>,
+    /// What that gap is to: `mold` or `robot k`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm_clearance_to: Option<String>,
+    /// The same for the wrist (≥ 0: no contact).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wrist_clearance_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wrist_clearance_to: Option<String>,
 }
 
 /// One stage ω_i of the plan.
@@ -180,6 +203,10 @@ pub struct Plan {
     /// plan goes through them only because no plan exists without them (then `optimal` is
     /// false). Empty when every stage passed or the check is off.
     pub off_branch_stages: Vec<usize>,
+    /// With home angles in the job, each robot's move back home after the last stage (the
+    /// approach is stage 0's `move_*`); empty without them.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub retreat: Vec<RetreatMove>,
 }
 
 /// The closest-to-feasible state of a blocking stage.

@@ -27,13 +27,13 @@ use super::branch::{BranchJobs, check as check_branch};
 use super::candidates::{StageFrame, stage_candidates};
 use super::evaluate_stage::{EvaluatedState, StateOutcome, cheap_check, solve_state};
 use super::graph::{GraphNode, layered_shortest_path, transition_time_s};
-use super::path_moves::{MoveCache, Walked, walk};
+use super::path_moves::{MoveCache, Unwalkable, Walked, walk};
 use super::plan::{
     BlockedMoves, Blocking, ClosestState, NoPlan, Plan, PlanCounts, PlanMesh, PlanStage,
-    PlannedGrasp, StageCounts,
+    PlannedGrasp, RetreatMove, StageCounts,
 };
 use super::transition::MoveCheck;
-use crate::constraints::{ArmClearance, ConstraintKind, Gap};
+use crate::constraints::{ArmClearance, ConstraintKind, ConstraintValue, Gap};
 use crate::input::Job;
 use crate::robot::RobotSetup;
 use crate::shell::Workspace;
@@ -240,6 +240,49 @@ fn continuous_joints(mut stages: Vec<PlanStage>, robots: &[RobotSetup]) -> Vec<P
         }
     }
     stages
+}
+
+/// With home angles in the job, stage 0's joint angles turned by whole turns towards them (the
+/// approach the walk checked goes there).
+fn from_home(mut stages: Vec<PlanStage>, job: &Job) -> Vec<PlanStage> {
+    let (Some(homes), Some(first)) = (&job.homes, stages.first_mut()) else {
+        return stages;
+    };
+    for g in &mut first.grasps {
+        if let (Some(robot), Some(home)) = (job.robots.get(g.robot), homes.get(g.robot)) {
+            if g.joints.len() == home.len() {
+                g.joints = super::arm_choice::unwound(&robot.arm, &g.joints, home);
+            }
+        }
+    }
+    stages
+}
+
+/// The retreat after the last stage `last` as the plan tells it: per robot where it ends (the
+/// home angles turned by whole turns towards its last stage's) and how far it clears.
+fn retreat_moves(m: &MoveCheck, last: &PlanStage, job: &Job) -> Vec<RetreatMove> {
+    let finite = |g: Option<&Gap>| g.copied().filter(|g| g.gap_m.is_finite());
+    let homes = job.homes.as_deref().unwrap_or_default();
+    last.grasps
+        .iter()
+        .map(|g| {
+            let (links, wrist) = (finite(m.links.get(g.robot)), finite(m.wrist.get(g.robot)));
+            let joints = match (job.robots.get(g.robot), homes.get(g.robot)) {
+                (Some(robot), Some(home)) if home.len() == g.joints.len() => {
+                    super::arm_choice::unwound(&robot.arm, home, &g.joints)
+                }
+                _ => Vec::new(),
+            };
+            RetreatMove {
+                robot: g.robot,
+                joints,
+                arm_clearance_m: links.map(|x| x.gap_m),
+                arm_clearance_to: links.map(|x| x.against.name()),
+                wrist_clearance_m: wrist.map(|x| x.gap_m),
+                wrist_clearance_to: wrist.map(|x| x.against.name()),
+            }
+        })
+        .collect()
 }
 
 /// The distance each robot's TCP moves between two states (m), in robot order.
@@ -543,8 +586,8 @@ pub fn plan(
                 }
                 match walk(job, &states, &path, perimeter, &mut move_cache) {
                     Ok(w) => break Ended::Path(path, w),
-                    Err((l, why)) => {
-                        block(&mut blocked, &mut blocked_moves, &path, l, why);
+                    Err(e) => {
+                        unwalkable(&mut states, &mut blocked, &mut blocked_moves, &path, e);
                         continue;
                     }
                 }
@@ -631,11 +674,11 @@ pub fn plan(
         match ended {
             Ended::Path(path, w) => Ok((path, w, true)),
             Ended::OutOfTime => {
-                let feasible: Vec<Vec<bool>> = states
-                    .iter()
-                    .map(|l| l.iter().map(EvaluatedState::feasible).collect())
-                    .collect();
                 loop {
+                    let feasible: Vec<Vec<bool>> = states
+                        .iter()
+                        .map(|l| l.iter().map(EvaluatedState::feasible).collect())
+                        .collect();
                     let cost = |l: usize, i: usize, j: usize| cost_open(&nodes, &blocked, l, i, j);
                     // Out of time with a feasible state at every stage: the cheapest path through
                     // the states shown feasible whose moves can be made, a valid plan that is not
@@ -645,7 +688,7 @@ pub fn plan(
                         // those that failed only it, flagged, rather than no plan.
                         if let Some(found) = through_off_branch(
                             job,
-                            &states,
+                            &mut states,
                             perimeter,
                             &mut blocked,
                             &mut blocked_moves,
@@ -666,7 +709,9 @@ pub fn plan(
                     };
                     match walk(job, &states, &path, perimeter, &mut move_cache) {
                         Ok(w) => break Ok((path, w, false)),
-                        Err((l, why)) => block(&mut blocked, &mut blocked_moves, &path, l, why),
+                        Err(e) => {
+                            unwalkable(&mut states, &mut blocked, &mut blocked_moves, &path, e)
+                        }
                     }
                 }
             }
@@ -675,7 +720,7 @@ pub fn plan(
                 // through those that failed only it, if there is one (its stages say so).
                 if let Some(found) = through_off_branch(
                     job,
-                    &states,
+                    &mut states,
                     perimeter,
                     &mut blocked,
                     &mut blocked_moves,
@@ -780,7 +825,13 @@ pub fn plan(
             }
         })
         .collect::<Vec<PlanStage>>();
-    let stages = continuous_joints(stages, &job.robots);
+    let stages = continuous_joints(from_home(stages, job), &job.robots);
+    let retreat = walked
+        .last()
+        .and_then(|w| w.retreat.as_ref())
+        .zip(stages.last())
+        .map(|(m, last)| retreat_moves(m, last, job))
+        .unwrap_or_default();
     let off_branch_stages = stages
         .iter()
         .filter(|s| s.material_branch.as_ref().is_some_and(|b| !b.holds))
@@ -788,6 +839,7 @@ pub fn plan(
         .collect();
     Ok(Plan {
         off_branch_stages,
+        retreat,
         name: job.name.clone(),
         stages,
         total_time_s: total_time,
@@ -812,7 +864,7 @@ type Blocked = HashSet<(usize, usize, usize)>;
 #[allow(clippy::too_many_arguments)]
 fn through_off_branch(
     job: &Job,
-    states: &[Vec<EvaluatedState>],
+    states: &mut [Vec<EvaluatedState>],
     perimeter: f64,
     blocked: &mut Blocked,
     blocked_moves: &mut BTreeMap<usize, (usize, String)>,
@@ -822,19 +874,46 @@ fn through_off_branch(
     if !states.iter().flatten().any(EvaluatedState::off_branch) {
         return None;
     }
-    let relaxed: Vec<Vec<bool>> = states
-        .iter()
-        .map(|l| {
-            l.iter()
-                .map(EvaluatedState::feasible_unless_branch)
-                .collect()
-        })
-        .collect();
     loop {
+        let relaxed: Vec<Vec<bool>> = states
+            .iter()
+            .map(|l| {
+                l.iter()
+                    .map(EvaluatedState::feasible_unless_branch)
+                    .collect()
+            })
+            .collect();
         let path = cheapest_feasible_path(&relaxed, &|l, i, j| cost(blocked, l, i, j))?;
         match walk(job, states, &path, perimeter, move_cache) {
             Ok(w) => return Some((path, w, false)),
-            Err((l, why)) => block(blocked, blocked_moves, &path, l, why),
+            Err(e) => unwalkable(states, blocked, blocked_moves, &path, e),
+        }
+    }
+}
+
+/// Records why `path` cannot be walked: the edge of a move that cannot be made is blocked; a
+/// first state whose home move no branch of the arms can make fails constraint 8 with the
+/// reason (so the account of a job without a plan names it).
+fn unwalkable(
+    states: &mut [Vec<EvaluatedState>],
+    blocked: &mut Blocked,
+    blocked_moves: &mut BTreeMap<usize, (usize, String)>,
+    path: &[usize],
+    e: Unwalkable,
+) {
+    match e {
+        Unwalkable::Move(l, why) => block(blocked, blocked_moves, path, l, why),
+        Unwalkable::First(why) => {
+            let s = &mut states[0][path[0]];
+            let kind = ConstraintKind::Manipulability;
+            let mut v = s
+                .report
+                .get(kind)
+                .cloned()
+                .unwrap_or_else(|| ConstraintValue::judge(kind, 0.0, 0.0));
+            v.satisfied = false;
+            v.detail = Some(why);
+            s.report.set(kind, v);
         }
     }
 }

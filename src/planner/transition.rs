@@ -51,6 +51,9 @@ pub enum MoveKind {
     Carried,
     /// Lets go and re-grasps elsewhere: a joint-by-joint move.
     Regrasp,
+    /// Holds nothing: a joint-by-joint move between the home angles and a stage
+    /// (`home_moves.rs`).
+    Home,
 }
 
 impl MoveKind {
@@ -59,6 +62,7 @@ impl MoveKind {
         match self {
             Self::Carried => "carried",
             Self::Regrasp => "regrasp",
+            Self::Home => "home",
         }
     }
 }
@@ -191,6 +195,29 @@ pub fn check_move(
     to: &MoveEnd,
     regrasp: &[bool],
 ) -> MoveCheck {
+    let kinds: Vec<MoveKind> = regrasp
+        .iter()
+        .map(|&r| {
+            if r {
+                MoveKind::Regrasp
+            } else {
+                MoveKind::Carried
+            }
+        })
+        .collect();
+    check_moves_of(robots, mold, limits, moves, from, to, &kinds)
+}
+
+/// [`check_move`] with each robot's kind of move given (`kinds[r]`).
+pub(crate) fn check_moves_of(
+    robots: &[RobotSetup],
+    mold: &MoldQuery,
+    limits: &Limits,
+    moves: &str,
+    from: &MoveEnd,
+    to: &MoveEnd,
+    kinds: &[MoveKind],
+) -> MoveCheck {
     let after = from.impedance;
     let n = robots
         .len()
@@ -199,16 +226,8 @@ pub fn check_move(
         .min(from.joints.len())
         .min(to.joints.len())
         .min(after.len())
-        .min(regrasp.len());
-    let kinds: Vec<MoveKind> = (0..n)
-        .map(|r| {
-            if regrasp[r] {
-                MoveKind::Regrasp
-            } else {
-                MoveKind::Carried
-            }
-        })
-        .collect();
+        .min(kinds.len());
+    let kinds: Vec<MoveKind> = kinds[..n].to_vec();
     let mut out = MoveCheck {
         kinds: kinds.clone(),
         links: vec![Gap::none(); n],
@@ -236,7 +255,9 @@ pub fn check_move(
                 },
                 b,
             ]),
-            MoveKind::Regrasp => Path::Ptp(qa.clone(), unwound(&robots[r].arm, qb, qa)),
+            MoveKind::Regrasp | MoveKind::Home => {
+                Path::Ptp(qa.clone(), unwound(&robots[r].arm, qb, qa))
+            }
         });
         q.push(qa.clone());
     }

@@ -101,6 +101,24 @@ pub struct PlanDoc {
     /// Absent in plans stored before the material-branch check.
     #[serde(default)]
     pub off_branch_stages: Vec<usize>,
+    /// Absent without home angles (and in plans stored before them).
+    #[serde(default)]
+    pub retreat: Vec<RetreatDoc>,
+}
+
+/// A robot's move back home after the last stage (`crate::planner::RetreatMove`).
+#[derive(Clone, Debug, Deserialize)]
+pub struct RetreatDoc {
+    pub robot: usize,
+    pub joints: Vec<f64>,
+    #[serde(default)]
+    pub arm_clearance_m: Option<f64>,
+    #[serde(default)]
+    pub arm_clearance_to: Option<String>,
+    #[serde(default)]
+    pub wrist_clearance_m: Option<f64>,
+    #[serde(default)]
+    pub wrist_clearance_to: Option<String>,
 }
 
 fn complete() -> bool {
@@ -249,6 +267,18 @@ impl PlanDoc {
             fraction: self.fraction,
             optimal: self.optimal,
             off_branch_stages: self.off_branch_stages.iter().map(|&s| s as u32).collect(),
+            retreat: self
+                .retreat
+                .iter()
+                .map(|r| proto::RetreatMove {
+                    robot: r.robot as u32,
+                    joints_rad: r.joints.clone(),
+                    arm_clearance_m: r.arm_clearance_m,
+                    arm_clearance_to: r.arm_clearance_to.clone().unwrap_or_default(),
+                    wrist_clearance_m: r.wrist_clearance_m,
+                    wrist_clearance_to: r.wrist_clearance_to.clone().unwrap_or_default(),
+                })
+                .collect(),
         }
     }
 }
