@@ -690,10 +690,22 @@ fn home_joints_are_checked_naming_the_robot() {
         "{e}"
     );
 
-    // The command line: exit code 2 naming the field.
+    // The command line: `validate` shows the home angles and where they put the TCP — the
+    // upright UR10 stands its shoulder, upper arm, forearm and wrist 2 on end (d1 + a2 + a3 +
+    // d5 = 0.1273 + 0.612 + 0.5723 + 0.1157 m, published DH; the flange and the TCP offset then
+    // point sideways) — and refuses a home in the table with exit code 2 naming the field.
     let dir = std::env::temp_dir().join(format!("layup-home-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("job.json");
+    std::fs::write(&path, with(&|_| {}).to_string()).unwrap();
+    let out = layup().args(["validate"]).arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for r in v["robots"].as_array().unwrap() {
+        assert_eq!(r["home_joints"], upright);
+        let z = r["home_tcp_m"][2].as_f64().unwrap();
+        assert!((z - (0.1273 + 0.612 + 0.5723 + 0.1157)).abs() < 1e-9, "{r}");
+    }
     std::fs::write(
         &path,
         with(&|j| j["robots"][1]["home_joints"] = serde_json::json!(low)).to_string(),

@@ -62,7 +62,20 @@ pub fn run(args: Args) -> Result<(), Failure> {
             "max_edge_strain": part.draping.max_edge_strain(mesh),
         },
         "zones": zones,
-        "robots": job.robots.iter().map(|r| json!({"model": r.arm.name, "dof": r.arm.dof()})).collect::<Vec<_>>(),
+        "robots": job
+            .robots
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let mut v = json!({"model": r.arm.name, "dof": r.arm.dof()});
+                if let Some(q) = job.homes.as_ref().and_then(|h| h.get(k)) {
+                    let t = r.tcp_pose(q).translation;
+                    v["home_joints"] = json!(q);
+                    v["home_tcp_m"] = json!([t.x, t.y, t.z]);
+                }
+                v
+            })
+            .collect::<Vec<_>>(),
         "limits": job.limits,
     });
     print_stdout(&serde_json::to_string_pretty(&out).expect("json"))
