@@ -20,6 +20,7 @@ import random
 import struct
 import sys
 import time
+import urllib.error
 import urllib.request
 
 import grpc
@@ -39,11 +40,11 @@ BAD = {
 FD = gdesc.FieldDescriptor
 
 
-def mutate_json(doc, rng):
-    """The JOB document with one to three values replaced, keys dropped or junk keys added: most
-    reach the job's validation deep inside, some stay valid and are planned."""
+def mutate_json(doc, rng, changes=None):
+    """The JOB document with one to three values (or `changes`) replaced, keys dropped or junk
+    keys added: most reach the job's validation deep inside, some stay valid and are planned."""
     doc = json.loads(json.dumps(doc))
-    for _ in range(rng.randrange(1, 4)):
+    for _ in range(changes or rng.randrange(1, 4)):
         paths = []
 
         def walk(v, path):
@@ -352,8 +353,38 @@ def main(binary, seed, cases):
         with urllib.request.urlopen(http + "/healthz", timeout=10) as resp:
             assert resp.status == 200
         assert server.poll() is None, "the server exited"
-        # The mutated jobs that were accepted and have finished so far: none failed with an
-        # internal error (a planner panic on an odd but valid job).
+        # Jobs the validation accepts are planned without an internal error (a planner panic
+        # on an odd but valid job): the table job with one value changed, submitted until
+        # eight are accepted (at most 200 tries), each given up to 30 s (one worker), the
+        # accepted ones of the random phase too.
+        accepted = []
+        for _ in range(200):
+            if len(accepted) >= 8:
+                break
+            base = json.loads(body)
+            if rng.random() < 0.4:
+                # Home angles, random: most put an arm into the table or the other arm (refused
+                # naming the robot), the rest add the approach and the retreat to the search.
+                for robot in base["robots"]:
+                    robot["home_joints"] = [rng.uniform(-math.pi, math.pi) for _ in range(6)]
+            doc = mutate_json(base, rng, changes=1)
+            r = urllib.request.Request(http + "/v1/jobs", data=doc.encode(), method="POST",
+                                       headers={"content-type": "application/json"})
+            try:
+                with urllib.request.urlopen(r, timeout=30) as resp:
+                    accepted.append(json.load(resp)["id"])
+            except urllib.error.HTTPError as e:
+                if e.code >= 500:
+                    print(f"FAIL POST /v1/jobs: {e.code} {e.read()[:500]!r}\njob: {doc[:2000]}")
+                    sys.exit(1)
+        counts["mutated jobs accepted"] = len(accepted)
+        deadline = time.time() + 30 * max(1, len(accepted))
+        for job in accepted:
+            while time.time() < deadline:
+                with urllib.request.urlopen(f"{http}/v1/jobs/{job}", timeout=10) as resp:
+                    if json.load(resp)["status"] in ("succeeded", "failed", "cancelled"):
+                        break
+                time.sleep(0.5)
         submitted = 0
         for status in ("succeeded", "failed"):
             with urllib.request.urlopen(f"{http}/v1/jobs?status={status}&limit=500",
