@@ -8,6 +8,7 @@ Run by .ci/run in a virtualenv; exits non-zero on any mismatch.
 """
 
 import json
+import math
 import os
 import sys
 import urllib.error
@@ -92,6 +93,29 @@ def main(binary):
                     assert gg.move_arm_clearance_to == rg["move_arm_clearance_to"]
                     assert gg.move_wrist_clearance_m == rg["move_wrist_clearance_m"]
                 assert [gg.tcp.position.x, gg.tcp.position.y, gg.tcp.position.z] == rg["position"]
+
+        # With home angles (the arms upright): stage 0 is reached by the approach ("home") and
+        # the plan ends with each robot's retreat, the same over gRPC as over REST.
+        doc = json.loads(body)
+        for robot in doc["robots"]:
+            robot["home_joints"] = [0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0]
+        r = urllib.request.Request(http + "/v1/jobs", data=json.dumps(doc).encode(),
+                                   method="POST", headers={"content-type": "application/json"})
+        home_id = json.load(urllib.request.urlopen(r, timeout=30))["id"]
+        req, watch = stub(planner, "WatchJob", streaming=True)
+        for event in watch(req(job_id=home_id), timeout=120):
+            if event.terminal:
+                assert event.job.status == 3, f"home job did not succeed: {event}"
+                break
+        req, get_plan = stub(planner, "GetPlan")
+        hp = get_plan(req(job_id=home_id), timeout=30)
+        hrest = json.load(urllib.request.urlopen(f"{http}/v1/jobs/{home_id}/plan", timeout=30))
+        assert all(g.move_kind == "home" for g in hp.stages[0].grasps), hp.stages[0]
+        assert len(hp.retreat) == len(hrest["retreat"]) == 2, "retreat"
+        for g, r in zip(hp.retreat, hrest["retreat"]):
+            assert g.robot == r["robot"] and list(g.joints_rad) == r["joints"], "retreat joints"
+            assert g.HasField("arm_clearance_m") and g.arm_clearance_m == r["arm_clearance_m"]
+            assert g.arm_clearance_m >= 0.01, g
 
         req, get_job = stub(planner, "GetJob")
         try:
