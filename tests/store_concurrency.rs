@@ -380,3 +380,69 @@ async fn a_mold_and_a_job_naming_it_are_never_deleted_and_stored_at_once() {
     }
     assert_eq!(kept + deleted, 30);
 }
+
+/// A job whose cancellation is requested while it runs ends cancelled when its worker gives it
+/// back at shutdown or retries it after a retryable failure — it is not queued again, where the
+/// queue (which claims no job with a cancellation pending) would leave it for ever; a job left
+/// queued that way by an older version is cancelled at the next claim.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_running_job_cancelled_is_never_left_queued() {
+    use layup::service::queue::Failure;
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("layup.db").display());
+    let store = Store::open(&url).await.unwrap();
+    let status = |id: String| {
+        let store = store.clone();
+        async move {
+            let j = store.get_job(&id).await.unwrap().unwrap();
+            (j.status, j.finished_at.is_some())
+        }
+    };
+
+    // Given back at shutdown.
+    let a = store.insert_job(&job("a", None), None).await.unwrap().0.id;
+    assert_eq!(store.claim("w", 60.0, 10).await.unwrap().unwrap().id, a);
+    store.cancel(&a).await.unwrap();
+    assert_eq!(status(a.clone()).await.0, "running");
+    assert!(store.release(&a, "w").await.unwrap());
+    assert_eq!(status(a.clone()).await, ("cancelled".to_string(), true));
+
+    // A retryable failure with attempts left.
+    let b = store.insert_job(&job("b", None), None).await.unwrap().0.id;
+    assert_eq!(store.claim("w", 60.0, 10).await.unwrap().unwrap().id, b);
+    store.cancel(&b).await.unwrap();
+    let f = Failure {
+        kind: "internal".into(),
+        message: "worker thread died".into(),
+        detail: None,
+        retryable: true,
+    };
+    assert!(store.fail(&b, "w", &f, 0.0, 0.0).await.unwrap());
+    assert_eq!(status(b.clone()).await, ("cancelled".to_string(), true));
+
+    // Left queued with its cancellation pending (as an older version's shutdown did).
+    let c = store.insert_job(&job("c", None), None).await.unwrap().0.id;
+    assert_eq!(store.claim("w", 60.0, 10).await.unwrap().unwrap().id, c);
+    store.cancel(&c).await.unwrap();
+    {
+        use sqlx::ConnectOptions;
+        let mut conn = url
+            .parse::<sqlx::sqlite::SqliteConnectOptions>()
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        sqlx::query(
+            "UPDATE jobs SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL \
+             WHERE id = ?",
+        )
+        .bind(&c)
+        .execute(&mut conn)
+        .await
+        .unwrap();
+    }
+    assert_eq!(status(c.clone()).await.0, "queued");
+    assert!(store.claim("w", 60.0, 10).await.unwrap().is_none());
+    assert_eq!(status(c.clone()).await, ("cancelled".to_string(), true));
+    assert_eq!(store.queue_depth().await.unwrap(), 0);
+}

@@ -60,9 +60,19 @@ pub fn backoff_s(attempt: i64, base_s: f64, max_s: f64) -> f64 {
 impl Store {
     /// Ends running jobs whose lease expired with a cancellation pending (cancelled) or whose
     /// worker has now died `max_lease_expiries` times (failed: the job itself may be what kills
-    /// the server). Returns how many.
+    /// the server), and queued jobs with a cancellation pending (cancelled: the queue never
+    /// claims them; an older version gave a running job whose cancellation was pending back to
+    /// the queue at shutdown, where it stayed). Returns how many.
     pub async fn sweep_expired(&self, max_lease_expiries: i64) -> Result<u64, StoreError> {
         let now = now_ms();
+        let stuck = sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', finished_at = ?1, updated_at = ?1 \
+             WHERE status = 'queued' AND cancel_requested = 1",
+        )
+        .bind(now)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
         let a = sqlx::query(
             "UPDATE jobs SET status = 'cancelled', finished_at = ?1, updated_at = ?1, \
              lease_owner = NULL, lease_expires_at = NULL \
@@ -87,7 +97,7 @@ impl Store {
         .execute(&self.pool)
         .await?
         .rows_affected();
-        Ok(a + b)
+        Ok(stuck + a + b)
     }
 
     /// Brings forward the leases of running jobs whose holder `dead(owner)` says is gone (a
@@ -261,8 +271,11 @@ impl Store {
         let retry = f.retryable && job.attempts < job.max_attempts;
         let n = if retry {
             let wait = backoff_s(job.attempts, backoff_base_s, backoff_max_s);
+            // A cancellation requested meanwhile ends the job instead of the retry.
             sqlx::query(
-                "UPDATE jobs SET status = 'queued', run_after = ?1, updated_at = ?2, \
+                "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' \
+                 ELSE 'queued' END, finished_at = CASE WHEN cancel_requested = 1 THEN ?2 \
+                 ELSE finished_at END, run_after = ?1, updated_at = ?2, \
                  lease_owner = NULL, lease_expires_at = NULL, error_kind = ?3, error = ?4, \
                  error_detail = ?5 WHERE id = ?6 AND lease_owner = ?7 AND status = 'running'",
             )
@@ -312,11 +325,15 @@ impl Store {
         Ok(n > 0)
     }
 
-    /// Gives a running job back to the queue without spending an attempt (graceful shutdown).
+    /// Gives a running job back to the queue without spending an attempt (graceful shutdown);
+    /// one whose cancellation was requested meanwhile ends cancelled instead (the queue never
+    /// claims it again).
     pub async fn release(&self, id: &str, owner: &str) -> Result<bool, StoreError> {
         let now = now_ms();
         let n = sqlx::query(
-            "UPDATE jobs SET status = 'queued', attempts = MAX(attempts - 1, 0), run_after = ?1, \
+            "UPDATE jobs SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' \
+             ELSE 'queued' END, finished_at = CASE WHEN cancel_requested = 1 THEN ?1 \
+             ELSE finished_at END, attempts = MAX(attempts - 1, 0), run_after = ?1, \
              updated_at = ?1, lease_owner = NULL, lease_expires_at = NULL \
              WHERE id = ?2 AND lease_owner = ?3 AND status = 'running'",
         )
