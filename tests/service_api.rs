@@ -434,6 +434,10 @@ async fn tokens_and_roles_on_rest_and_grpc() {
     assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
     let r = c.get(s.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 401);
+    // The web page holds no data: it loads without a token (and sends the one typed into it).
+    let r = c.get(s.url("/ui")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert!(r.text().await.unwrap().contains("Bearer"));
     let r = c
         .get(s.url("/v1/jobs"))
         .bearer_auth("wrong-token-0123456789")
@@ -1390,4 +1394,90 @@ async fn a_job_out_of_planning_time_fails_with_time_limit_and_its_report() {
         .unwrap()
         .into_inner();
     assert_eq!(g.error_kind, "time_limit");
+}
+
+/// The web page: `/` leads to `/ui`, a self-contained HTML page (no external script) that reads
+/// the API the browser can reach — readiness, the metrics' queue depth and jobs by status, the
+/// jobs, a job's plan with its stages' sheets and constraints, or the no-plan account — and
+/// whose script parses (checked with node where node is installed).
+#[tokio::test(flavor = "multi_thread")]
+async fn the_web_page_reads_the_api() {
+    let s = Server::start(1, &[]);
+    let c = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap();
+    let r = c.get(s.url("/")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 303);
+    assert_eq!(r.headers()["location"], "/ui");
+    let r = c.get(s.url("/ui")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/html")
+    );
+    let page = r.text().await.unwrap();
+    for used in [
+        "/readyz",
+        "/metrics",
+        "layup_queue_depth",
+        "layup_jobs",
+        "/v1/jobs?",
+        "/plan",
+        "sheet.obj",
+        "no_plan",
+        "blocking",
+        "retreat",
+    ] {
+        assert!(page.contains(used), "the page does not read {used}");
+    }
+    assert!(
+        !page.contains("<script src"),
+        "the page loads an external script"
+    );
+    // What it reads is there: the metrics lines it parses.
+    let metrics = client()
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metrics.lines().any(|l| l.starts_with("layup_queue_depth ")));
+    assert!(
+        metrics
+            .lines()
+            .any(|l| l.starts_with("layup_workers_busy "))
+    );
+    assert!(
+        metrics
+            .lines()
+            .any(|l| l.starts_with("layup_jobs{status=\"queued\"} "))
+    );
+    if std::process::Command::new("node")
+        .arg("--version")
+        .output()
+        .is_ok()
+    {
+        let (a, b) = (
+            page.find("<script>").unwrap() + 8,
+            page.find("</script>").unwrap(),
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let js = dir.path().join("ui.js");
+        std::fs::write(&js, &page[a..b]).unwrap();
+        let out = std::process::Command::new("node")
+            .arg("--check")
+            .arg(&js)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
 }

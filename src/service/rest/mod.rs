@@ -1,5 +1,6 @@
-//! REST API (axum) under `/v1`, plus `/healthz`, `/readyz`, `/metrics`, and `/openapi.json` with
-//! the vendored Swagger UI at `/docs` (both served by the Swagger router). Handlers are thin: auth, parse, call `service::jobs`.
+//! REST API (axum) under `/v1`, plus `/healthz`, `/readyz`, `/metrics`, the web page at `/ui`
+//! (`ui.rs`), and `/openapi.json` with the vendored Swagger UI at `/docs` (both served by the
+//! Swagger router). Handlers are thin: auth, parse, call `service::jobs`.
 
 mod batches;
 mod jobs;
@@ -7,6 +8,7 @@ mod molds;
 mod observations;
 mod openapi;
 mod system;
+mod ui;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -109,6 +111,8 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/healthz", get(system::healthz))
         .route("/readyz", get(system::readyz))
         .route("/metrics", get(system::metrics))
+        .route("/ui", get(ui::page))
+        .route("/", get(ui::root))
         .fallback(fallback)
         .layer(middleware::from_fn(method_not_allowed))
         .layer(middleware::from_fn_with_state(app.clone(), record_metrics))
