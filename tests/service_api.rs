@@ -554,6 +554,79 @@ async fn tokens_and_roles_on_rest_and_grpc() {
     assert_eq!(e.code(), Code::PermissionDenied);
 }
 
+/// The vertices (m) and 0-based triangles of an OBJ the server sends (checks the content type).
+async fn get_obj(s: &Server, path: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+    let r = client().get(s.url(path)).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200, "{path}");
+    assert_eq!(r.headers()["content-type"], "model/obj", "{path}");
+    let text = r.text().await.unwrap();
+    let nums = |l: &str| -> Vec<f64> {
+        l.split_whitespace()
+            .skip(1)
+            .map(|x| x.parse().unwrap())
+            .collect()
+    };
+    let v = text
+        .lines()
+        .filter(|l| l.starts_with("v "))
+        .map(|l| {
+            let n = nums(l);
+            [n[0], n[1], n[2]]
+        })
+        .collect();
+    let t = text
+        .lines()
+        .filter(|l| l.starts_with("f "))
+        .map(|l| {
+            let n = nums(l);
+            [n[0], n[1], n[2]].map(|i| i as usize - 1)
+        })
+        .collect();
+    (v, t)
+}
+
+/// A job naming its mold by file: `mold.obj` reads the file from the mold directory (in
+/// metres: the STL is in millimetres), and says 409 `mold_unavailable` once the file is gone.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_job_mold_file_comes_back_as_obj_until_it_leaves_the_mold_dir() {
+    let dir = tempfile::tempdir().unwrap();
+    let stl = ascii_stl(
+        &table_tris(3)
+            .iter()
+            .map(|t| t.map(|p| p.map(|x| x * 1000.0)))
+            .collect::<Vec<_>>(),
+    );
+    let file = dir.path().join("table.stl");
+    std::fs::write(&file, stl).unwrap();
+    let s = Server::start(1, &[("LAYUP_MOLD_DIR", dir.path().to_str().unwrap())]);
+    let mut job = table_job();
+    job["mold"] = json!({"file": "table.stl", "unit": "mm"});
+    let (code, got) = submit(&s, &job, None).await;
+    assert_eq!(code, 202, "{got}");
+    let id = got["id"].as_str().unwrap();
+    let (v, t) = get_obj(&s, &format!("/v1/jobs/{id}/mold.obj")).await;
+    assert_eq!(
+        (v.len(), t.len()),
+        (16, 18),
+        "the 4 × 4 welded grid of 3 × 3 squares"
+    );
+    let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+        (lo.min(p[0]).min(p[1]), hi.max(p[0]).max(p[1]))
+    });
+    assert!(
+        (lo + 0.3).abs() < 1e-9 && (hi - 0.9).abs() < 1e-9,
+        "{lo} {hi}"
+    );
+    std::fs::remove_file(&file).unwrap();
+    let (code, e) = get_json(&s, &format!("/v1/jobs/{id}/mold.obj")).await;
+    assert_eq!(
+        (code, &e["error"]),
+        (409, &json!("mold_unavailable")),
+        "{e}"
+    );
+    assert!(e["detail"].as_str().unwrap().contains("table.stl"), "{e}");
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn batches_molds_and_monitoring() {
     let s = Server::start(2, &[]);
@@ -605,6 +678,31 @@ async fn batches_molds_and_monitoring() {
     assert_eq!(r.status().as_u16(), 201);
     let flipped: Value = r.json().await.unwrap();
     assert_eq!(flipped["reoriented_triangles"], 2, "{flipped}");
+    // Both molds back as OBJ in metres, as the planner reads them: the millimetre STL's 8
+    // triangles on the 3 × 3 welded grid of the table, and the flipped one's triangles all
+    // facing up again (normals computed here from the OBJ's own winding).
+    let (v, t) = get_obj(&s, &format!("/v1/molds/{mold_id}/mesh.obj")).await;
+    assert_eq!((v.len(), t.len()), (9, 8), "welded grid");
+    for p in &v {
+        assert!(
+            (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[0])
+                && (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[1])
+                && p[2].abs() < 1e-12,
+            "{p:?} is not on the table in metres"
+        );
+    }
+    let fid = flipped["id"].as_str().unwrap();
+    let (v, t) = get_obj(&s, &format!("/v1/molds/{fid}/mesh.obj")).await;
+    assert_eq!(t.len(), 8);
+    for tri in &t {
+        let [a, b, c] = tri.map(|i| v[i]);
+        let nz = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+        assert!(nz > 0.0, "triangle {tri:?} faces down");
+    }
+    for path in ["/v1/molds/nope/mesh.obj", "/v1/jobs/nope/mold.obj"] {
+        let (code, e) = get_json(&s, path).await;
+        assert_eq!(code, 404, "{path}: {e}");
+    }
     let (_, list) = get_json(&s, "/v1/molds").await;
     let listed = list["molds"]
         .as_array()
@@ -718,6 +816,25 @@ async fn batches_molds_and_monitoring() {
     // The priority written as 5.0 (JSON Schema's integer) is every job's priority 5.
     for j in batch["jobs"].as_array().unwrap() {
         assert_eq!(j["priority"], 5, "{j}");
+    }
+
+    // A job's mold.obj is the mold it was planned against: the uploaded one's mesh for the job
+    // naming it by id, the inline table (its four corners, two triangles) for the other.
+    for j in batch["jobs"].as_array().unwrap() {
+        let (v, t) = get_obj(
+            &s,
+            &format!("/v1/jobs/{}/mold.obj", j["id"].as_str().unwrap()),
+        )
+        .await;
+        if j["name"] == "table by mold id" {
+            let by_mold = get_obj(&s, &format!("/v1/molds/{mold_id}/mesh.obj")).await;
+            assert_eq!((&v, &t), (&by_mold.0, &by_mold.1));
+        } else {
+            let inline = &table_job()["mold"];
+            let want: Vec<[f64; 3]> = serde_json::from_value(inline["vertices"].clone()).unwrap();
+            assert_eq!(t.len(), inline["triangles"].as_array().unwrap().len());
+            assert_eq!(v, want, "the inline vertices, in metres");
+        }
     }
 
     // An MES retrying a batch POST with its Idempotency-Key gets the batch stored the first
@@ -1427,6 +1544,7 @@ async fn the_web_page_reads_the_api() {
         "/v1/jobs?",
         "/plan",
         "sheet.obj",
+        "mold.obj",
         "no_plan",
         "blocking",
         "retreat",
@@ -1478,6 +1596,38 @@ async fn the_web_page_reads_the_api() {
             out.status.success(),
             "{}",
             String::from_utf8_lossy(&out.stderr)
+        );
+        // The page's script run against this server for a planned job (tests/js/ui_harness.js
+        // stands in for the DOM and the canvas): it draws the stage's sheet and, around it,
+        // the job's mold — the table is larger than the sheet, so both show — and the mold
+        // goes when its box is unticked.
+        let (code, job) = submit(&s, &table_job(), None).await;
+        assert_eq!(code, 202, "{job}");
+        let id = job["id"].as_str().unwrap();
+        wait_job(&s, id, LONG, status_is("succeeded")).await;
+        let out = std::process::Command::new("node")
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/js/ui_harness.js"
+            ))
+            .arg(&js)
+            .arg(s.url(""))
+            .arg(id)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let drawn: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let px = |k: &str| drawn[k].as_u64().unwrap();
+        assert!(px("sheet_px") > 20_000, "{drawn}");
+        assert!(px("mold_px") > 5_000, "{drawn}");
+        assert_eq!(px("mold_px_hidden"), 0, "{drawn}");
+        assert!(
+            drawn["detail"].as_str().unwrap().contains("mold.obj"),
+            "{drawn}"
         );
     }
 }

@@ -220,6 +220,8 @@ async fn mutated_and_malformed_requests_get_4xx_never_5xx() {
             format!("/v1/jobs/{id}/decisions"),
             format!("/v1/batches/{id}"),
             format!("/v1/molds/{id}"),
+            format!("/v1/molds/{id}/mesh.obj"),
+            format!("/v1/jobs/{id}/mold.obj"),
         ] {
             let (code, text) = send(&s, Method::GET, &path, None).await;
             assert_answered(&path, code, &text);

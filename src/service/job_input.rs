@@ -47,8 +47,8 @@ pub fn parse_doc(text: &str) -> Result<JobDoc, JobInputError> {
     JobDoc::from_json(text).map_err(JobInputError::Invalid)
 }
 
-async fn mold_bytes(app: &App, doc: &JobDoc) -> Result<MoldBytes, JobInputError> {
-    match &doc.mold {
+async fn mold_bytes(app: &App, mold: &MoldDoc) -> Result<MoldBytes, JobInputError> {
+    match mold {
         MoldDoc::Id { id } => {
             let (format, unit, bytes) = app.store.get_mold_bytes(id).await?.ok_or_else(|| {
                 invalid(
@@ -96,40 +96,61 @@ async fn mold_bytes(app: &App, doc: &JobDoc) -> Result<MoldBytes, JobInputError>
     }
 }
 
-fn build(doc: &JobDoc, mold: MoldBytes, limits: &MoldLimits) -> Result<Job, InputError> {
-    let mold: Mold = match mold {
+fn mold_of(doc: &MoldDoc, mold: MoldBytes, limits: &MoldLimits) -> Result<Mold, InputError> {
+    match mold {
         MoldBytes::Bytes {
             bytes,
             path,
             format,
             unit,
-        } => mold_from_bytes(&bytes, &path, format.as_deref(), unit.as_deref(), limits)?,
-        MoldBytes::Inline => mold_inline(&doc.mold, limits)?
-            .ok_or_else(|| InputError::new("mold", "expected an inline mold"))?,
-    };
-    doc.build(mold)
+        } => mold_from_bytes(&bytes, &path, format.as_deref(), unit.as_deref(), limits),
+        MoldBytes::Inline => mold_inline(doc, limits)?
+            .ok_or_else(|| InputError::new("mold", "expected an inline mold")),
+    }
+}
+
+fn build(doc: &JobDoc, mold: MoldBytes, limits: &MoldLimits) -> Result<Job, InputError> {
+    doc.build(mold_of(&doc.mold, mold, limits)?)
+}
+
+fn limits(app: &App) -> MoldLimits {
+    MoldLimits {
+        max_triangles: app.config.max_mold_triangles,
+        ..MoldLimits::default()
+    }
+}
+
+/// Runs `f` on a blocking thread; a panic becomes an error naming the document.
+async fn off_runtime<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, InputError> + Send + 'static,
+) -> Result<T, JobInputError> {
+    tokio::task::spawn_blocking(move || std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)))
+        .await
+        .map_err(|e| invalid("(document)", format!("validation stopped: {e}")))?
+        .map_err(|_| {
+            invalid(
+                "(document)",
+                "validation failed unexpectedly (internal error)",
+            )
+        })?
+        .map_err(JobInputError::Invalid)
 }
 
 /// Parses and fully validates a JOB text into a planner job (the heavy part off the runtime).
 pub async fn prepare(app: &App, text: &str) -> Result<(JobDoc, Job), JobInputError> {
     let doc = parse_doc(text)?;
-    let mold = mold_bytes(app, &doc).await?;
-    let limits = MoldLimits {
-        max_triangles: app.config.max_mold_triangles,
-        ..MoldLimits::default()
-    };
+    let mold = mold_bytes(app, &doc.mold).await?;
+    let limits = limits(app);
     let d = doc.clone();
-    let job = tokio::task::spawn_blocking(move || {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| build(&d, mold, &limits)))
-    })
-    .await
-    .map_err(|e| invalid("(document)", format!("validation stopped: {e}")))?
-    .map_err(|_| {
-        invalid(
-            "(document)",
-            "validation failed unexpectedly (internal error)",
-        )
-    })?
-    .map_err(JobInputError::Invalid)?;
+    let job = off_runtime(move || build(&d, mold, &limits)).await?;
     Ok((doc, job))
+}
+
+/// The mold a JOB names (uploaded, inline or a file), loaded as the planner sees it: metres,
+/// cell frame, welded and oriented. Only the mold is built, not the rest of the job.
+pub async fn load_mold(app: &App, mold: &MoldDoc) -> Result<Mold, JobInputError> {
+    let bytes = mold_bytes(app, mold).await?;
+    let limits = limits(app);
+    let doc = mold.clone();
+    off_runtime(move || mold_of(&doc, bytes, &limits)).await
 }

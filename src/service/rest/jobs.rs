@@ -1,4 +1,5 @@
-//! `/v1/jobs`: submit, list, get, cancel, plan, stage data and the stage's sheet as OBJ.
+//! `/v1/jobs`: submit, list, get, cancel, plan, stage data, the stage's sheet and the job's mold
+//! as OBJ.
 
 use std::sync::Arc;
 
@@ -15,6 +16,7 @@ use super::authorize;
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
+use crate::service::job_input::{JobInputError, load_mold, parse_doc};
 use crate::service::jobs::{self, SubmitOptions};
 use crate::service::plan_doc::PlanDoc;
 use crate::service::store::{JobFilter, STATUSES, now_ms};
@@ -452,5 +454,43 @@ pub async fn stage_obj(
     let text = jobs::plan_text(&app, &id).await?;
     let (doc, i) = stage_doc(&text, &stage)?;
     let obj = doc.stages[i].obj(&doc.mesh);
+    Ok(([(header::CONTENT_TYPE, "model/obj")], obj).into_response())
+}
+
+/// The job's mold as Wavefront OBJ (m, cell frame): the mesh the planner and the monitor check
+/// the sheet against — after the unit conversion, with coincident vertices welded and the
+/// triangles wound consistently (facing out or up). Any status: the mold is known at submission.
+#[utoipa::path(
+    get, path = "/v1/jobs/{id}/mold.obj", operation_id = "get_job_mold_obj", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "OBJ text", content_type = "model/obj", body = String),
+        (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, description = "The mold no longer loads (e.g. its file left the mold directory)", body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn mold_obj(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    let spec = app
+        .store
+        .get_spec(&id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("job", &id))?;
+    let unavailable = |e: JobInputError| match e {
+        JobInputError::Store(s) => ApiError::from(s),
+        e => ApiError::new(
+            StatusCode::CONFLICT,
+            "mold_unavailable",
+            format!("the mold of job `{id}` no longer loads: {e}"),
+        ),
+    };
+    let doc = parse_doc(&spec).map_err(unavailable)?;
+    let mold = load_mold(&app, &doc.mold).await.map_err(unavailable)?;
+    let obj = crate::geometry::obj::to_obj_named("mold", mold.vertices(), mold.triangles());
     Ok(([(header::CONTENT_TYPE, "model/obj")], obj).into_response())
 }

@@ -86,6 +86,7 @@ pub fn router(app: Arc<App>) -> Router {
             "/v1/jobs/{id}/stages/{stage}/sheet.obj",
             get(jobs::stage_obj),
         )
+        .route("/v1/jobs/{id}/mold.obj", get(jobs::mold_obj))
         .route("/v1/jobs/{id}/observations", post(observations::observe))
         .route(
             "/v1/jobs/{id}/stages/{stage}/cloud",
@@ -108,6 +109,7 @@ pub fn router(app: Arc<App>) -> Router {
             "/v1/molds/{id}",
             get(molds::get_mold).delete(molds::delete_mold),
         )
+        .route("/v1/molds/{id}/mesh.obj", get(molds::mesh_obj))
         .route("/healthz", get(system::healthz))
         .route("/readyz", get(system::readyz))
         .route("/metrics", get(system::metrics))

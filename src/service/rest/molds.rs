@@ -1,6 +1,6 @@
 //! `/v1/molds`: upload a mold mesh once (STL, OBJ or PLY as the raw body), reference it from many
 //! jobs as `"mold": {"id": "…"}`. The mesh is checked (format, unit, size, degenerate triangles)
-//! before it is stored.
+//! before it is stored; `mesh.obj` gives it back as the planner reads it.
 
 use std::sync::Arc;
 
@@ -16,9 +16,11 @@ use utoipa::{IntoParams, ToSchema};
 use super::authorize;
 use super::jobs::{body, idempotency_key, next_cursor, page_within, query};
 use crate::geometry::{LengthUnit, MeshFormat, MoldLimits, read_mold};
+use crate::input::MoldDoc;
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
+use crate::service::job_input::{JobInputError, load_mold};
 use crate::service::jobs::{SubmitOptions, check_options};
 use crate::service::retention::MoldDeletion;
 use crate::service::store::{MoldGeometry, MoldRow, NewMold};
@@ -183,6 +185,41 @@ pub async fn get_mold(
         .await?
         .map(Json)
         .ok_or_else(|| ApiError::not_found("mold", &id))
+}
+
+/// An uploaded mold as Wavefront OBJ (m, cell frame), as the planner reads it: after the unit
+/// conversion, with coincident vertices welded and the triangles wound consistently.
+#[utoipa::path(
+    get, path = "/v1/molds/{id}/mesh.obj", operation_id = "get_mold_mesh_obj", tag = "molds",
+    params(("id" = String, Path, description = "Mold id")),
+    responses(
+        (status = 200, description = "OBJ text", content_type = "model/obj", body = String),
+        (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, description = "The stored mesh no longer loads under this server's limits", body = ErrorBody),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn mesh_obj(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    authorize(&app, &headers, Access::Read)?;
+    if app.store.get_mold(&id).await?.is_none() {
+        return Err(ApiError::not_found("mold", &id));
+    }
+    let mold = load_mold(&app, &MoldDoc::Id { id: id.clone() })
+        .await
+        .map_err(|e| match e {
+            JobInputError::Store(s) => ApiError::from(s),
+            e => ApiError::new(
+                StatusCode::CONFLICT,
+                "mold_unavailable",
+                format!("mold `{id}` no longer loads: {e}"),
+            ),
+        })?;
+    let obj = crate::geometry::obj::to_obj_named("mold", mold.vertices(), mold.triangles());
+    Ok(([(header::CONTENT_TYPE, "model/obj")], obj).into_response())
 }
 
 /// Delete an uploaded mold. Refused while a stored job names it (the planner and the monitor

@@ -23,8 +23,8 @@ impl utoipa::Modify for Bearer {
     info(title = "layup-planner", description = "Grasp planning for robotic composite sheet layup. SI units throughout."),
     paths(
         jobs::submit, jobs::list, jobs::get_job, jobs::delete_job, jobs::cancel, jobs::keep, jobs::unkeep, jobs::plan, jobs::stage,
-        jobs::stage_obj, batches::submit, batches::list, batches::get_batch, batches::cancel, batches::delete, molds::upload, molds::list,
-        molds::get_mold, molds::delete_mold, observations::observe, observations::cloud_file,
+        jobs::stage_obj, jobs::mold_obj, batches::submit, batches::list, batches::get_batch, batches::cancel, batches::delete, molds::upload, molds::list,
+        molds::get_mold, molds::mesh_obj, molds::delete_mold, observations::observe, observations::cloud_file,
         observations::decisions, observations::executions, observations::execution, observations::delete_execution,
         system::healthz, system::readyz, system::metrics,
     ),
@@ -172,6 +172,7 @@ const LINKS: &[(&str, &str, &[&str], &[&str])] = &[
             "get_plan",
             "get_stage",
             "get_stage_sheet_obj",
+            "get_job_mold_obj",
             "observe",
             "observe_cloud_file",
             "list_decisions",
@@ -188,7 +189,7 @@ const LINKS: &[(&str, &str, &[&str], &[&str])] = &[
         "/v1/molds",
         "post",
         &["200", "201"],
-        &["get_mold", "delete_mold"],
+        &["get_mold", "get_mold_mesh_obj", "delete_mold"],
     ),
 ];
 

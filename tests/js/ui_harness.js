@@ -1,0 +1,51 @@
+// Runs the web page's script (`/ui`) in node against a live server, with a stand-in for the
+// DOM and the canvas, and prints what the page drew for one succeeded job as JSON:
+// `node ui_harness.js SCRIPT.js BASE_URL JOB_ID` → {"sheet_px", "mold_px", "mold_px_hidden",
+// "detail"}. Used by tests/service_api.rs `the_web_page_reads_the_api` where node is installed.
+"use strict";
+const [script, base, jobId] = process.argv.slice(2);
+const els = {};
+let image = null;
+const context = new Proxy(
+  {
+    createImageData: (w, h) => ({ width: w, height: h, data: new Uint8ClampedArray(w * h * 4) }),
+    putImageData: (img) => { image = img; },
+  },
+  { get: (t, k) => (k in t ? t[k] : () => {}), set: (t, k, v) => { t[k] = v; return true; } },
+);
+globalThis.document = {
+  getElementById: (id) => (els[id] ??= {
+    id, innerHTML: "", textContent: "", value: "", checked: true, width: 900, height: 420,
+    querySelectorAll: () => [], classList: { toggle() {} }, getContext: () => context,
+  }),
+};
+globalThis.window = {};
+globalThis.localStorage = { getItem: () => null, setItem() {} };
+globalThis.setInterval = () => {};
+const realFetch = fetch;
+globalThis.fetch = (p, o) => realFetch(base + p, o);
+const src = require("fs").readFileSync(script, "utf8");
+// The page's functions, reachable from here.
+eval(src + "\n;globalThis.__show = show; globalThis.__draw = drawStage;");
+
+// Pixels of the sheet's blue (b clearly above r) and of the mold's grey.
+function count() {
+  let sheet = 0, mold = 0;
+  const d = image.data;
+  for (let i = 0; i < d.length; i += 4) {
+    if (d[i + 3] === 0) continue;
+    if (d[i + 2] > d[i] * 1.4) sheet++;
+    else if (Math.abs(d[i] - d[i + 2]) < 0.1 * d[i]) mold++;
+  }
+  return [sheet, mold];
+}
+
+(async () => {
+  await __show(jobId);
+  const [sheet, mold] = count();
+  els.showmold.checked = false;
+  __draw();
+  const [, hidden] = count();
+  const detail = els.detail.innerHTML.replace(/<[^>]+>/g, " ").replace(/\s+/g, " ");
+  console.log(JSON.stringify({ sheet_px: sheet, mold_px: mold, mold_px_hidden: hidden, detail }));
+})().catch((e) => { console.error("FAIL", e); process.exit(1); });
