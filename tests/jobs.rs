@@ -701,6 +701,15 @@ fn home_joints_are_checked_naming_the_robot() {
     let out = layup().args(["validate"]).arg(&path).output().unwrap();
     assert_eq!(out.status.code(), Some(0));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The table's box, in metres, under the names the API's mold view uses.
+    assert_eq!(
+        v["mold"]["bounds_min_m"],
+        serde_json::json!([-0.3, -0.3, 0.0])
+    );
+    assert_eq!(
+        v["mold"]["bounds_max_m"],
+        serde_json::json!([0.9, 0.6, 0.0])
+    );
     for r in v["robots"].as_array().unwrap() {
         assert_eq!(r["home_joints"], upright);
         let z = r["home_tcp_m"][2].as_f64().unwrap();

@@ -240,6 +240,32 @@ async fn idempotent_resubmit_returns_the_same_job() {
     let (c3, e) = submit(&s, &other, Some("order-4711")).await;
     assert_eq!(c3, 409, "{e}");
     assert_eq!(e["field"], "Idempotency-Key");
+    assert!(e["detail"].as_str().unwrap().contains("body"), "{e}");
+    // The same body with another priority or exhaustive is another request too (409, naming
+    // what differs); `keep` is not compared (it changes later through PUT / DELETE …/keep).
+    for (query, differs) in [
+        ("priority=7", "priority"),
+        ("exhaustive=true", "exhaustive"),
+    ] {
+        let r = client()
+            .post(s.url(&format!("/v1/jobs?{query}")))
+            .header("Idempotency-Key", "order-4711")
+            .json(&job)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 409, "{query}");
+        let e: Value = r.json().await.unwrap();
+        assert!(e["detail"].as_str().unwrap().contains(differs), "{e}");
+    }
+    let r = client()
+        .post(s.url("/v1/jobs?keep=true"))
+        .header("Idempotency-Key", "order-4711")
+        .json(&job)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
     // gRPC with the same key: the same job again.
     let mut c = s.grpc_client().await;
     let g = c
@@ -253,6 +279,17 @@ async fn idempotent_resubmit_returns_the_same_job() {
         .unwrap()
         .into_inner();
     assert_eq!(g.id, a["id"].as_str().unwrap());
+    let e = c
+        .submit_job(proto::SubmitJobRequest {
+            job_json: job.to_string(),
+            idempotency_key: "order-4711".into(),
+            priority: -3,
+            keep: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    assert!(e.message().contains("priority"), "{e:?}");
     let (_, list) = get_json(&s, "/v1/jobs").await;
     assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
 }

@@ -45,6 +45,9 @@ pub fn run(args: Args) -> Result<(), Failure> {
         "mold": {
             "vertices": part.mold.vertices().len(),
             "triangles": part.mold.triangles().len(),
+            // `_m` as in the API's mold view; the unsuffixed names stay for older scripts.
+            "bounds_min_m": v3(&lo),
+            "bounds_max_m": v3(&hi),
             "bounds_min": v3(&lo),
             "bounds_max": v3(&hi),
             "area_m2": part.mold.area_m2(),

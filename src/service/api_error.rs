@@ -118,10 +118,12 @@ impl IntoResponse for ApiError {
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
         match e {
-            StoreError::IdempotencyConflict(k) => Self::new(
+            StoreError::IdempotencyConflict { key, differs } => Self::new(
                 StatusCode::CONFLICT,
                 "idempotency_conflict",
-                format!("Idempotency-Key `{k}` was already used for a different request body"),
+                format!(
+                    "Idempotency-Key `{key}` was already used for a request with another {differs}"
+                ),
             )
             .field("Idempotency-Key"),
             StoreError::MoldGone { id, field } => Self::new(

@@ -61,7 +61,7 @@ pub async fn submit(app: &App, text: &str, o: &SubmitOptions) -> Result<(JobView
     // A re-submit with a known key answers without re-validating.
     if let Some(k) = &o.idempotency_key {
         check_options(o)?;
-        if let Some(existing) = existing_for_key(app, k, text).await? {
+        if let Some(existing) = existing_for_key(app, o, k, text).await? {
             return Ok((existing, false));
         }
     }
@@ -75,15 +75,20 @@ pub async fn submit(app: &App, text: &str, o: &SubmitOptions) -> Result<(JobView
     Ok((JobView::from_row(&row, None, now_ms()), created))
 }
 
-async fn existing_for_key(app: &App, key: &str, text: &str) -> Result<Option<JobView>, ApiError> {
+async fn existing_for_key(
+    app: &App,
+    o: &SubmitOptions,
+    key: &str,
+    text: &str,
+) -> Result<Option<JobView>, ApiError> {
     let probe = NewJob {
         name: String::new(),
         spec: text.to_string(),
-        priority: 0,
-        exhaustive: false,
+        priority: o.priority,
+        exhaustive: o.exhaustive,
         idempotency_key: Some(key.to_string()),
         max_attempts: 1,
-        keep: false,
+        keep: o.keep,
     };
     match app.store.find_by_key(&probe).await? {
         Some(row) => Ok(Some(JobView::from_row(&row, None, now_ms()))),

@@ -15,8 +15,10 @@ pub enum StoreError {
     Db(#[from] sqlx::Error),
     #[error("database migration: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
-    #[error("idempotency key `{0}` was used for a different request")]
-    IdempotencyConflict(String),
+    /// The key was used for another request; `differs` says what differs (`the request body`,
+    /// `the priority`, …).
+    #[error("idempotency key `{key}` was used for a request with another {differs}")]
+    IdempotencyConflict { key: String, differs: &'static str },
     /// The uploaded mold a job names was deleted while the job was being submitted (`field`:
     /// the JSON path of the id).
     #[error("no mold `{id}`")]
@@ -134,7 +136,7 @@ pub struct NewMold<'a> {
 }
 
 /// What the upload's check found about a mold's mesh (SI units).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct MoldGeometry {
     /// Bounding box corners (m).
     pub bounds_min_m: [f64; 3],
@@ -366,7 +368,10 @@ impl Store {
             return Ok(None);
         };
         if !stored.is_some_and(|s| same_json(&s, request)) {
-            return Err(StoreError::IdempotencyConflict(key.to_string()));
+            return Err(StoreError::IdempotencyConflict {
+                key: key.to_string(),
+                differs: "request body",
+            });
         }
         Ok(Some(BatchRow {
             id,
@@ -549,7 +554,10 @@ impl Store {
         .await?;
         match same {
             None => Ok(None),
-            Some(false) => Err(StoreError::IdempotencyConflict(key.to_string())),
+            Some(false) => Err(StoreError::IdempotencyConflict {
+                key: key.to_string(),
+                differs: "upload (bytes, format, unit or name)",
+            }),
             Some(true) => Ok(sqlx::query_as::<_, MoldRow>(&format!(
                 "SELECT {MOLD_COLUMNS} FROM molds WHERE idempotency_key = ?"
             ))
@@ -736,16 +744,29 @@ async fn find_by_key_in(
     let Some(key) = &job.idempotency_key else {
         return Ok(None);
     };
-    let existing: Option<(String, String)> =
-        sqlx::query_as("SELECT id, spec FROM jobs WHERE idempotency_key = ?")
+    let existing: Option<(String, String, i64, bool)> =
+        sqlx::query_as("SELECT id, spec, priority, exhaustive FROM jobs WHERE idempotency_key = ?")
             .bind(key)
             .fetch_optional(&mut *conn)
             .await?;
-    let Some((id, spec)) = existing else {
+    let Some((id, spec, priority, exhaustive)) = existing else {
         return Ok(None);
     };
-    if !same_json(&spec, &job.spec) {
-        return Err(StoreError::IdempotencyConflict(key.clone()));
+    // `keep` is not compared: it changes after submission (PUT / DELETE …/keep).
+    let differs = if !same_json(&spec, &job.spec) {
+        Some("request body")
+    } else if priority != job.priority {
+        Some("priority")
+    } else if exhaustive != job.exhaustive {
+        Some("exhaustive")
+    } else {
+        None
+    };
+    if let Some(differs) = differs {
+        return Err(StoreError::IdempotencyConflict {
+            key: key.clone(),
+            differs,
+        });
     }
     Ok(Some(
         sqlx::query_as::<_, JobRow>(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))

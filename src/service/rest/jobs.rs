@@ -104,7 +104,7 @@ pub(super) fn idempotency_key(h: &HeaderMap) -> Result<Option<String>, ApiError>
         (status = 400, description = "Not JSON, bad query or header", body = ErrorBody),
         (status = 401, description = "Missing or unknown token", body = ErrorBody),
         (status = 403, description = "Token lacks the submit role", body = ErrorBody),
-        (status = 409, description = "Idempotency key used for another body", body = ErrorBody),
+        (status = 409, description = "Idempotency key used for another body, priority or exhaustive", body = ErrorBody),
         (status = 413, description = "Body over the size limit", body = ErrorBody),
         (status = 422, description = "Not a valid job; `field` names what is wrong", body = ErrorBody),
     ),

@@ -105,6 +105,25 @@ pub async fn upload(
             format!("unknown unit `{unit_name}` (m, cm, mm, in)"),
         )
     })?;
+    let name = q.name.unwrap_or_default();
+    let format_name = q.format.to_ascii_lowercase();
+    let loc = |row: &MoldRow| format!("/v1/molds/{}", row.id);
+    // A retried upload answers from the store without reading the mesh again.
+    if key.is_some() {
+        let probe = NewMold {
+            name: &name,
+            format: &format_name,
+            unit: &unit_name,
+            bytes: &b,
+            vertices: 0,
+            triangles: 0,
+            geometry: MoldGeometry::default(),
+            idempotency_key: key.as_deref(),
+        };
+        if let Some(row) = app.store.find_mold_by_key(&probe).await? {
+            return Ok((StatusCode::OK, [(header::LOCATION, loc(&row))], Json(row)).into_response());
+        }
+    }
     let limits = MoldLimits {
         max_triangles: app.config.max_mold_triangles,
         ..MoldLimits::default()
@@ -121,12 +140,11 @@ pub async fn upload(
             )
             .field("(body)")
         })?;
-    let name = q.name.unwrap_or_default();
     let (row, created) = app
         .store
         .insert_mold(&NewMold {
             name: &name,
-            format: &q.format.to_ascii_lowercase(),
+            format: &format_name,
             unit: &unit_name,
             bytes: &b,
             vertices: mold.vertices().len(),
@@ -140,8 +158,7 @@ pub async fn upload(
     } else {
         StatusCode::OK
     };
-    let loc = format!("/v1/molds/{}", row.id);
-    Ok((status, [(header::LOCATION, loc)], Json(row)).into_response())
+    Ok((status, [(header::LOCATION, loc(&row))], Json(row)).into_response())
 }
 
 /// The uploaded molds, newest first, with keyset pagination (pages of at most 1000).
