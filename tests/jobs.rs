@@ -439,6 +439,24 @@ fn json_schema_describes_the_job_format() {
 }
 
 #[test]
+fn search_joint_speed_fraction_is_a_fraction_of_the_published_speeds() {
+    for bad in [
+        serde_json::json!(0),
+        serde_json::json!(1.5),
+        serde_json::json!(-0.5),
+    ] {
+        let mut j = base_job();
+        j["search"]["joint_speed_fraction"] = bad.clone();
+        let e = build(&j).unwrap_err();
+        assert_eq!(e.field, "search.joint_speed_fraction", "{bad}: {e}");
+    }
+    assert_eq!(built(&base_job()).unwrap().search.joint_speed_fraction, 1.0);
+    let mut j = base_job();
+    j["search"]["joint_speed_fraction"] = serde_json::json!(0.3);
+    assert_eq!(built(&j).unwrap().search.joint_speed_fraction, 0.3);
+}
+
+#[test]
 fn search_material_branch_is_checked_and_defaults_to_the_monitors_halt_limit() {
     for bad in [serde_json::json!(-0.01), serde_json::json!(0.6)] {
         let mut j = base_job();

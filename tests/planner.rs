@@ -1292,6 +1292,46 @@ fn home_angles_add_the_approach_and_the_retreat_to_the_plan() {
         assert!(r.arm_clearance_m.unwrap() >= limit, "{r:?}");
     }
     assert!(p.counts.moves_checked >= bare.counts.moves_checked + 2);
+    // The moves' times from the UR10's published joint speeds (120 °/s base and shoulder,
+    // 180 °/s elbow and wrists), the slowest joint of the slowest robot; the cycle from home
+    // to home adds T. Without home angles there are none.
+    let speeds = [120.0f64, 120.0, 180.0, 180.0, 180.0, 180.0].map(f64::to_radians);
+    let ptp = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .zip(speeds)
+            .map(|((x, y), w)| (x - y).abs() / w)
+            .fold(0.0, f64::max)
+    };
+    let approach = p.stages[0]
+        .grasps
+        .iter()
+        .map(|g| ptp(&upright, &g.joints))
+        .fold(0.0, f64::max);
+    let retreat = p
+        .retreat
+        .iter()
+        .zip(&last.grasps)
+        .map(|(r, g)| {
+            let t = ptp(&g.joints, &r.joints);
+            assert!((r.time_s - t).abs() < 1e-12, "{r:?}: {t}");
+            t
+        })
+        .fold(0.0, f64::max);
+    assert!(approach > 0.1 && retreat > 0.1, "{approach} {retreat}");
+    assert!((p.approach_time_s.unwrap() - approach).abs() < 1e-12);
+    assert!((p.retreat_time_s.unwrap() - retreat).abs() < 1e-12);
+    let cycle = approach + p.total_time_s + retreat;
+    assert!((p.cycle_time_s.unwrap() - cycle).abs() < 1e-12);
+    assert!(bare.approach_time_s.is_none() && bare.cycle_time_s.is_none());
+    // At half the joint speeds the same plan's moves take twice as long.
+    let half = planned(&table_job(|d| {
+        with_home(d, &upright);
+        d["search"]["joint_speed_fraction"] = serde_json::json!(0.5);
+    }));
+    assert_eq!(half.total_time_s, p.total_time_s);
+    assert!((half.approach_time_s.unwrap() - 2.0 * approach).abs() < 1e-9);
+    assert!((half.retreat_time_s.unwrap() - 2.0 * retreat).abs() < 1e-9);
 }
 
 /// A post beside the robots, 0.5 m from each base, and both arms at home stretched out

@@ -178,7 +178,24 @@ async fn submit_watch_and_the_plan_over_rest_equals_grpc() {
             a["arm_clearance_to"].as_str().unwrap_or_default(),
             b.arm_clearance_to
         );
+        assert_eq!(f(&a["time_s"]), b.time_s);
+        assert!(b.time_s > 0.0);
     }
+    for (k, g) in [
+        ("approach_time_s", grpc.approach_time_s),
+        ("retreat_time_s", grpc.retreat_time_s),
+        ("cycle_time_s", grpc.cycle_time_s),
+    ] {
+        assert_eq!(rest[k].as_f64(), g, "{k}");
+    }
+    assert!(
+        (grpc.cycle_time_s.unwrap()
+            - grpc.approach_time_s.unwrap()
+            - grpc.total_time_s
+            - grpc.retreat_time_s.unwrap())
+        .abs()
+            < 1e-12
+    );
 
     // The stages as commands, with the predicted sheet, match the archive over REST.
     let mut cmds = c

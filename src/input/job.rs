@@ -285,6 +285,10 @@ pub struct SearchDoc {
     /// Time to release and re-grasp when the grasp point changes, s (default 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub regrasp_time: Option<f64>,
+    /// Fraction of the joints' published largest speeds for the moves from and to home, in
+    /// [0.001, 1] (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_speed_fraction: Option<f64>,
     /// Draping force, N (default 10).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drape_force: Option<f64>,
@@ -818,6 +822,9 @@ pub fn search_params(doc: &SearchDoc) -> Result<SearchParams, InputError> {
     }
     if let Some(v) = positive("regrasp_time", doc.regrasp_time, 0.0, 3600.0)? {
         p.regrasp_time_s = v;
+    }
+    if let Some(v) = positive("joint_speed_fraction", doc.joint_speed_fraction, 1e-3, 1.0)? {
+        p.joint_speed_fraction = v;
     }
     if let Some(v) = positive("drape_force", doc.drape_force, 0.0, 1e4)? {
         p.drape_force_n = v;

@@ -13,6 +13,10 @@ pub struct SearchParams {
     pub tcp_speed_m_s: f64,
     /// Release + re-grasp time when a grasp point changes (s). Default 3.
     pub regrasp_time_s: f64,
+    /// The fraction of each joint's published largest speed the moves from and to the home
+    /// angles run at (joint by joint, synchronised): their times in the plan. Default 1 (the
+    /// published speeds: the shortest such moves can take).
+    pub joint_speed_fraction: f64,
     /// Draping force (N). Default 10.
     pub drape_force_n: f64,
     /// Impedance stiffness of the arms (N/m). Default 1000: δ = F/K = 1 cm.
@@ -66,6 +70,7 @@ impl Default for SearchParams {
             fraction: 0.04,
             tcp_speed_m_s: 0.25,
             regrasp_time_s: 3.0,
+            joint_speed_fraction: 1.0,
             drape_force_n: 10.0,
             impedance_n_m: 1000.0,
             lift_fractions: None,

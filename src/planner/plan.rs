@@ -85,6 +85,9 @@ pub struct RetreatMove {
     pub wrist_clearance_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub wrist_clearance_to: Option<String>,
+    /// Its time (s): the slowest joint's turn at `search.joint_speed_fraction` of its largest
+    /// speed.
+    pub time_s: f64,
 }
 
 /// One stage ω_i of the plan.
@@ -207,6 +210,18 @@ pub struct Plan {
     /// approach is stage 0's `move_*`); empty without them.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub retreat: Vec<RetreatMove>,
+    /// With home angles: the approach's time (s), from the home angles to stage 0's, joint by
+    /// joint at `search.joint_speed_fraction` of the joints' largest speeds, the robots
+    /// together (the slowest robot's). Not part of T (`total_time_s`), which is the search's cost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub approach_time_s: Option<f64>,
+    /// With home angles: the retreat's time (s), the slowest robot's `retreat[k].time_s`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub retreat_time_s: Option<f64>,
+    /// With home angles: approach + T + retreat (s), from home to home without the draping
+    /// itself.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cycle_time_s: Option<f64>,
 }
 
 /// The closest-to-feasible state of a blocking stage.

@@ -273,8 +273,13 @@ fn retreat_moves(m: &MoveCheck, last: &PlanStage, job: &Job) -> Vec<RetreatMove>
                 }
                 _ => Vec::new(),
             };
+            let time_s = job.robots.get(g.robot).map_or(0.0, |r| {
+                r.arm
+                    .ptp_time_s(&g.joints, &joints, job.search.joint_speed_fraction)
+            });
             RetreatMove {
                 robot: g.robot,
+                time_s,
                 joints,
                 arm_clearance_m: links.map(|x| x.gap_m),
                 arm_clearance_to: links.map(|x| x.against.name()),
@@ -283,6 +288,21 @@ fn retreat_moves(m: &MoveCheck, last: &PlanStage, job: &Job) -> Vec<RetreatMove>
             }
         })
         .collect()
+}
+
+/// With home angles, the approach's time (s): every robot from its home angles to stage 0's
+/// (`first`), joint by joint, the robots together (the slowest one's).
+fn approach_time(first: Option<&PlanStage>, job: &Job) -> Option<f64> {
+    let (homes, first) = (job.homes.as_ref()?, first?);
+    let times = first.grasps.iter().filter_map(|g| {
+        let (robot, home) = (job.robots.get(g.robot)?, homes.get(g.robot)?);
+        Some(
+            robot
+                .arm
+                .ptp_time_s(home, &g.joints, job.search.joint_speed_fraction),
+        )
+    });
+    Some(times.fold(0.0, f64::max))
 }
 
 /// The distance each robot's TCP moves between two states (m), in robot order.
@@ -832,6 +852,12 @@ pub fn plan(
         .zip(stages.last())
         .map(|(m, last)| retreat_moves(m, last, job))
         .unwrap_or_default();
+    let approach_time_s = approach_time(stages.first(), job);
+    let retreat_time_s =
+        (!retreat.is_empty()).then(|| retreat.iter().map(|r| r.time_s).fold(0.0, f64::max));
+    let cycle_time_s = approach_time_s
+        .zip(retreat_time_s)
+        .map(|(a, r)| a + total_time + r);
     let off_branch_stages = stages
         .iter()
         .filter(|s| s.material_branch.as_ref().is_some_and(|b| !b.holds))
@@ -840,6 +866,9 @@ pub fn plan(
     Ok(Plan {
         off_branch_stages,
         retreat,
+        approach_time_s,
+        retreat_time_s,
+        cycle_time_s,
         name: job.name.clone(),
         stages,
         total_time_s: total_time,

@@ -104,6 +104,13 @@ pub struct PlanDoc {
     /// Absent without home angles (and in plans stored before them).
     #[serde(default)]
     pub retreat: Vec<RetreatDoc>,
+    /// Absent without home angles (and in plans stored before move times).
+    #[serde(default)]
+    pub approach_time_s: Option<f64>,
+    #[serde(default)]
+    pub retreat_time_s: Option<f64>,
+    #[serde(default)]
+    pub cycle_time_s: Option<f64>,
 }
 
 /// A robot's move back home after the last stage (`crate::planner::RetreatMove`).
@@ -119,6 +126,9 @@ pub struct RetreatDoc {
     pub wrist_clearance_m: Option<f64>,
     #[serde(default)]
     pub wrist_clearance_to: Option<String>,
+    /// 0 in plans stored before move times.
+    #[serde(default)]
+    pub time_s: f64,
 }
 
 fn complete() -> bool {
@@ -277,8 +287,12 @@ impl PlanDoc {
                     arm_clearance_to: r.arm_clearance_to.clone().unwrap_or_default(),
                     wrist_clearance_m: r.wrist_clearance_m,
                     wrist_clearance_to: r.wrist_clearance_to.clone().unwrap_or_default(),
+                    time_s: r.time_s,
                 })
                 .collect(),
+            approach_time_s: self.approach_time_s,
+            retreat_time_s: self.retreat_time_s,
+            cycle_time_s: self.cycle_time_s,
         }
     }
 }

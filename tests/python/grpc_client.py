@@ -116,6 +116,10 @@ def main(binary):
             assert g.robot == r["robot"] and list(g.joints_rad) == r["joints"], "retreat joints"
             assert g.HasField("arm_clearance_m") and g.arm_clearance_m == r["arm_clearance_m"]
             assert g.arm_clearance_m >= 0.01, g
+            assert g.time_s == r["time_s"] and g.time_s > 0, "retreat time"
+        for k in ("approach_time_s", "retreat_time_s", "cycle_time_s"):
+            assert hp.HasField(k) and getattr(hp, k) == hrest[k], k
+        assert abs(hp.cycle_time_s - hp.approach_time_s - hp.total_time_s - hp.retreat_time_s) < 1e-12
 
         req, get_job = stub(planner, "GetJob")
         try:
