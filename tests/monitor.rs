@@ -1375,6 +1375,55 @@ fn a_correction_after_which_the_move_to_the_next_stage_is_blocked_is_not_sent() 
     );
 }
 
+/// After the last stage the cell goes home (with home angles in the job), so a correction there
+/// is checked along the retreat from the corrected grasps too. The table job's droop
+/// correction at its last stage is sent without home angles and with both UR10s upright at
+/// home; with robot 0's home stretched out over the table and tilted down into it (its TCP
+/// below the table top; set on the job directly — such a home is refused at submission), the
+/// retreat's end runs its arm through the table, the correction is not sent and the halt names
+/// the move back home.
+#[test]
+fn a_correction_at_the_last_stage_whose_retreat_home_is_blocked_is_not_sent() {
+    use layup::monitor::{Case, StageArchive};
+    use std::sync::Arc;
+    let (session, plan) = table_session_and_plan();
+    let job = Arc::clone(session.job());
+    let archive = StageArchive::from_plan(&job.part, &plan);
+    let stage = archive.len() - 1;
+    let d0 = resimulated_droop(&session, stage);
+    let decide = |homes: Option<Vec<Vec<f64>>>| {
+        let mut j = (*job).clone();
+        j.homes = homes;
+        droop_decision(
+            &Arc::new(j),
+            archive.clone(),
+            stage,
+            d0 + 0.03,
+            Some(archive_joints(&plan, stage)),
+        )
+    };
+    let bare = decide(None);
+    assert_eq!(bare.case, Case::Correct, "{}", bare.reason);
+    let h = std::f64::consts::FRAC_PI_2;
+    let upright = vec![0.0, -h, 0.0, -h, 0.0, 0.0];
+    let clear = decide(Some(vec![upright.clone(), upright.clone()]));
+    assert_eq!(clear.case, Case::Correct, "{}", clear.reason);
+    let into_table = (-10..=10)
+        .flat_map(|k| [0.3, -0.3].map(|t| vec![0.1 * k as f64, t, 0.0, 0.0, 0.0, 0.0]))
+        .find(|q| {
+            let p = job.robots[0].tcp_pose(q).translation;
+            p.z < -0.05 && (-0.2..0.8).contains(&p.x) && (-0.2..0.5).contains(&p.y)
+        })
+        .expect("a turn and tilt of the stretched arm that puts its TCP under the table");
+    let blocked = decide(Some(vec![into_table, upright]));
+    assert_eq!(blocked.case, Case::Halt, "{}", blocked.reason);
+    assert!(
+        blocked.reason.contains("back to the home poses") && blocked.reason.contains("robot 0"),
+        "{}",
+        blocked.reason
+    );
+}
+
 /// The plan's joint angles of a stage, per robot (rad).
 fn archive_joints(plan: &layup::planner::Plan, stage: usize) -> Vec<Vec<f64>> {
     plan.stages[stage]

@@ -10,7 +10,8 @@
 //! the planner's own moves, it leaves from the corrected state's impedance layer (δ towards the
 //! drape line, `planner::impedance_point`) and is carried where the next grasp point is the
 //! corrected one, a regrasp where it is not (a correction along the edge turns the plan's
-//! carried move into a regrasp).
+//! carried move into a regrasp). After the last stage the next move is the retreat home (with
+//! home angles in the job), checked from the corrected grasps (`planner::retreat`).
 
 use nalgebra::Vector3;
 

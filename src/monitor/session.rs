@@ -424,17 +424,21 @@ impl MonitorSession {
 
     /// Why the cell could not go on from a corrected state `r` (grasps `to`) of `stage` to the
     /// plan's next stage (`correction_move::check_onward_move`): its move blocked, or the arms
-    /// arriving there on a configuration that breaks constraint 8. `None`: it can (or the
-    /// corrected state already breaks constraint 8, or `stage` is the last).
+    /// arriving there on a configuration that breaks constraint 8; after the last stage, with
+    /// home angles in the job, the retreat home from the corrected grasps blocked
+    /// (`planner::retreat`). `None`: it can (or the corrected state already breaks constraint
+    /// 8, or `stage` is the last and the job has no home angles).
     fn onward_blocked(&self, job: &Job, stage: usize, to: &[Grasp], r: &Resim) -> Option<String> {
         let next = stage + 1;
-        if next >= self.stages()
-            || !r
-                .report
-                .get(ConstraintKind::Manipulability)
-                .is_some_and(|m| m.satisfied)
+        if !r
+            .report
+            .get(ConstraintKind::Manipulability)
+            .is_some_and(|m| m.satisfied)
         {
             return None;
+        }
+        if next >= self.stages() {
+            return crate::planner::retreat(job, stage, to, &r.joints).and_then(|m| m.blocked);
         }
         let grasps = &self.grasps[next];
         let joints = self.joints_near_plan(job, next, grasps);

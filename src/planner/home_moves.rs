@@ -72,7 +72,7 @@ pub(crate) fn approach(
 /// The retreat from the last stage `last`'s grasps `grasps` at `joints` (rad per robot) back
 /// to the home angles; `None` when the job has none. Its `arrival` is the home angles turned
 /// by whole turns towards the last stage's (the same arm poses).
-pub(crate) fn retreat(
+pub fn retreat(
     job: &Job,
     last: usize,
     grasps: &[Grasp],

@@ -23,6 +23,7 @@ pub use evaluate_stage::{EvaluatedState, StateOutcome};
 pub use graph::{
     GraphNode, arc_step_m, brute_force_shortest, layered_shortest_path, transition_time_s,
 };
+pub use home_moves::retreat;
 pub use params::{SearchParams, Tier};
 pub use plan::{
     BlockedMoves, Blocking, NoPlan, Plan, PlanCounts, PlanStage, PlannedGrasp, RetreatMove,
