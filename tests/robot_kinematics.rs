@@ -188,3 +188,35 @@ fn ik_lists_the_distinct_branches_of_a_pose() {
     let far = Pose::from_vectors(Vector3::new(2.0, 0.0, 0.5), Vector3::zeros());
     assert!(solve_ik_all(&arm, &far, &params).is_empty());
 }
+
+/// A joint-by-joint move's time from the manufacturers' published joint speeds: the slowest
+/// joint sets it, and a fraction of the speeds stretches it.
+#[test]
+fn ptp_times_follow_the_published_joint_speeds() {
+    let iiwa = ArmModel::kuka_iiwa7();
+    let zero = [0.0; 7];
+    // Joint 1 through 98° at 98 °/s: 1 s; joint 7 through 90° at 180 °/s: 0.5 s.
+    let mut a1 = zero;
+    a1[0] = 98f64.to_radians();
+    assert!((iiwa.ptp_time_s(&zero, &a1, 1.0) - 1.0).abs() < 1e-12);
+    let mut a7 = zero;
+    a7[6] = -90f64.to_radians();
+    assert!((iiwa.ptp_time_s(&zero, &a7, 1.0) - 0.5).abs() < 1e-12);
+    // Both: the slower one; at 40 % of the speeds 2.5 times as long.
+    let mut both = a1;
+    both[6] = a7[6];
+    assert!((iiwa.ptp_time_s(&zero, &both, 1.0) - 1.0).abs() < 1e-12);
+    assert!((iiwa.ptp_time_s(&both, &zero, 0.4) - 2.5).abs() < 1e-12);
+    // UR10: shoulder 120 °/s, wrist 180 °/s; a quarter turn of each: 0.75 s (the shoulder).
+    let ur = ArmModel::ur10();
+    let q = [
+        0.0,
+        std::f64::consts::FRAC_PI_2,
+        0.0,
+        0.0,
+        0.0,
+        std::f64::consts::FRAC_PI_2,
+    ];
+    assert!((ur.ptp_time_s(&[0.0; 6], &q, 1.0) - 0.75).abs() < 1e-12);
+    assert_eq!(ur.ptp_time_s(&q, &q, 1.0), 0.0);
+}

@@ -687,21 +687,22 @@ fn homes_clear(
         let c = arm_clearance(robot, &bodies[i], &tcp, &around, &others);
         let (part, gap, need) = if c.links.gap_m < limit {
             (
-                "links",
+                "links come",
                 c.links,
                 format!("at least {limit} m, limits.min_arm_clearance_m"),
             )
         } else if c.wrist.gap_m < 0.0 {
-            ("wrist", c.wrist, "no contact".to_string())
+            ("wrist comes", c.wrist, "no contact".to_string())
         } else {
             continue;
         };
         return Err(InputError::new(
             format!("robots[{i}].home_joints"),
             format!(
-                "at these angles the {}'s {part} come {:.3} m from {} (needs {need}): a robot must stand clear at home",
+                "at these angles the {}'s {part} {:.3} m from {} (needs {need}): a robot must stand clear at home",
                 robot.arm.name,
-                gap.gap_m,
+                // Touching or through: 0 (not "-0.000").
+                gap.gap_m.max(0.0),
                 gap.against.describe()
             ),
         ));
