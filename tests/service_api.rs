@@ -1678,9 +1678,43 @@ async fn the_web_page_reads_the_api() {
         let px = |k: &str| drawn[k].as_u64().unwrap();
         assert!(px("sheet_px") > 20_000, "{drawn}");
         assert!(px("mold_px") > 5_000, "{drawn}");
+        assert_eq!(px("marks"), 2, "the two grippers' TCPs: {drawn}");
         assert_eq!(px("mold_px_hidden"), 0, "{drawn}");
         assert!(
             drawn["detail"].as_str().unwrap().contains("mold.obj"),
+            "{drawn}"
+        );
+        // A job without a plan (no droop is small enough): its account, and the mold drawn
+        // with the TCPs of the blocking stage's closest-to-feasible state.
+        let mut tight = table_job();
+        tight["limits"]["max_droop_m"] = json!(1e-6);
+        let (code, job) = submit(&s, &tight, None).await;
+        assert_eq!(code, 202, "{job}");
+        let failed = job["id"].as_str().unwrap();
+        wait_job(&s, failed, LONG, status_is("failed")).await;
+        let out = std::process::Command::new("node")
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/js/ui_harness.js"
+            ))
+            .arg(&js)
+            .arg(s.url(""))
+            .arg(failed)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let drawn: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let px = |k: &str| drawn[k].as_u64().unwrap();
+        assert_eq!(px("sheet_px"), 0, "{drawn}");
+        assert!(px("mold_px") > 50_000, "{drawn}");
+        assert_eq!(px("marks"), 2, "{drawn}");
+        let detail = drawn["detail"].as_str().unwrap();
+        assert!(
+            detail.contains("Closest state of stage 0") && detail.contains("droop"),
             "{drawn}"
         );
     }

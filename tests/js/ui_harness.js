@@ -1,15 +1,18 @@
 // Runs the web page's script (`/ui`) in node against a live server, with a stand-in for the
-// DOM and the canvas, and prints what the page drew for one succeeded job as JSON:
-// `node ui_harness.js SCRIPT.js BASE_URL JOB_ID` → {"sheet_px", "mold_px", "mold_px_hidden",
-// "detail"}. Used by tests/service_api.rs `the_web_page_reads_the_api` where node is installed.
+// DOM and the canvas, and prints what the page drew for one job as JSON:
+// `node ui_harness.js SCRIPT.js BASE_URL JOB_ID` → {"sheet_px", "mold_px", "marks" (the TCP
+// marks drawn), "mold_px_hidden" (mold pixels once the mold box is unticked), "detail" (the
+// job's panel as text)}. Used by tests/service_api.rs `the_web_page_reads_the_api` where node
+// is installed.
 "use strict";
 const [script, base, jobId] = process.argv.slice(2);
 const els = {};
-let image = null;
+let image = null, arcs = 0;
 const context = new Proxy(
   {
     createImageData: (w, h) => ({ width: w, height: h, data: new Uint8ClampedArray(w * h * 4) }),
     putImageData: (img) => { image = img; },
+    arc: () => { arcs++; },
   },
   { get: (t, k) => (k in t ? t[k] : () => {}), set: (t, k, v) => { t[k] = v; return true; } },
 );
@@ -42,10 +45,11 @@ function count() {
 
 (async () => {
   await __show(jobId);
-  const [sheet, mold] = count();
-  els.showmold.checked = false;
+  const [sheet, mold] = image ? count() : [0, 0];
+  const marks = arcs;
+  document.getElementById("showmold").checked = false;
   __draw();
-  const [, hidden] = count();
+  const [, hidden] = image ? count() : [0, 0];
   const detail = els.detail.innerHTML.replace(/<[^>]+>/g, " ").replace(/\s+/g, " ");
-  console.log(JSON.stringify({ sheet_px: sheet, mold_px: mold, mold_px_hidden: hidden, detail }));
+  console.log(JSON.stringify({ sheet_px: sheet, mold_px: mold, marks, mold_px_hidden: hidden, detail }));
 })().catch((e) => { console.error("FAIL", e); process.exit(1); });
