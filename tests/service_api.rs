@@ -1651,35 +1651,38 @@ async fn the_web_page_reads_the_api() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        // The page's script run against this server for a planned job (tests/js/ui_harness.js
-        // stands in for the DOM and the canvas): it draws the stage's sheet and, around it,
-        // the job's mold — the table is larger than the sheet, so both show — and the mold
-        // goes when its box is unticked.
+        // The page's script run against this server for a job (tests/js/ui_harness.js stands
+        // in for the DOM and the canvas): what it drew, in pixels and TCP marks.
+        let page_for = |id: &str| {
+            let out = std::process::Command::new("node")
+                .arg(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/tests/js/ui_harness.js"
+                ))
+                .arg(&js)
+                .arg(s.url(""))
+                .arg(id)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            serde_json::from_slice::<Value>(&out.stdout).unwrap()
+        };
+        let px = |drawn: &Value, k: &str| drawn[k].as_u64().unwrap();
+        // A planned job: the stage's sheet and, around it, the job's mold — the table is larger
+        // than the sheet, so both show — and the mold goes when its box is unticked.
         let (code, job) = submit(&s, &table_job(), None).await;
         assert_eq!(code, 202, "{job}");
         let id = job["id"].as_str().unwrap();
         wait_job(&s, id, LONG, status_is("succeeded")).await;
-        let out = std::process::Command::new("node")
-            .arg(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/tests/js/ui_harness.js"
-            ))
-            .arg(&js)
-            .arg(s.url(""))
-            .arg(id)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let drawn: Value = serde_json::from_slice(&out.stdout).unwrap();
-        let px = |k: &str| drawn[k].as_u64().unwrap();
-        assert!(px("sheet_px") > 20_000, "{drawn}");
-        assert!(px("mold_px") > 5_000, "{drawn}");
-        assert_eq!(px("marks"), 2, "the two grippers' TCPs: {drawn}");
-        assert_eq!(px("mold_px_hidden"), 0, "{drawn}");
+        let drawn = page_for(id);
+        assert!(px(&drawn, "sheet_px") > 20_000, "{drawn}");
+        assert!(px(&drawn, "mold_px") > 5_000, "{drawn}");
+        assert_eq!(px(&drawn, "marks"), 2, "the two grippers' TCPs: {drawn}");
+        assert_eq!(px(&drawn, "mold_px_hidden"), 0, "{drawn}");
         assert!(
             drawn["detail"].as_str().unwrap().contains("mold.obj"),
             "{drawn}"
@@ -1692,26 +1695,10 @@ async fn the_web_page_reads_the_api() {
         assert_eq!(code, 202, "{job}");
         let failed = job["id"].as_str().unwrap();
         wait_job(&s, failed, LONG, status_is("failed")).await;
-        let out = std::process::Command::new("node")
-            .arg(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/tests/js/ui_harness.js"
-            ))
-            .arg(&js)
-            .arg(s.url(""))
-            .arg(failed)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let drawn: Value = serde_json::from_slice(&out.stdout).unwrap();
-        let px = |k: &str| drawn[k].as_u64().unwrap();
-        assert_eq!(px("sheet_px"), 0, "{drawn}");
-        assert!(px("mold_px") > 50_000, "{drawn}");
-        assert_eq!(px("marks"), 2, "{drawn}");
+        let drawn = page_for(failed);
+        assert_eq!(px(&drawn, "sheet_px"), 0, "{drawn}");
+        assert!(px(&drawn, "mold_px") > 50_000, "{drawn}");
+        assert_eq!(px(&drawn, "marks"), 2, "{drawn}");
         let detail = drawn["detail"].as_str().unwrap();
         assert!(
             detail.contains("Closest state of stage 0") && detail.contains("droop"),

@@ -16,7 +16,7 @@ use super::authorize;
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
-use crate::service::job_input::{JobInputError, load_mold, parse_doc};
+use crate::service::job_input::parse_doc;
 use crate::service::jobs::{self, SubmitOptions};
 use crate::service::plan_doc::PlanDoc;
 use crate::service::store::{JobFilter, STATUSES, now_ms};
@@ -481,16 +481,8 @@ pub async fn mold_obj(
         .get_spec(&id)
         .await?
         .ok_or_else(|| ApiError::not_found("job", &id))?;
-    let unavailable = |e: JobInputError| match e {
-        JobInputError::Store(s) => ApiError::from(s),
-        e => ApiError::new(
-            StatusCode::CONFLICT,
-            "mold_unavailable",
-            format!("the mold of job `{id}` no longer loads: {e}"),
-        ),
-    };
-    let doc = parse_doc(&spec).map_err(unavailable)?;
-    let mold = load_mold(&app, &doc.mold).await.map_err(unavailable)?;
-    let obj = crate::geometry::obj::to_obj_named("mold", mold.vertices(), mold.triangles());
-    Ok(([(header::CONTENT_TYPE, "model/obj")], obj).into_response())
+    let what = format!("the mold of job `{id}`");
+    // The stored spec was valid at submission.
+    let doc = parse_doc(&spec).map_err(|e| ApiError::internal(format!("{what}: {e}")))?;
+    super::molds::obj_response(&app, &doc.mold, &what).await
 }

@@ -225,16 +225,29 @@ pub async fn mesh_obj(
     if app.store.get_mold(&id).await?.is_none() {
         return Err(ApiError::not_found("mold", &id));
     }
-    let mold = load_mold(&app, &MoldDoc::Id { id: id.clone() })
-        .await
-        .map_err(|e| match e {
-            JobInputError::Store(s) => ApiError::from(s),
-            e => ApiError::new(
-                StatusCode::CONFLICT,
-                "mold_unavailable",
-                format!("mold `{id}` no longer loads: {e}"),
-            ),
-        })?;
+    obj_response(
+        &app,
+        &MoldDoc::Id { id: id.clone() },
+        &format!("mold `{id}`"),
+    )
+    .await
+}
+
+/// The mold `mold` names, loaded as the planner reads it, as an OBJ response; 409
+/// `mold_unavailable` (naming `what`) when it no longer loads.
+pub(super) async fn obj_response(
+    app: &App,
+    mold: &MoldDoc,
+    what: &str,
+) -> Result<Response, ApiError> {
+    let mold = load_mold(app, mold).await.map_err(|e| match e {
+        JobInputError::Store(s) => ApiError::from(s),
+        e => ApiError::new(
+            StatusCode::CONFLICT,
+            "mold_unavailable",
+            format!("{what} no longer loads: {e}"),
+        ),
+    })?;
     let obj = crate::geometry::obj::to_obj_named("mold", mold.vertices(), mold.triangles());
     Ok(([(header::CONTENT_TYPE, "model/obj")], obj).into_response())
 }
