@@ -266,7 +266,7 @@ mod tests {
                 );
             }
         }
-        assert_eq!(ops.len(), 28);
+        assert_eq!(ops.len(), 30);
         let mut links = 0;
         for &(path, method, statuses, targets) in LINKS {
             for status in statuses {
@@ -282,7 +282,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(links, 2 * 12 + 2 * 3 + 2 * 2);
+        assert_eq!(links, 2 * 13 + 2 * 3 + 2 * 3);
     }
 
     /// The observation schema asks for something to judge, naming its own array properties.
