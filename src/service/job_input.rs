@@ -113,7 +113,8 @@ fn build(doc: &JobDoc, mold: MoldBytes, limits: &MoldLimits) -> Result<Job, Inpu
     doc.build(mold_of(&doc.mold, mold, limits)?)
 }
 
-fn limits(app: &App) -> MoldLimits {
+/// The mold limits this server reads meshes under.
+pub(crate) fn limits(app: &App) -> MoldLimits {
     MoldLimits {
         max_triangles: app.config.max_mold_triangles,
         ..MoldLimits::default()

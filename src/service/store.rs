@@ -15,8 +15,8 @@ pub enum StoreError {
     Db(#[from] sqlx::Error),
     #[error("database migration: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
-    /// The key was used for another request; `differs` says what differs (`the request body`,
-    /// `the priority`, …).
+    /// The key was used for another request; `differs` says what differs (`request body`,
+    /// `priority`, …).
     #[error("idempotency key `{key}` was used for a request with another {differs}")]
     IdempotencyConflict { key: String, differs: &'static str },
     /// The uploaded mold a job names was deleted while the job was being submitted (`field`:

@@ -15,12 +15,12 @@ use utoipa::{IntoParams, ToSchema};
 
 use super::authorize;
 use super::jobs::{body, idempotency_key, next_cursor, page_within, query};
-use crate::geometry::{LengthUnit, MeshFormat, MoldLimits, read_mold};
+use crate::geometry::{LengthUnit, MeshFormat, read_mold};
 use crate::input::MoldDoc;
 use crate::service::api_error::{ApiError, ErrorBody};
 use crate::service::app::App;
 use crate::service::auth::{Access, Role};
-use crate::service::job_input::{JobInputError, load_mold};
+use crate::service::job_input::{JobInputError, limits as mold_limits, load_mold};
 use crate::service::jobs::{SubmitOptions, check_options};
 use crate::service::retention::MoldDeletion;
 use crate::service::store::{MoldGeometry, MoldRow, NewMold};
@@ -124,10 +124,7 @@ pub async fn upload(
             return Ok((StatusCode::OK, [(header::LOCATION, loc(&row))], Json(row)).into_response());
         }
     }
-    let limits = MoldLimits {
-        max_triangles: app.config.max_mold_triangles,
-        ..MoldLimits::default()
-    };
+    let limits = mold_limits(&app);
     let bytes = b.clone();
     let mold = tokio::task::spawn_blocking(move || read_mold(&bytes, format, unit, &limits))
         .await
