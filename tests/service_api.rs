@@ -1505,6 +1505,43 @@ async fn health_reflection_openapi_and_metrics() {
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 200, "the observation example");
+    // Its decision's links lead to the execution it was judged in (the job's id from the
+    // request's path, the execution's from the decision).
+    let decision: Value = r.json().await.unwrap();
+    let link = &doc["paths"]["/v1/jobs/{id}/observations"]["post"]["responses"]["200"]["links"]["get_execution"]
+        ["parameters"];
+    assert_eq!(link["id"], "$request.path.id");
+    let pointer = link["execution_id"]
+        .as_str()
+        .unwrap()
+        .strip_prefix("$response.body#")
+        .unwrap();
+    let execution = decision.pointer(pointer).and_then(Value::as_str).unwrap();
+    let (code, v) = get_json(&s, &format!("/v1/jobs/{id}/executions/{execution}")).await;
+    assert_eq!(code, 200, "{v}");
+    // The mold upload's example (a body and its `format`) is accepted as it stands.
+    let upload = &doc["paths"]["/v1/molds"]["post"];
+    let stl = upload["requestBody"]["content"]["application/octet-stream"]["example"]
+        .as_str()
+        .unwrap();
+    let format = upload["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "format")
+        .and_then(|p| p["example"].as_str())
+        .unwrap();
+    let r = client()
+        .post(s.url(&format!("/v1/molds?format={format}")))
+        .header("content-type", "application/octet-stream")
+        .body(stl.to_string())
+        .send()
+        .await
+        .unwrap();
+    let code = r.status().as_u16();
+    let mold: Value = r.json().await.unwrap();
+    assert_eq!(code, 201, "the mold example: {mold}");
+    assert_eq!(mold["triangles"], 2, "{mold}");
 }
 
 /// Planning runs on threads at `planner_nice`; the monitor's own pool keeps normal priority.
@@ -1653,7 +1690,9 @@ async fn the_web_page_reads_the_api() {
         );
         // The page's script run against this server for a job (tests/js/ui_harness.js stands
         // in for the DOM and the canvas): what it drew, in pixels and TCP marks.
-        let page_for = |id: &str| {
+        // With `then`, `ids[0]` is clicked, then `ids[1]` while the first one's answers are
+        // still on their way (the harness holds them back).
+        let page_of = |ids: &[&str]| {
             let out = std::process::Command::new("node")
                 .arg(concat!(
                     env!("CARGO_MANIFEST_DIR"),
@@ -1661,7 +1700,7 @@ async fn the_web_page_reads_the_api() {
                 ))
                 .arg(&js)
                 .arg(s.url(""))
-                .arg(id)
+                .args(ids)
                 .output()
                 .unwrap();
             assert!(
@@ -1671,6 +1710,7 @@ async fn the_web_page_reads_the_api() {
             );
             serde_json::from_slice::<Value>(&out.stdout).unwrap()
         };
+        let page_for = |id: &str| page_of(&[id]);
         let px = |drawn: &Value, k: &str| drawn[k].as_u64().unwrap();
         // A planned job: the stage's sheet and, around it, the job's mold — the table is larger
         // than the sheet, so both show — and the mold goes when its box is unticked.
@@ -1702,6 +1742,16 @@ async fn the_web_page_reads_the_api() {
         let detail = drawn["detail"].as_str().unwrap();
         assert!(
             detail.contains("Closest state of stage 0") && detail.contains("droop"),
+            "{drawn}"
+        );
+        // Clicked one after the other, the planned job answering late: the page shows the job
+        // clicked last, not the one whose answers came last.
+        let drawn = page_of(&[id, failed]);
+        assert_eq!(px(&drawn, "sheet_px"), 0, "{drawn}");
+        assert!(px(&drawn, "mold_px") > 50_000, "{drawn}");
+        let detail = drawn["detail"].as_str().unwrap();
+        assert!(
+            detail.contains("Closest state of stage 0") && !detail.contains("mold.obj"),
             "{drawn}"
         );
     }

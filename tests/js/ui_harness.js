@@ -1,11 +1,13 @@
 // Runs the web page's script (`/ui`) in node against a live server, with a stand-in for the
 // DOM and the canvas, and prints what the page drew for one job as JSON:
-// `node ui_harness.js SCRIPT.js BASE_URL JOB_ID` → {"sheet_px", "mold_px", "marks" (the TCP
-// marks drawn), "mold_px_hidden" (mold pixels once the mold box is unticked), "detail" (the
-// job's panel as text)}. Used by tests/service_api.rs `the_web_page_reads_the_api` where node
-// is installed.
+// `node ui_harness.js SCRIPT.js BASE_URL JOB_ID [THEN_ID]` → {"sheet_px", "mold_px", "marks"
+// (the TCP marks drawn), "mold_px_hidden" (mold pixels once the mold box is unticked), "detail"
+// (the job's panel as text)}. With THEN_ID, JOB_ID is clicked and THEN_ID right after, while
+// every answer about JOB_ID comes 300 ms late: what is printed is what the page shows once
+// both have answered. Used by tests/service_api.rs `the_web_page_reads_the_api` where node is
+// installed.
 "use strict";
-const [script, base, jobId] = process.argv.slice(2);
+const [script, base, jobId, thenId] = process.argv.slice(2);
 const els = {};
 let image = null, arcs = 0;
 const context = new Proxy(
@@ -26,7 +28,12 @@ globalThis.window = {};
 globalThis.localStorage = { getItem: () => null, setItem() {} };
 globalThis.setInterval = () => {};
 const realFetch = fetch;
-globalThis.fetch = (p, o) => realFetch(base + p, o);
+const late = (p) => thenId && p.includes(encodeURIComponent(jobId));
+globalThis.fetch = async (p, o) => {
+  const r = await realFetch(base + p, o);
+  if (late(p)) await new Promise((done) => setTimeout(done, 300));
+  return r;
+};
 const src = require("fs").readFileSync(script, "utf8");
 // The page's functions, reachable from here.
 eval(src + "\n;globalThis.__show = show; globalThis.__draw = drawStage;");
@@ -44,7 +51,13 @@ function count() {
 }
 
 (async () => {
-  await __show(jobId);
+  if (thenId) {
+    const first = __show(jobId);
+    await __show(thenId);
+    await first;
+  } else {
+    await __show(jobId);
+  }
   const [sheet, mold] = image ? count() : [0, 0];
   const marks = arcs;
   document.getElementById("showmold").checked = false;

@@ -31,7 +31,7 @@ use crate::service::views::DeletedView;
 #[into_params(parameter_in = Query)]
 pub struct UploadQuery {
     /// `stl`, `obj` or `ply`.
-    #[param(pattern = "^(stl|obj|ply)$")]
+    #[param(pattern = "^(stl|obj|ply)$", example = "stl")]
     pub format: String,
     /// Length unit of the file: `m` (default), `cm`, `mm`, `in`.
     #[param(pattern = "^(m|cm|mm|in)$")]

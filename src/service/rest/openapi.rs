@@ -152,7 +152,20 @@ fn add_examples(doc: &mut serde_json::Value) {
             m.insert("example".into(), example);
         }
     }
+    // A mold upload that works as it stands: an ASCII STL (the `format` parameter's example).
+    if let Some(m) = doc
+        .pointer_mut("/paths/~1v1~1molds/post/requestBody/content/application~1octet-stream")
+        .and_then(|m| m.as_object_mut())
+    {
+        m.insert("example".into(), EXAMPLE_STL.into());
+    }
 }
+
+/// A 1 m × 1 m flat square at z = 0 in metres, two facets: the mold upload's example.
+const EXAMPLE_STL: &str = "solid square\n\
+facet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n  vertex 1 1 0\n endloop\nendfacet\n\
+facet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 1 0\n  vertex 0 1 0\n endloop\nendfacet\n\
+endsolid square\n";
 
 /// What a created resource's id (`$response.body#/id`) leads to: per creating operation (path,
 /// method, its success statuses) the operations that take that id as their `id` path parameter.
@@ -193,8 +206,26 @@ const LINKS: &[(&str, &str, &[&str], &[&str])] = &[
     ),
 ];
 
+/// What an observation's decision leads to: the execution it was judged in (its job's id from
+/// the request's path, the execution's from the decision).
+const EXECUTION_LINKS: (&str, &str, &[&str], &[&str]) = (
+    "/v1/jobs/{id}/observations",
+    "post",
+    &["200"],
+    &["get_execution", "delete_execution"],
+);
+
 fn add_links(doc: &mut serde_json::Value) {
-    for &(path, method, statuses, targets) in LINKS {
+    let by_id = serde_json::json!({"id": "$response.body#/id"});
+    let execution = serde_json::json!({
+        "id": "$request.path.id",
+        "execution_id": "$response.body#/execution_id",
+    });
+    let all = LINKS
+        .iter()
+        .map(|l| (l, &by_id))
+        .chain([(&EXECUTION_LINKS, &execution)]);
+    for (&(path, method, statuses, targets), parameters) in all {
         for status in statuses {
             let pointer = format!(
                 "/paths/{}/{method}/responses/{status}",
@@ -208,10 +239,7 @@ fn add_links(doc: &mut serde_json::Value) {
                 .map(|&op| {
                     (
                         op.to_string(),
-                        serde_json::json!({
-                            "operationId": op,
-                            "parameters": {"id": "$response.body#/id"},
-                        }),
+                        serde_json::json!({"operationId": op, "parameters": parameters}),
                     )
                 })
                 .collect();
@@ -283,6 +311,31 @@ mod tests {
             }
         }
         assert_eq!(links, 2 * 13 + 2 * 3 + 2 * 3);
+        // An observation's decision leads to its execution: both path parameters named.
+        let (path, _, _, targets) = EXECUTION_LINKS;
+        let l = &doc["paths"][path]["post"]["responses"]["200"]["links"];
+        assert_eq!(l.as_object().map(|l| l.len()), Some(targets.len()));
+        for t in targets {
+            let (_, op) = doc["paths"]
+                .as_object()
+                .unwrap()
+                .iter()
+                .flat_map(|(p, item)| item.as_object().unwrap().values().map(move |op| (p, op)))
+                .find(|(_, op)| op["operationId"] == *t)
+                .unwrap_or_else(|| panic!("no operation `{t}`"));
+            let params: Vec<&str> = op["parameters"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|p| p["in"] == "path")
+                .map(|p| p["name"].as_str().unwrap())
+                .collect();
+            assert_eq!(params, ["id", "execution_id"], "`{t}`");
+            assert_eq!(
+                l[t]["parameters"]["execution_id"],
+                "$response.body#/execution_id"
+            );
+        }
     }
 
     /// The observation schema asks for something to judge, naming its own array properties.
