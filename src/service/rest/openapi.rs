@@ -101,6 +101,7 @@ pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
     if let Some(c) = doc.pointer_mut("/components/schemas/BatchRequest/properties/jobs/items") {
         *c = serde_json::json!({"$ref": "#/components/schemas/Job"});
     }
+    binary_bodies(&mut doc);
     add_examples(&mut doc);
     add_links(&mut doc);
     // An observation must hold something to judge (the server refuses one that does not).
@@ -115,6 +116,23 @@ pub fn document(auth: bool, mold_files: bool) -> serde_json::Value {
         o.insert("anyOf".into(), serde_json::Value::Array(any));
     }
     doc
+}
+
+/// A file sent as the request body (a mold, a cloud) is bytes: a binary string, not the array of
+/// integers its `Vec<u8>` would read as (clients and checkers would send JSON `[…]`).
+fn binary_bodies(doc: &mut serde_json::Value) {
+    let Some(paths) = doc["paths"].as_object_mut() else {
+        return;
+    };
+    for op in paths
+        .values_mut()
+        .filter_map(|i| i.as_object_mut())
+        .flat_map(|i| i.values_mut())
+    {
+        if let Some(c) = op.pointer_mut("/requestBody/content/application~1octet-stream") {
+            c["schema"] = serde_json::json!({"type": "string", "format": "binary"});
+        }
+    }
 }
 
 /// What an observation judges: at least one of these lists is not empty.
@@ -336,6 +354,32 @@ mod tests {
                 "$response.body#/execution_id"
             );
         }
+    }
+
+    /// Files sent as bodies (the mold upload, a cloud file) are declared as binary strings, and
+    /// the mold upload's example is one.
+    #[test]
+    fn file_bodies_are_binary_strings() {
+        let doc = document(false, true);
+        let mut bodies = 0;
+        for item in doc["paths"].as_object().unwrap().values() {
+            for op in item.as_object().unwrap().values() {
+                if let Some(c) = op.pointer("/requestBody/content/application~1octet-stream") {
+                    assert_eq!(
+                        c["schema"],
+                        serde_json::json!({"type": "string", "format": "binary"})
+                    );
+                    bodies += 1;
+                }
+            }
+        }
+        assert_eq!(bodies, 2);
+        let upload = &doc["paths"]["/v1/molds"]["post"]["requestBody"]["content"];
+        assert!(
+            upload["application/octet-stream"]["example"]
+                .as_str()
+                .is_some_and(|s| s.starts_with("solid "))
+        );
     }
 
     /// The observation schema asks for something to judge, naming its own array properties.
