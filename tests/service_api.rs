@@ -671,6 +671,41 @@ async fn a_job_mold_file_comes_back_as_obj_until_it_leaves_the_mold_dir() {
         (lo + 0.3).abs() < 1e-9 && (hi - 0.9).abs() < 1e-9,
         "{lo} {hi}"
     );
+    // A preview of at most 10 triangles: the 4 × 4 grid clustered onto a coarser one (within
+    // the budget, still on the table, within its box), its first line saying so; a budget the
+    // mesh keeps gives it whole; a budget out of range is refused naming it.
+    let path = format!("/v1/jobs/{id}/mold.obj?max_triangles=10");
+    let (pv, pt) = get_obj(&s, &path).await;
+    assert!(!pt.is_empty() && pt.len() <= 10, "{} triangles", pt.len());
+    assert!(pt.iter().flatten().all(|&i| i < pv.len()));
+    for p in &pv {
+        assert!(
+            (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[0])
+                && (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[1])
+                && p[2].abs() < 1e-12,
+            "{p:?} off the table"
+        );
+    }
+    let text = client()
+        .get(s.url(&path))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let head = text.lines().next().unwrap();
+    assert!(
+        head.contains("thinned from 18 to") && head.contains("metres"),
+        "{head}"
+    );
+    let whole = get_obj(&s, &format!("/v1/jobs/{id}/mold.obj?max_triangles=18")).await;
+    assert_eq!(whole, (v, t));
+    for bad in ["0", "-3", "2000001", "abc"] {
+        let (code, e) = get_json(&s, &format!("/v1/jobs/{id}/mold.obj?max_triangles={bad}")).await;
+        assert_eq!(code, 400, "{bad}: {e}");
+        assert!(e.to_string().contains("max_triangles"), "{bad}: {e}");
+    }
     std::fs::remove_file(&file).unwrap();
     let (code, e) = get_json(&s, &format!("/v1/jobs/{id}/mold.obj")).await;
     assert_eq!(
@@ -757,6 +792,11 @@ async fn batches_molds_and_monitoring() {
         let (code, e) = get_json(&s, path).await;
         assert_eq!(code, 404, "{path}: {e}");
     }
+    // The uploaded mold thinned to a preview (4 triangles of its 8), or refused a bad budget.
+    let (_, t4) = get_obj(&s, &format!("/v1/molds/{mold_id}/mesh.obj?max_triangles=4")).await;
+    assert!(!t4.is_empty() && t4.len() <= 4, "{t4:?}");
+    let (code, e) = get_json(&s, &format!("/v1/molds/{mold_id}/mesh.obj?max_triangles=0")).await;
+    assert_eq!(code, 400, "{e}");
     let (_, list) = get_json(&s, "/v1/molds").await;
     let listed = list["molds"]
         .as_array()

@@ -222,6 +222,9 @@ async fn mutated_and_malformed_requests_get_4xx_never_5xx() {
             format!("/v1/molds/{id}"),
             format!("/v1/molds/{id}/mesh.obj"),
             format!("/v1/jobs/{id}/mold.obj"),
+            format!("/v1/molds/{id}/mesh.obj?max_triangles=-1"),
+            format!("/v1/jobs/{id}/mold.obj?max_triangles=1e99"),
+            format!("/v1/jobs/{id}/mold.obj?max_triangles=3&x=1"),
         ] {
             let (code, text) = send(&s, Method::GET, &path, None).await;
             assert_answered(&path, code, &text);

@@ -12,6 +12,7 @@ pub mod obj;
 pub mod ply_mesher;
 pub mod polygon;
 pub mod self_collision;
+pub mod simplify;
 pub mod surface;
 pub mod zones;
 

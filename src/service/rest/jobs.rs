@@ -462,9 +462,10 @@ pub async fn stage_obj(
 /// triangles wound consistently (facing out or up). Any status: the mold is known at submission.
 #[utoipa::path(
     get, path = "/v1/jobs/{id}/mold.obj", operation_id = "get_job_mold_obj", tag = "jobs",
-    params(("id" = String, Path, description = "Job id")),
+    params(("id" = String, Path, description = "Job id"), super::molds::MeshQuery),
     responses(
         (status = 200, description = "OBJ text", content_type = "model/obj", body = String),
+        (status = 400, body = ErrorBody),
         (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 409, description = "The mold no longer loads (e.g. its file left the mold directory)", body = ErrorBody),
     ),
@@ -474,8 +475,10 @@ pub async fn mold_obj(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
     Path(id): Path<String>,
+    q: Result<Query<super::molds::MeshQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     authorize(&app, &headers, Access::Read)?;
+    let budget = query(q)?.budget()?;
     let spec = app
         .store
         .get_spec(&id)
@@ -484,5 +487,5 @@ pub async fn mold_obj(
     let what = format!("the mold of job `{id}`");
     // The stored spec was valid at submission.
     let doc = parse_doc(&spec).map_err(|e| ApiError::internal(format!("{what}: {e}")))?;
-    super::molds::obj_response(&app, &doc.mold, &what).await
+    super::molds::obj_response(&app, &doc.mold, &what, budget).await
 }

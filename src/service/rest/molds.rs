@@ -40,6 +40,35 @@ pub struct UploadQuery {
     pub name: Option<String>,
 }
 
+/// How much of a mold's mesh to send back (`mold.obj`, `mesh.obj`).
+#[derive(Debug, Default, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct MeshQuery {
+    /// At most this many triangles (1..=2000000): a larger mesh comes back thinned by vertex
+    /// clustering, its first line naming the triangles it had and the cell size (m) — for
+    /// looking at; the planner always reads the whole mesh. Default: the whole mesh.
+    #[param(minimum = 1, maximum = 2000000)]
+    pub max_triangles: Option<i64>,
+}
+
+impl MeshQuery {
+    /// The budget, checked.
+    pub fn budget(&self) -> Result<Option<usize>, ApiError> {
+        match self.max_triangles {
+            None => Ok(None),
+            Some(n) if (1..=MAX_TRIANGLES_QUERY).contains(&n) => Ok(Some(n as usize)),
+            Some(n) => Err(ApiError::bad_request(
+                "max_triangles",
+                format!("must be 1..={MAX_TRIANGLES_QUERY}, got {n}"),
+            )),
+        }
+    }
+}
+
+/// The largest `max_triangles` asked for (the mold limit's default).
+const MAX_TRIANGLES_QUERY: i64 = 2_000_000;
+
 /// A page of uploaded molds, newest first.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct MoldList {
@@ -205,9 +234,10 @@ pub async fn get_mold(
 /// conversion, with coincident vertices welded and the triangles wound consistently.
 #[utoipa::path(
     get, path = "/v1/molds/{id}/mesh.obj", operation_id = "get_mold_mesh_obj", tag = "molds",
-    params(("id" = String, Path, description = "Mold id")),
+    params(("id" = String, Path, description = "Mold id"), MeshQuery),
     responses(
         (status = 200, description = "OBJ text", content_type = "model/obj", body = String),
+        (status = 400, body = ErrorBody),
         (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 409, description = "The stored mesh no longer loads under this server's limits", body = ErrorBody),
     ),
@@ -217,8 +247,10 @@ pub async fn mesh_obj(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
     Path(id): Path<String>,
+    q: Result<Query<MeshQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     authorize(&app, &headers, Access::Read)?;
+    let budget = query(q)?.budget()?;
     if app.store.get_mold(&id).await?.is_none() {
         return Err(ApiError::not_found("mold", &id));
     }
@@ -226,16 +258,19 @@ pub async fn mesh_obj(
         &app,
         &MoldDoc::Id { id: id.clone() },
         &format!("mold `{id}`"),
+        budget,
     )
     .await
 }
 
-/// The mold `mold` names, loaded as the planner reads it, as an OBJ response; 409
-/// `mold_unavailable` (naming `what`) when it no longer loads.
+/// The mold `mold` names, loaded as the planner reads it, as an OBJ response (thinned to
+/// `max_triangles` when given); 409 `mold_unavailable` (naming `what`) when it no longer loads.
+/// The OBJ text is written off the async runtime (a large mold is megabytes of it).
 pub(super) async fn obj_response(
     app: &App,
     mold: &MoldDoc,
     what: &str,
+    max_triangles: Option<usize>,
 ) -> Result<Response, ApiError> {
     let mold = load_mold(app, mold).await.map_err(|e| match e {
         JobInputError::Store(s) => ApiError::from(s),
@@ -245,8 +280,28 @@ pub(super) async fn obj_response(
             format!("{what} no longer loads: {e}"),
         ),
     })?;
-    let obj = crate::geometry::obj::to_obj_named("mold", mold.vertices(), mold.triangles());
+    let obj = tokio::task::spawn_blocking(move || mold_obj_text(&mold, max_triangles))
+        .await
+        .map_err(ApiError::internal)?;
     Ok(([(header::CONTENT_TYPE, "model/obj")], obj).into_response())
+}
+
+/// OBJ text of `mold`, thinned to `max_triangles` when it has more.
+fn mold_obj_text(mold: &crate::geometry::Mold, max_triangles: Option<usize>) -> String {
+    let (v, t) = (mold.vertices(), mold.triangles());
+    match max_triangles {
+        Some(n) if t.len() > n => {
+            let s = crate::geometry::simplify::simplify(v, t, n);
+            let what = format!(
+                "mold thinned from {} to {} triangles (vertex clustering, {:.4} m cells)",
+                t.len(),
+                s.triangles.len(),
+                s.cell_m
+            );
+            crate::geometry::obj::to_obj_named(&what, &s.vertices, &s.triangles)
+        }
+        _ => crate::geometry::obj::to_obj_named("mold", v, t),
+    }
 }
 
 /// Delete an uploaded mold. Refused while a stored job names it (the planner and the monitor
