@@ -208,6 +208,79 @@ fn point_distances_agree_with_brute_force() {
     }
 }
 
+/// Segment–mold distances (the arm links' clearance) against brute force over every triangle
+/// (the segment's ends against the triangle, the segment against its edges, 0 where it passes
+/// through), on the bumpy mold and on a fine one (24,000 triangles, where the search goes piece
+/// by piece), for short and long segments above, across and below the surface.
+#[test]
+fn segment_distances_agree_with_brute_force() {
+    let fine = height_field(
+        |x, y| 0.03 * (7.0 * x).sin() + 0.02 * (5.0 * y).cos(),
+        (-0.6, 0.6),
+        (-0.5, 0.5),
+        120,
+        100,
+    );
+    let mut s = 17u64;
+    let mut crossing = 0;
+    for mold in [bumpy(), fine] {
+        let q = MoldQuery::new(&mold);
+        let v = mold.vertices();
+        for _ in 0..60 {
+            let a = p(
+                lcg(&mut s) * 1.2 - 0.6,
+                lcg(&mut s) * 1.0 - 0.5,
+                lcg(&mut s) * 0.5 - 0.1,
+            );
+            let dir = p(lcg(&mut s) - 0.5, lcg(&mut s) - 0.5, lcg(&mut s) - 0.5).normalize();
+            let b = a + dir * (0.05 + 0.75 * lcg(&mut s));
+            let tris: Vec<[Point3; 3]> = mold
+                .triangles()
+                .iter()
+                .map(|t| [v[t[0]], v[t[1]], v[t[2]]])
+                .collect();
+            // The ends against every triangle bound it from above; the edge pairs are only
+            // worth computing for triangles whose box is nearer the segment's box than that.
+            let mut brute = tris
+                .iter()
+                .map(|t| {
+                    if segment_hits_triangle(&a, &b, t) {
+                        0.0
+                    } else {
+                        point_triangle(&a, &t[0], &t[1], &t[2])
+                            .min(point_triangle(&b, &t[0], &t[1], &t[2]))
+                    }
+                })
+                .fold(f64::MAX, f64::min);
+            let (slo, shi) = (a.inf(&b), a.sup(&b));
+            for t in &tris {
+                let (lo, hi) = (t[0].inf(&t[1]).inf(&t[2]), t[0].sup(&t[1]).sup(&t[2]));
+                let gap = (lo - shi).sup(&(slo - hi)).sup(&Point3::zeros()).norm();
+                if gap < brute {
+                    for k in 0..3 {
+                        brute = brute.min(segment_segment(&a, &b, &t[k], &t[(k + 1) % 3]));
+                    }
+                }
+            }
+            crossing += usize::from(brute == 0.0);
+            for max in [0.02, 0.1, 1.0] {
+                let got = q.segment_distance(&a, &b, max);
+                if (brute - max).abs() < 1e-9 {
+                    continue;
+                }
+                if brute <= max {
+                    let d = got
+                        .unwrap_or_else(|| panic!("{a:?}–{b:?}: none within {max}, brute {brute}"));
+                    assert!((d - brute).abs() < 1e-9, "{a:?}–{b:?}: {d} vs {brute}");
+                } else {
+                    assert_eq!(got, None, "{a:?}–{b:?} beyond {max} (brute {brute})");
+                }
+            }
+        }
+    }
+    assert!(crossing > 5, "{crossing} segments through the mold");
+}
+
 #[test]
 fn a_point_no_distance_can_be_computed_for_is_infinitely_far_not_a_crash() {
     let q = MoldQuery::new(&bumpy());

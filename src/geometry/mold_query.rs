@@ -19,6 +19,12 @@ pub(crate) fn nv(p: PVec) -> Point3 {
     Point3::new(p.x, p.y, p.z)
 }
 
+/// Longest piece (m) [`MoldQuery::segment_distance`] searches the mold with at once: on a
+/// 180,000-triangle table the table job plans in 1.0 s with 5 cm pieces, 1.4 s with 2 or 10 cm
+/// and 3.0 s with whole segments (4.2 s testing every triangle near the segment's box); on the
+/// example parts' 4,000–6,000 triangles the same within noise.
+pub const SEGMENT_PIECE_M: f64 = 0.05;
+
 /// The mold prepared for queries.
 pub struct MoldQuery {
     mesh: TriMesh,
@@ -217,18 +223,19 @@ impl MoldQuery {
     }
 
     /// Smallest distance (m) from the segment `a`–`b` to the mold (0 where it passes through a
-    /// mold triangle), considering only mold triangles within `max_distance_m` of the segment's
-    /// bounding box; `None` when there is none that close.
+    /// mold triangle), when it is at most `max_distance_m`; `None` when no mold triangle is that
+    /// close. Exact: the smallest of the distances of the segment's pieces of at most
+    /// [`SEGMENT_PIECE_M`], each found by the mesh's best-first BVH search (a piece's box is
+    /// tight, so the search prunes well; the whole segment's box over a fine mold covers
+    /// thousands of triangles a long arm link passes at nearly the same distance).
     pub fn segment_distance(&self, a: &Point3, b: &Point3, max_distance_m: f64) -> Option<f64> {
-        let seg = Segment::new(pv(a), pv(b));
-        let lo = a.inf(b) - Point3::repeat(max_distance_m);
-        let hi = a.sup(b) + Point3::repeat(max_distance_m);
-        self.mesh
-            .bvh()
-            .intersect_aabb(&Aabb::new(pv(&lo), pv(&hi)))
-            .filter_map(|m| {
-                let mt = self.mesh.triangle(m);
-                query::distance(&PPose::IDENTITY, &seg, &PPose::IDENTITY, &mt)
+        let n = ((b - a).norm() / SEGMENT_PIECE_M).ceil().max(1.0) as usize;
+        (0..n)
+            .filter_map(|k| {
+                let p = a + (b - a) * (k as f64 / n as f64);
+                let q = a + (b - a) * ((k + 1) as f64 / n as f64);
+                let piece = Segment::new(pv(&p), pv(&q));
+                query::distance(&PPose::IDENTITY, &piece, &PPose::IDENTITY, &self.mesh)
                     .ok()
                     .map(|r| r.distance)
             })
