@@ -639,6 +639,18 @@ async fn get_obj(s: &Server, path: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
     (v, t)
 }
 
+/// Every vertex (m) lies on the example table, [−0.3, 0.9] m × [−0.3, 0.9] m at z = 0.
+fn assert_on_table(v: &[[f64; 3]]) {
+    for p in v {
+        assert!(
+            (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[0])
+                && (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[1])
+                && p[2].abs() < 1e-12,
+            "{p:?} is not on the table in metres"
+        );
+    }
+}
+
 /// A job naming its mold by file: `mold.obj` reads the file from the mold directory (in
 /// metres: the STL is in millimetres), and says 409 `mold_unavailable` once the file is gone.
 #[tokio::test(flavor = "multi_thread")]
@@ -678,14 +690,7 @@ async fn a_job_mold_file_comes_back_as_obj_until_it_leaves_the_mold_dir() {
     let (pv, pt) = get_obj(&s, &path).await;
     assert!(!pt.is_empty() && pt.len() <= 10, "{} triangles", pt.len());
     assert!(pt.iter().flatten().all(|&i| i < pv.len()));
-    for p in &pv {
-        assert!(
-            (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[0])
-                && (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[1])
-                && p[2].abs() < 1e-12,
-            "{p:?} off the table"
-        );
-    }
+    assert_on_table(&pv);
     let text = client()
         .get(s.url(&path))
         .send()
@@ -772,14 +777,7 @@ async fn batches_molds_and_monitoring() {
     // facing up again (normals computed here from the OBJ's own winding).
     let (v, t) = get_obj(&s, &format!("/v1/molds/{mold_id}/mesh.obj")).await;
     assert_eq!((v.len(), t.len()), (9, 8), "welded grid");
-    for p in &v {
-        assert!(
-            (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[0])
-                && (-0.3 - 1e-9..=0.9 + 1e-9).contains(&p[1])
-                && p[2].abs() < 1e-12,
-            "{p:?} is not on the table in metres"
-        );
-    }
+    assert_on_table(&v);
     let fid = flipped["id"].as_str().unwrap();
     let (v, t) = get_obj(&s, &format!("/v1/molds/{fid}/mesh.obj")).await;
     assert_eq!(t.len(), 8);
