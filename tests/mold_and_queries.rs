@@ -279,6 +279,17 @@ fn segment_distances_agree_with_brute_force() {
         }
     }
     assert!(crossing > 5, "{crossing} segments through the mold");
+    // A segment 10 km long 0.3 m above the bumps (at most 0.05 m high, so 0.25–0.3 m away) is
+    // answered, and one with a NaN end is nowhere near.
+    let q = MoldQuery::new(&bumpy());
+    let d = q
+        .segment_distance(&p(-5e3, 0.1, 0.3), &p(5e3, 0.1, 0.3), 1.0)
+        .unwrap();
+    assert!((0.25 - 1e-9..=0.3).contains(&d), "{d}");
+    assert_eq!(
+        q.segment_distance(&p(f64::NAN, 0.0, 0.0), &p(0.0, 0.0, 0.0), 1.0),
+        None
+    );
 }
 
 #[test]

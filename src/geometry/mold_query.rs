@@ -256,7 +256,8 @@ impl MoldQuery {
                 .filter(|&d| d <= max_distance_m)
                 .min_by(f64::total_cmp);
         }
-        let n = ((b - a).norm() / SEGMENT_PIECE_M).ceil().max(1.0) as usize;
+        // (At most 1,000 pieces: an arm link is at most a few metres.)
+        let n = ((b - a).norm() / SEGMENT_PIECE_M).ceil().clamp(1.0, 1000.0) as usize;
         (0..n)
             .filter_map(|k| {
                 let p = a + (b - a) * (k as f64 / n as f64);
