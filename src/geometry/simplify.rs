@@ -39,19 +39,38 @@ pub fn simplify(vertices: &[Point3], triangles: &[[usize; 3]], max_triangles: us
     );
     let extent = (hi - lo).max();
     // A surface across r × r cells keeps about 2 r² triangles: start there, then coarsen.
-    let mut cells = ((max_triangles as f64 / 2.0).sqrt().ceil() as usize).max(1);
-    loop {
+    let at = |cells: usize| {
         let cell = if extent > 0.0 {
             extent / cells as f64
         } else {
             1.0
         };
-        let out = cluster(vertices, triangles, lo, hi, cell);
+        cluster(vertices, triangles, lo, hi, cell)
+    };
+    // Coarsen by a fifth until the budget holds, then bisect between that grid and the finer
+    // one that did not (the count grows with the cells, closely if not strictly).
+    let mut finer = None;
+    let mut cells = ((max_triangles as f64 / 2.0).sqrt().ceil() as usize).max(1);
+    let mut best = loop {
+        let out = at(cells);
         if out.triangles.len() <= max_triangles || cells == 1 {
-            return out;
+            break (cells, out);
         }
+        finer = Some(cells);
         cells = (cells * 4 / 5).min(cells - 1).max(1);
+    };
+    if let Some(mut over) = finer {
+        while over - best.0 > 1 {
+            let mid = (best.0 + over) / 2;
+            let out = at(mid);
+            if out.triangles.len() <= max_triangles {
+                best = (mid, out);
+            } else {
+                over = mid;
+            }
+        }
     }
+    best.1
 }
 
 /// One clustering with cubic cells of edge `cell` (m) from the corner `lo`.
@@ -170,7 +189,8 @@ mod tests {
         let (v, t) = grid(200, 1.0, 0.25);
         let s = simplify(&v, &t, 2_000);
         assert!(s.triangles.len() <= 2_000, "{}", s.triangles.len());
-        assert!(s.triangles.len() >= 500, "{}", s.triangles.len());
+        // The finest grid within the budget: close to it, not a fifth-step coarser.
+        assert!(s.triangles.len() >= 1_600, "{}", s.triangles.len());
         assert!(s.vertices.iter().all(|p| (p.z - 0.25).abs() < 1e-12));
         let (area, up) = area_and_up(&s.vertices, &s.triangles);
         assert_eq!(up, s.triangles.len());
@@ -227,7 +247,11 @@ mod tests {
         let exact = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
         assert!((volume(&v, &t) / exact - 1.0).abs() < 1e-3);
         let s = simplify(&v, &t, 3_000);
-        assert!(s.triangles.len() <= 3_000 && s.triangles.len() > 300);
+        assert!(
+            s.triangles.len() <= 3_000 && s.triangles.len() > 2_000,
+            "{}",
+            s.triangles.len()
+        );
         let reach = 3f64.sqrt() * s.cell_m;
         for p in &s.vertices {
             assert!(
