@@ -220,14 +220,7 @@ async fn submit_watch_and_the_plan_over_rest_equals_grpc() {
         flat(&st1["stage"]["vertices"])
     );
     // The OBJ of the same stage has one `v` line per vertex and one `f` per triangle.
-    let obj = client()
-        .get(s.url(&format!("/v1/jobs/{id}/stages/1/sheet.obj")))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let obj = get_obj_text(&s, &format!("/v1/jobs/{id}/stages/1/sheet.obj")).await;
     let nv = st1["stage"]["vertices"].as_array().unwrap().len();
     let nt = st1["mesh"]["triangles"].as_array().unwrap().len();
     assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), nv);
@@ -608,12 +601,21 @@ async fn tokens_and_roles_on_rest_and_grpc() {
     assert_eq!(e.code(), Code::PermissionDenied);
 }
 
-/// The vertices (m) and 0-based triangles of an OBJ the server sends (checks the content type).
-async fn get_obj(s: &Server, path: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+/// The text of an OBJ the server sends (checks the status and the content type).
+async fn get_obj_text(s: &Server, path: &str) -> String {
     let r = client().get(s.url(path)).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200, "{path}");
     assert_eq!(r.headers()["content-type"], "model/obj", "{path}");
-    let text = r.text().await.unwrap();
+    r.text().await.unwrap()
+}
+
+/// The vertices (m) and 0-based triangles of an OBJ the server sends.
+async fn get_obj(s: &Server, path: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+    parse_obj(&get_obj_text(s, path).await)
+}
+
+/// The vertices (m) and 0-based triangles of OBJ text.
+fn parse_obj(text: &str) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
     let nums = |l: &str| -> Vec<f64> {
         l.split_whitespace()
             .skip(1)
@@ -687,18 +689,11 @@ async fn a_job_mold_file_comes_back_as_obj_until_it_leaves_the_mold_dir() {
     // the budget, still on the table, within its box), its first line saying so; a budget the
     // mesh keeps gives it whole; a budget out of range is refused naming it.
     let path = format!("/v1/jobs/{id}/mold.obj?max_triangles=10");
-    let (pv, pt) = get_obj(&s, &path).await;
+    let text = get_obj_text(&s, &path).await;
+    let (pv, pt) = parse_obj(&text);
     assert!(!pt.is_empty() && pt.len() <= 10, "{} triangles", pt.len());
     assert!(pt.iter().flatten().all(|&i| i < pv.len()));
     assert_on_table(&pv);
-    let text = client()
-        .get(s.url(&path))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
     let head = text.lines().next().unwrap();
     assert!(
         head.contains("thinned from 18 to") && head.contains("metres"),
